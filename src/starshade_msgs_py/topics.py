@@ -1,0 +1,69 @@
+"""Topic names, message types, frame ids and QoS: the one place that knows them."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+FRAME_ICRF = 'icrf'
+FRAME_FORMATION = 'formation'
+FRAME_BODY = 'starshade_body'
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    type: str           # ROS 2 type name as in rosbag2 metadata
+    frame: str
+    publisher: str      # node name
+    description: str
+
+
+CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', '', 'starshade_env', 'sim time, one per tick')
+TRUTH_TELESCOPE = Topic('/truth/telescope', 'nav_msgs/msg/Odometry', FRAME_ICRF, 'starshade_env',
+                        'telescope barycentric position (m) and velocity (m/s), ICRF axes')
+TRUTH_RELATIVE = Topic('/truth/relative', 'nav_msgs/msg/Odometry', FRAME_FORMATION, 'starshade_env',
+                       'starshade relative to telescope in F: x, y lateral, z along the LOS (m, m/s)')
+TRUTH_RELATIVE_ACCEL = Topic('/truth/relative_accel', 'geometry_msgs/msg/AccelStamped', FRAME_FORMATION,
+                             'starshade_env', 'true non-thrust relative acceleration in F (m/s²)')
+TRUTH_ATTITUDE = Topic('/truth/attitude', 'sensor_msgs/msg/Imu', FRAME_FORMATION, 'starshade_env',
+                       'starshade attitude body→F (quaternion) and body rates (rad/s, body frame)')
+SENSOR_SHEAR = Topic('/sensors/shear', 'geometry_msgs/msg/PoseWithCovarianceStamped', FRAME_FORMATION,
+                     'shear_sensor', 'measured shear in position.x/y (m), variances in covariance; '
+                     'stamp = time tag')
+SENSOR_RANGE = Topic('/sensors/range', 'geometry_msgs/msg/PoseWithCovarianceStamped', FRAME_FORMATION,
+                     'range_sensor', 'measured telescope–starshade distance in position.z (m); stamp = time tag')
+SENSOR_ATTITUDE = Topic('/sensors/attitude', 'sensor_msgs/msg/Imu', FRAME_FORMATION, 'attitude_sensor',
+                        'measured attitude body→F and body rates, with covariances')
+GNC_ESTIMATE = Topic('/gnc/estimate', 'nav_msgs/msg/Odometry', FRAME_FORMATION, 'estimator',
+                     'estimated relative position/velocity in F with 6x6 covariance')
+GNC_ACCEL_ESTIMATE = Topic('/gnc/accel_estimate', 'geometry_msgs/msg/AccelWithCovarianceStamped',
+                           FRAME_FORMATION, 'estimator', 'estimated non-thrust relative acceleration in F')
+GNC_DELTA_V = Topic('/gnc/delta_v_cmd', 'geometry_msgs/msg/Vector3Stamped', FRAME_FORMATION,
+                    'deadband_controller', 'Δv to realise one nominal delay after stamp (m/s, F); zero = no burn')
+GNC_THRUSTER = Topic('/gnc/thruster_cmd', 'std_msgs/msg/Float64MultiArray', '', 'thrust_allocator',
+                     '16 thruster on-times (s), layout dim label "thruster"; all zero = no burn')
+DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', '', 'all nodes',
+                    'faults, rejected inputs, burn reasons')
+
+ALL_TOPICS: tuple[Topic, ...] = (
+    CLOCK, TRUTH_TELESCOPE, TRUTH_RELATIVE, TRUTH_RELATIVE_ACCEL, TRUTH_ATTITUDE,
+    SENSOR_SHEAR, SENSOR_RANGE, SENSOR_ATTITUDE, GNC_ESTIMATE, GNC_ACCEL_ESTIMATE,
+    GNC_DELTA_V, GNC_THRUSTER, DIAGNOSTICS,
+)
+TOPIC_BY_NAME = {t.name: t for t in ALL_TOPICS}
+
+# Node names (also the keys of the scenario YAML).
+NODE_ENV = 'starshade_env'
+NODE_SHEAR = 'shear_sensor'
+NODE_RANGE = 'range_sensor'
+NODE_ATTITUDE = 'attitude_sensor'
+NODE_ESTIMATOR = 'estimator'
+NODE_CONTROLLER = 'deadband_controller'
+NODE_ALLOCATOR = 'thrust_allocator'
+NODE_RECORDER = 'recorder'
+GRAPH_NODES = (NODE_ENV, NODE_SHEAR, NODE_RANGE, NODE_ATTITUDE, NODE_ESTIMATOR, NODE_CONTROLLER,
+               NODE_ALLOCATOR)
+
+# QoS: reliable, keep-last deep enough that a slow recorder loses nothing in lockstep (a tick
+# publishes at most a few messages per topic and the loop waits for the allocator each tick).
+QOS_DEPTH = 1000
+
