@@ -1,0 +1,46 @@
+"""Parameters of the node shells (lockstep, fault injection), as opposed to those of the cores.
+Kept here, without rclpy, so the orchestrator can validate a scenario before any node starts."""
+from __future__ import annotations
+
+from .params import ParamSpec
+from .topics import (NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER, NODE_ENV, NODE_ESTIMATOR,
+                     NODE_RANGE, NODE_RECORDER, NODE_SHEAR)
+
+_READY = ParamSpec('ready_period_s', 0.2, 'wall-clock period of the start-up "ready" report (s)',
+                   minimum=0.01, maximum=10.0)
+
+SENSOR_FAULTS: tuple[ParamSpec, ...] = (
+    ParamSpec('fault.drop_fraction', 0.0, 'fault injection: fraction of ticks whose message is not published',
+              minimum=0.0, maximum=1.0),
+    ParamSpec('fault.seed_stream', 'faults', 'random stream name of the fault injector'),
+)
+
+NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
+    NODE_ENV: (
+        ParamSpec('duration_s', 3600.0, 'sim time to run (s); the run ends after this many 1 s ticks',
+                  minimum=1.0, maximum=30 * 86400.0),
+        ParamSpec('lockstep.timeout_s', 5.0,
+                  'wall time to wait for the allocator\'s command before coasting a tick without a burn (s)',
+                  minimum=0.01, maximum=600.0),
+        ParamSpec('lockstep.start_timeout_s', 60.0,
+                  'wall time to wait for every node to report ready before giving up (s)', minimum=1.0,
+                  maximum=3600.0),
+        ParamSpec('realtime', False, 'pace ticks to the wall clock at 1 Hz (for watching with topic echo)'),
+        ParamSpec('wait_for_nodes', ['shear_sensor', 'range_sensor', 'attitude_sensor', 'estimator',
+                                     'deadband_controller', 'thrust_allocator', 'recorder'],
+                  'nodes whose ready report starts tick 0'),
+        _READY,
+    ),
+    NODE_SHEAR: (*SENSOR_FAULTS, _READY),
+    NODE_RANGE: (*SENSOR_FAULTS, _READY),
+    NODE_ATTITUDE: (_READY,),
+    NODE_ESTIMATOR: (_READY,),
+    NODE_CONTROLLER: (_READY,),
+    NODE_ALLOCATOR: (_READY,),
+    NODE_RECORDER: (
+        ParamSpec('bag_path', '', 'directory of the rosbag2 bag to write; empty = do not write a bag'),
+        ParamSpec('storage', 'mcap', 'bag storage plugin', choices=('mcap', 'sqlite3')),
+        ParamSpec('stats_path', '', 'JSON file for the run statistics the orchestrator summarises'),
+        _READY,
+    ),
+}

@@ -1,0 +1,184 @@
+"""Scenario files: ROS params YAML (`node_name: ros__parameters: {...}`), validated as a whole
+before any process starts, so that a typo, a wrong type or an out-of-range value stops the run
+with one line naming the key.
+
+Besides one section per node, a scenario may hold `/**` (parameters applied to every node that
+declares them, ROS's wildcard) and `dispersions` (the 3σ values of the per-run Monte Carlo
+dispersions, read by the orchestrator only).
+"""
+from __future__ import annotations
+
+import copy
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from starshade_msgs_py.params import ParameterError, ParamSpec, flatten, validate
+from starshade_msgs_py.shell import NODE_SHELL_PARAMS
+from starshade_msgs_py.topics import (NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER, NODE_ENV,
+                                      NODE_ESTIMATOR, NODE_RANGE, NODE_RECORDER, NODE_SHEAR)
+
+WILDCARD = '/**'
+DISPERSIONS = 'dispersions'
+DEFAULT_SCENARIO = Path(__file__).resolve().parent / 'scenarios' / 'worst_case.yaml'
+
+
+class ScenarioError(ValueError):
+    """A scenario cannot be used; the message names the file and the key."""
+
+
+@functools.cache
+def core_specs() -> dict[str, tuple[ParamSpec, ...]]:
+    """Each node's core parameters (imported lazily: the cores are heavier than this module)."""
+    from starshade_env.config import PARAMS as ENV_PARAMS
+    from starshade_gnc.config import ALLOCATOR_PARAMS, CONTROLLER_PARAMS, ESTIMATOR_PARAMS
+    from starshade_sensing.config import ATTITUDE_PARAMS, RANGE_PARAMS, SHEAR_PARAMS
+    return {
+        NODE_ENV: tuple(ENV_PARAMS), NODE_SHEAR: tuple(SHEAR_PARAMS), NODE_RANGE: tuple(RANGE_PARAMS),
+        NODE_ATTITUDE: tuple(ATTITUDE_PARAMS), NODE_ESTIMATOR: tuple(ESTIMATOR_PARAMS),
+        NODE_CONTROLLER: tuple(CONTROLLER_PARAMS), NODE_ALLOCATOR: tuple(ALLOCATOR_PARAMS),
+        NODE_RECORDER: (),
+    }
+
+
+def node_specs(node: str) -> tuple[ParamSpec, ...]:
+    """Everything a node declares: its core's parameters and its shell's."""
+    return (*core_specs()[node], *NODE_SHELL_PARAMS.get(node, ()))
+
+
+def dispersion_specs() -> tuple[ParamSpec, ...]:
+    from .dispersions import DISPERSION_PARAMS
+    return DISPERSION_PARAMS
+
+
+@dataclass
+class Scenario:
+    """A validated scenario. `raw[node]` holds the flattened parameters as written (wildcard
+    entries distributed); `params(node)` gives the validated dict with defaults filled in."""
+    source: str
+    raw: dict[str, dict[str, Any]]
+
+    def params(self, node: str) -> dict[str, Any]:
+        return validate(node_specs(node), self.raw.get(node, {}), where=node)
+
+    def dispersions(self) -> dict[str, Any]:
+        return validate(dispersion_specs(), self.raw.get(DISPERSIONS, {}), where=DISPERSIONS)
+
+    def with_params(self, node: str, **values: Any) -> 'Scenario':
+        """A copy with some parameters of one node (or of `dispersions`) replaced, revalidated."""
+        raw = copy.deepcopy(self.raw)
+        raw.setdefault(node, {}).update(values)
+        return _checked(Scenario(self.source, raw))
+
+
+def _checked(s: Scenario) -> Scenario:
+    try:
+        for node in core_specs():
+            params = s.params(node)
+            _cross_checks(node, params)
+        s.dispersions()
+    except ParameterError as e:
+        raise ScenarioError(f'{s.source}: {e}') from None
+    return s
+
+
+def _cross_checks(node: str, params: dict[str, Any]) -> None:
+    """Run each core's own consistency checks (from_params raises ParameterError)."""
+    if node == NODE_ENV:
+        from starshade_env.config import EnvConfig as Config
+    elif node == NODE_SHEAR:
+        from starshade_sensing.config import ShearConfig as Config
+    elif node == NODE_RANGE:
+        from starshade_sensing.config import RangeConfig as Config
+    elif node == NODE_ATTITUDE:
+        from starshade_sensing.config import AttitudeSensorConfig as Config
+    elif node == NODE_ESTIMATOR:
+        from starshade_gnc.config import EstimatorConfig as Config
+    elif node == NODE_CONTROLLER:
+        from starshade_gnc.config import ControllerConfig as Config
+    elif node == NODE_ALLOCATOR:
+        from starshade_gnc.config import AllocatorConfig as Config
+    else:
+        return
+    try:
+        Config.from_params(params)
+    except ParameterError as e:
+        raise ParameterError(f'{node}.{e.key}', e.problem) from None
+
+
+def parse_scenario(data: Any, source: str = '<scenario>') -> Scenario:
+    """Validate a parsed YAML document (see module docstring)."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f'{source}: expected a mapping of node names to ros__parameters')
+    known_nodes = set(core_specs())
+    raw: dict[str, dict[str, Any]] = {}
+    wildcard: dict[str, Any] = {}
+    for node, section in data.items():
+        if node not in known_nodes | {WILDCARD, DISPERSIONS}:
+            raise ScenarioError(f'{source}: {node}: unknown node (known: {", ".join(sorted(known_nodes))}, '
+                                f'{WILDCARD}, {DISPERSIONS})')
+        if not isinstance(section, dict) or set(section) != {'ros__parameters'} \
+                or not isinstance(section['ros__parameters'], dict):
+            raise ScenarioError(f'{source}: {node}: expected exactly one key "ros__parameters" holding a mapping')
+        values = flatten(section['ros__parameters'])
+        if node == WILDCARD:
+            wildcard = values
+        else:
+            raw[node] = values
+    for key, value in wildcard.items():
+        takers = [n for n in known_nodes if any(s.name == key for s in node_specs(n))]
+        if not takers:
+            raise ScenarioError(f'{source}: {WILDCARD}.{key}: no node declares this parameter')
+        for n in takers:
+            raw.setdefault(n, {}).setdefault(key, value)
+    return _checked(Scenario(source, raw))
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    """Load and validate a scenario file (default: the packaged worst-case scenario)."""
+    path = Path(path) if path is not None else DEFAULT_SCENARIO
+    if not path.is_file():
+        raise ScenarioError(f'{path}: no such scenario file')
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        mark = getattr(e, 'problem_mark', None)
+        where = f' (line {mark.line + 1})' if mark is not None else ''
+        raise ScenarioError(f'{path}: not valid YAML{where}: {getattr(e, "problem", e)}') from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f'{path}: cannot read: {e}') from None
+    return parse_scenario(data, str(path))
+
+
+def _unflatten(flat: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        *parents, leaf = key.split('.')
+        d = out
+        for p in parents:
+            d = d.setdefault(p, {})
+        d[leaf] = value
+    return out
+
+
+def write_params_file(path: Path, node_params: dict[str, dict[str, Any]]) -> None:
+    """Write fully resolved per-node parameters as a ROS params file for `--params-file`. Floats
+    stay floats (`0.0`, not `0`) so rclpy sees the declared types."""
+    doc = {node: {'ros__parameters': _unflatten(_plain(p))} for node, p in node_params.items()}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False, width=120))
+
+
+def _plain(params: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for k, v in params.items():
+        if hasattr(v, 'tolist'):
+            v = v.tolist()
+        if isinstance(v, (list, tuple)):
+            v = list(v)
+        out[k] = v
+    return out

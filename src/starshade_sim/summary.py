@@ -1,0 +1,111 @@
+"""Run statistics, accumulated from the same dataclasses in both modes: the in-process loop feeds
+them directly, the DDS recorder feeds them from the messages it records."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from starshade_msgs_py.topics import NODE_CONTROLLER, NODE_ENV
+from starshade_msgs_py.types import (Diagnostic, Level, RelativeAcceleration, RelativeState,
+                                     ThrusterCommand, ns_to_s)
+
+LATERAL_REQUIREMENT_M = 1.0
+LONGITUDINAL_REQUIREMENT_M = 250e3
+
+
+@dataclass
+class Burn:
+    t_s: float
+    reason: str                 # 'inner' (nominal) or 'outer' (correction)
+    lateral_dv_mps: float
+    longitudinal_dv_mps: float
+
+
+@dataclass
+class RunStats:
+    """Accumulates what summary.json reports. `distance_m` is the nominal LOS distance d."""
+    distance_m: float
+    targeting_radius_m: float
+    ticks: int = 0
+    max_lateral_m: float = 0.0
+    max_abs_longitudinal_m: float = 0.0
+    lateral_accel_sum: float = 0.0
+    thruster_burns: int = 0
+    burns: list[Burn] = field(default_factory=list)
+    delta_v_total_mps: float = 0.0
+    propellant_used_kg: float = 0.0
+    rejected: dict[str, int] = field(default_factory=dict)
+    faults: list[str] = field(default_factory=list)
+    last_lateral_m: float = 0.0
+    last_t_s: float = 0.0
+
+    def add_truth(self, relative: RelativeState, accel: RelativeAcceleration) -> None:
+        p = relative.position
+        self.ticks += 1
+        self.last_lateral_m = math.hypot(p[0], p[1])
+        self.last_t_s = ns_to_s(relative.stamp_ns)
+        self.max_lateral_m = max(self.max_lateral_m, self.last_lateral_m)
+        self.max_abs_longitudinal_m = max(self.max_abs_longitudinal_m, abs(p[2] - self.distance_m))
+        self.lateral_accel_sum += math.hypot(accel.acceleration[0], accel.acceleration[1])
+
+    def add_thruster_command(self, cmd: ThrusterCommand) -> None:
+        if cmd.is_burn:
+            self.thruster_burns += 1
+
+    def add_diagnostics(self, diags: list[Diagnostic]) -> None:
+        for d in diags:
+            if d.name == NODE_CONTROLLER and d.message == 'burn':
+                self.burns.append(Burn(ns_to_s(d.stamp_ns), d.values.get('reason', '?'),
+                                       float(d.values.get('lateral_dv_mps', 'nan')),
+                                       float(d.values.get('longitudinal_dv_mps', 'nan'))))
+            elif d.name == NODE_ENV and d.message == 'burn executed':
+                dv = [float(d.values.get(k, 0.0)) for k in ('delta_v_x_mps', 'delta_v_y_mps', 'delta_v_z_mps')]
+                self.delta_v_total_mps += float(np.linalg.norm(dv))
+                self.propellant_used_kg += float(d.values.get('propellant_kg', 0.0))
+            elif d.message.startswith('rejected'):
+                key = f"{d.name}: {d.values.get('reason', d.message)}"
+                self.rejected[key] = self.rejected.get(key, 0) + 1
+            elif d.level >= Level.ERROR:
+                self.faults.append(f'{ns_to_s(d.stamp_ns):.0f} s {d.name}: {d.message}')
+
+    def summary(self) -> dict:
+        mean_accel = self.lateral_accel_sum / self.ticks if self.ticks else float('nan')
+        ideal = 4.0 * math.sqrt(self.targeting_radius_m / mean_accel) if mean_accel > 0 else float('nan')
+        times = [b.t_s for b in self.burns]
+        drifts = np.diff(times)     # the drift before the first burn starts from the dispersed state
+        ends = [b.reason for b in self.burns[1:]]
+        nominal = [d for d, r in zip(drifts, ends) if r == 'inner']
+        corrected = [d for d, r in zip(drifts, ends) if r != 'inner']
+
+        def mean(x):
+            return float(np.mean(x)) if len(x) else float('nan')
+        return {
+            'ticks': self.ticks,
+            'max_lateral_m': self.max_lateral_m,
+            'max_abs_longitudinal_m': self.max_abs_longitudinal_m,
+            'burns': len(self.burns),
+            'correction_burns': sum(1 for b in self.burns if b.reason == 'outer'),
+            'thruster_burns': self.thruster_burns,
+            'burn_times_s': times,
+            'burn_reasons': [b.reason for b in self.burns],
+            'drift_times_s': [float(x) for x in drifts],
+            'mean_drift_s': mean(drifts),
+            'mean_nominal_drift_s': mean(nominal),
+            'mean_drift_after_correction_s': mean(corrected),
+            'ideal_drift_s': ideal,
+            'mean_lateral_accel_mps2': mean_accel,
+            'targeting_radius_m': self.targeting_radius_m,
+            'formation_distance_m': self.distance_m,
+            'delta_v_total_mps': self.delta_v_total_mps,
+            'delta_v_lateral_commanded_mps': float(sum(b.lateral_dv_mps for b in self.burns)),
+            'delta_v_longitudinal_commanded_mps': float(sum(b.longitudinal_dv_mps for b in self.burns)),
+            'propellant_used_kg': self.propellant_used_kg,
+            'rejected_inputs': dict(self.rejected),
+            'faults': list(self.faults),
+            'lateral_requirement_met': self.max_lateral_m <= LATERAL_REQUIREMENT_M,
+            'longitudinal_requirement_met': self.max_abs_longitudinal_m <= LONGITUDINAL_REQUIREMENT_M,
+            'requirement_met': (self.max_lateral_m <= LATERAL_REQUIREMENT_M
+                                and self.max_abs_longitudinal_m <= LONGITUDINAL_REQUIREMENT_M),
+        }
