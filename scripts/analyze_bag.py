@@ -1,0 +1,19 @@
+#!/usr/bin/env python3
+"""Analyse a formation run's bag: metrics, verdicts and plots, without a ROS install.
+
+    python scripts/analyze_bag.py RUN_DIR/bag --out RUN_DIR/analysis
+        [--distance M] [--targeting-radius M] [--no-plots]
+
+Writes OUT/report.json, OUT/report.md and the PNG figures. Reads intact rosbag2 bags (mcap or
+sqlite3) and recovers what it can from damaged ones (warning on stderr). Exit 0 when analysed,
+1 when the bag is unreadable or has no truth (one line on stderr, no traceback).
+"""
+import sys
+
+import _bootstrap
+
+_bootstrap.ensure_venv()
+
+from starshade_sim.analysis import main  # noqa: E402  (needs the venv)
+
+sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,571 @@
+"""Bag analysis: the metrics of a formation run, from its rosbag2 bag alone (no ROS install).
+
+`load(bag)` deserialises only the topics the metrics need into numpy arrays (`RunData`);
+`analyze(data, ...)` turns them into a JSON-able report; `write_report()` writes report.json and
+report.md; `run()` does all of it plus the plots. Conventions (DESIGN.md §8, docs/architecture.md):
+
+- All times are header stamps (sim time), never bag log times: the recorder may stamp log times
+  with receive time.
+- Lateral radius = |(x, y)| of /truth/relative; "time above r" = samples above r × tick period.
+- Longitudinal error = z − d with d the nominal telescope–starshade distance.
+- Burns come from the controller's `burn` statuses on /diagnostics (reason inner = nominal,
+  outer = correction), realised Δv and propellant from the environment's `burn executed`
+  statuses; their count is checked against the non-zero /gnc/thruster_cmd messages.
+- Drift times are the intervals between consecutive burn decisions, classified two ways:
+  by the burn that starts them (after a nominal / after a correction burn) and by the burn that
+  ends them (the seeds' histogram: "correction burn required" or not). They are compared with
+  the ideal 4·√(R/a), R the targeting radius and a the mean |lateral true acceleration|.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .bagio import BagReader, open_bag
+
+NS = 1_000_000_000
+LATERAL_LIMIT_M = 1.0
+LONGITUDINAL_LIMIT_M = 250e3
+RADIUS_THRESHOLDS_M = (0.7, 0.9, 1.0)
+DEFAULT_TARGETING_RADIUS_M = 0.7
+# Without a summary.json or --distance, d is the first true z rounded to this step: the true
+# initial longitudinal dispersion is 150 km 3σ, so the guess can be off by up to half a step.
+DISTANCE_ROUNDING_M = 100e3
+LEVEL_NAMES = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+REASON_NAMES = {'inner': 'nominal', 'outer': 'correction'}
+# How late after the next burn decision an executed burn may still belong to the previous one.
+EXEC_SLACK_S = 2.0
+
+NEEDED_TOPICS = ('/truth/relative', '/truth/relative_accel', '/gnc/estimate', '/gnc/accel_estimate',
+                 '/gnc/thruster_cmd', '/gnc/delta_v_cmd', '/diagnostics')
+
+
+def stamp_ns(header) -> int:
+    """builtin_interfaces/Time of a header → integer ns."""
+    return int(header.stamp.sec) * NS + int(header.stamp.nanosec)
+
+
+@dataclass
+class Status:
+    """One DiagnosticStatus with the stamp of its DiagnosticArray."""
+    t_ns: int
+    level: int
+    name: str
+    message: str
+    values: dict[str, str]
+
+
+@dataclass
+class RunData:
+    """The arrays the metrics need, sorted by stamp. Times in ns (int64)."""
+    bag: str
+    bag_kind: str
+    warning: str | None
+    counts: dict[str, int]
+    types: dict[str, str]
+    truth_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    truth_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    truth_vel: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    acc_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    acc: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    est_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    est_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    est_vel: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    est_pos_var: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    est_vel_var: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    aest_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    aest: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    aest_var: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    thr_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    thr: np.ndarray = field(default_factory=lambda: np.zeros((0, 16)))
+    dv_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    dv: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    statuses: list[Status] = field(default_factory=list)
+
+
+_DIAG3 = (0, 7, 14)     # x, y, z variances in a row-major 6×6 covariance
+
+
+def _sorted(t: list, *cols: list):
+    t = np.asarray(t, dtype=np.int64)
+    order = np.argsort(t, kind='stable')
+    return (t[order], *[np.asarray(c, dtype=float)[order] if len(c) else np.zeros((0, 3)) for c in cols])
+
+
+def load(bag: BagReader | str | Path) -> RunData:
+    """Deserialise the topics the metrics need from `bag` (an open BagReader or a path)."""
+    if not isinstance(bag, BagReader):
+        with open_bag(bag) as reader:
+            return load(reader)
+    data = RunData(str(bag.path), bag.kind, bag.warning, dict(bag.counts), dict(bag.topics))
+    acc = {k: [] for k in ('tt', 'tp', 'tv', 'at', 'a', 'et', 'ep', 'ev', 'epv', 'evv',
+                           'xt', 'x', 'xv', 'ht', 'h', 'dt', 'd')}
+    deser = bag.deserialize
+    for m in bag.messages(NEEDED_TOPICS):
+        msg = deser(m.data, m.msgtype)
+        topic = m.topic
+        if topic == '/truth/relative':
+            p, v = msg.pose.pose.position, msg.twist.twist.linear
+            acc['tt'].append(stamp_ns(msg.header))
+            acc['tp'].append((p.x, p.y, p.z))
+            acc['tv'].append((v.x, v.y, v.z))
+        elif topic == '/truth/relative_accel':
+            a = msg.accel.linear
+            acc['at'].append(stamp_ns(msg.header))
+            acc['a'].append((a.x, a.y, a.z))
+        elif topic == '/gnc/estimate':
+            p, v = msg.pose.pose.position, msg.twist.twist.linear
+            acc['et'].append(stamp_ns(msg.header))
+            acc['ep'].append((p.x, p.y, p.z))
+            acc['ev'].append((v.x, v.y, v.z))
+            acc['epv'].append(msg.pose.covariance[list(_DIAG3)])
+            acc['evv'].append(msg.twist.covariance[list(_DIAG3)])
+        elif topic == '/gnc/accel_estimate':
+            a = msg.accel.accel.linear
+            acc['xt'].append(stamp_ns(msg.header))
+            acc['x'].append((a.x, a.y, a.z))
+            acc['xv'].append(msg.accel.covariance[list(_DIAG3)])
+        elif topic == '/gnc/thruster_cmd':
+            # Float64MultiArray has no header: the bag log time is the only stamp; the lockstep
+            # loop publishes one per tick so order, not the exact time, is what counts.
+            acc['ht'].append(m.log_ns)
+            acc['h'].append(np.asarray(msg.data, dtype=float))
+        elif topic == '/gnc/delta_v_cmd':
+            acc['dt'].append(stamp_ns(msg.header))
+            acc['d'].append((msg.vector.x, msg.vector.y, msg.vector.z))
+        elif topic == '/diagnostics':
+            t = stamp_ns(msg.header)
+            for s in msg.status:
+                data.statuses.append(Status(t, int(s.level), s.name, s.message,
+                                            {kv.key: kv.value for kv in s.values}))
+    data.truth_t, data.truth_pos, data.truth_vel = _sorted(acc['tt'], acc['tp'], acc['tv'])
+    data.acc_t, data.acc = _sorted(acc['at'], acc['a'])
+    data.est_t, data.est_pos, data.est_vel, data.est_pos_var, data.est_vel_var = _sorted(
+        acc['et'], acc['ep'], acc['ev'], acc['epv'], acc['evv'])
+    data.aest_t, data.aest, data.aest_var = _sorted(acc['xt'], acc['x'], acc['xv'])
+    data.dv_t, data.dv = _sorted(acc['dt'], acc['d'])
+    rows = acc['h']
+    width = max((len(r) for r in rows), default=16)
+    thr = np.zeros((len(rows), width))
+    for i, r in enumerate(rows):     # a malformed (short) command still counts as one message
+        thr[i, :len(r)] = r
+    order = np.argsort(np.asarray(acc['ht'], dtype=np.int64), kind='stable')
+    data.thr_t = np.asarray(acc['ht'], dtype=np.int64)[order]
+    data.thr = thr[order]
+    data.statuses.sort(key=lambda s: s.t_ns)
+    return data
+
+
+# ----------------------------------------------------------------------------- metrics
+
+def _f(x) -> float | None:
+    """JSON-safe float (None for NaN/inf/missing)."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _stats(x: np.ndarray) -> dict:
+    if len(x) == 0:
+        return {'count': 0, 'mean': None, 'min': None, 'max': None}
+    return {'count': int(len(x)), 'mean': _f(np.mean(x)), 'min': _f(np.min(x)), 'max': _f(np.max(x))}
+
+
+def tick_period_s(t_ns: np.ndarray) -> float:
+    """The sampling period of a per-tick series (median stamp difference; 1 s if unknown)."""
+    if len(t_ns) < 2:
+        return 1.0
+    return float(np.median(np.diff(t_ns))) / NS
+
+
+def _fval(values: dict, key: str) -> float | None:
+    try:
+        return float(values[key])
+    except (KeyError, ValueError):
+        return None
+
+
+def burns_from(data: RunData) -> list[dict]:
+    """Every burn decision with its executed realisation. Falls back on the non-zero thruster
+    commands (reason 'unknown') when the bag has no controller burn statuses."""
+    decided = [s for s in data.statuses if s.name == 'deadband_controller' and s.message == 'burn']
+    executed = [s for s in data.statuses if s.name == 'starshade_env' and s.message == 'burn executed']
+    allocs = [s for s in data.statuses if s.name == 'thrust_allocator' and s.message == 'allocation']
+    burns = []
+    if decided:
+        for s in decided:
+            reason = s.values.get('reason', 'unknown')
+            burns.append({'t_s': s.t_ns / NS, 'reason': REASON_NAMES.get(reason, reason),
+                          'lateral_dv_mps': _fval(s.values, 'lateral_dv_mps'),
+                          'longitudinal_dv_mps': _fval(s.values, 'longitudinal_dv_mps'),
+                          'radius_m': _fval(s.values, 'radius_m'),
+                          'planned_drift_s': _fval(s.values, 'planned_drift_s')})
+    else:
+        on = np.any(data.thr > 0, axis=1) if len(data.thr) else np.zeros(0, bool)
+        for t in data.thr_t[on]:
+            burns.append({'t_s': t / NS, 'reason': 'unknown', 'lateral_dv_mps': None,
+                          'longitudinal_dv_mps': None, 'radius_m': None, 'planned_drift_s': None})
+    # Match realisations and allocations in order: burn i takes the first one at or after its
+    # decision, provided it starts before the next decision + EXEC_SLACK_S (the environment
+    # executes one command-to-thrust delay, 1 s ± jitter, after the decision).
+    nexts = [b['t_s'] for b in burns[1:]] + [math.inf]
+    ei = ai = 0
+    for b, t_next in zip(burns, nexts):
+        b.update(executed_start_s=None, realised_dv_mps=None, propellant_kg=None,
+                 expected_propellant_kg=None)
+        while ei < len(executed) and _exec_start(executed[ei]) < b['t_s']:
+            ei += 1
+        if ei < len(executed) and _exec_start(executed[ei]) < t_next + EXEC_SLACK_S:
+            v = executed[ei].values
+            dv = [_fval(v, f'delta_v_{c}_mps') for c in 'xyz']
+            b['executed_start_s'] = _exec_start(executed[ei])
+            b['realised_dv_mps'] = dv if None not in dv else None
+            b['propellant_kg'] = _fval(v, 'propellant_kg')
+            ei += 1
+        while ai < len(allocs) and allocs[ai].t_ns / NS < b['t_s']:
+            ai += 1
+        if ai < len(allocs) and allocs[ai].t_ns / NS < t_next:
+            b['expected_propellant_kg'] = _fval(allocs[ai].values, 'propellant_kg')
+            ai += 1
+    # Thruster on-times of each burn: the thruster command of the same tick.
+    if len(data.thr_t):
+        for b in burns:
+            j = int(np.argmin(np.abs(data.thr_t / NS - b['t_s'])))
+            row = data.thr[j]
+            b['on_times_s'] = [float(x) for x in row]
+            b['total_on_time_s'] = float(row[row > 0].sum())
+    return burns
+
+
+def _exec_start(s: Status) -> float:
+    start = _fval(s.values, 'start_s')
+    return start if start is not None else s.t_ns / NS
+
+
+def drift_times(burns: list[dict]) -> dict:
+    """Intervals between consecutive burn decisions, classified by their start and end burns."""
+    t = np.array([b['t_s'] for b in burns], dtype=float)
+    reasons = [b['reason'] for b in burns]
+    d = np.diff(t)
+    start_corr = np.array([r == 'correction' for r in reasons[:-1]], dtype=bool)
+    end_corr = np.array([r == 'correction' for r in reasons[1:]], dtype=bool)
+    return {
+        'all': _stats(d),
+        'after_nominal': _stats(d[~start_corr]),
+        'after_correction': _stats(d[start_corr]),
+        'ended_by_nominal': _stats(d[~end_corr]),
+        'ended_by_correction': _stats(d[end_corr]),
+        'values_s': [float(x) for x in d],
+        'ended_by_correction_flags': [bool(x) for x in end_corr],
+        'started_by_correction_flags': [bool(x) for x in start_corr],
+    }
+
+
+def estimation_errors(data: RunData) -> dict:
+    """Estimate − truth at identical stamps, per axis, with the filter's own 3σ."""
+    out = {}
+
+    def block(t_est, est, var, t_true, true):
+        common, ie, it = np.intersect1d(t_est, t_true, assume_unique=False, return_indices=True)
+        if len(common) == 0:
+            return None
+        err = est[ie] - true[it]
+        three_sigma = 3.0 * np.sqrt(np.clip(var[ie], 0.0, None))
+        res = {'samples': int(len(common))}
+        for a, name in enumerate('xyz'):
+            e, s3 = err[:, a], three_sigma[:, a]
+            res[name] = {'max_abs': _f(np.max(np.abs(e))), 'rms': _f(np.sqrt(np.mean(e ** 2))),
+                         'mean': _f(np.mean(e)), 'median_3sigma': _f(np.median(s3)),
+                         'final_3sigma': _f(s3[-1]),
+                         'fraction_within_3sigma': _f(np.mean(np.abs(e) <= s3))}
+        return res, common, err, three_sigma
+
+    series = {}
+    for key, args in (('position_m', (data.est_t, data.est_pos, data.est_pos_var, data.truth_t, data.truth_pos)),
+                      ('velocity_mps', (data.est_t, data.est_vel, data.est_vel_var, data.truth_t, data.truth_vel)),
+                      ('acceleration_mps2', (data.aest_t, data.aest, data.aest_var, data.acc_t, data.acc))):
+        r = block(*args)
+        out[key] = r[0] if r else None
+        if r:
+            series[key] = r[1:]
+    return out, series
+
+
+def diagnostics_summary(data: RunData) -> dict:
+    """Rejected measurements per topic and reason, and WARN/ERROR/STALE statuses per kind."""
+    rejected, faults, levels = Counter(), Counter(), Counter()
+    first_seen = {}
+    for s in data.statuses:
+        levels[LEVEL_NAMES.get(s.level, str(s.level))] += 1
+        if s.message.startswith('rejected '):
+            topic = s.values.get('topic') or s.message[len('rejected '):].split(':')[0]
+            reason = s.values.get('reason') or s.message.partition(': ')[2]
+            rejected[f'{topic}: {reason}'] += 1
+        elif s.level >= 1:
+            key = f'{LEVEL_NAMES.get(s.level, s.level)} {s.name}: {s.message}'
+            faults[key] += 1
+            first_seen.setdefault(key, s.t_ns / NS)
+    return {
+        'status_levels': dict(levels),
+        'rejected_total': int(sum(rejected.values())),
+        'rejected': dict(sorted(rejected.items())),
+        'faults_total': int(sum(faults.values())),
+        'faults': [{'status': k, 'count': n, 'first_t_s': first_seen[k]} for k, n in sorted(faults.items())],
+    }
+
+
+def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_m: float | None = None,
+            summary: dict | None = None) -> dict:
+    """The report as a JSON-able dict. `distance_m` / `targeting_radius_m` override the values
+    of `summary` (the run's summary.json, if any)."""
+    summary = summary or {}
+    notes = []
+    if data.warning:
+        notes.append(data.warning)
+    if len(data.truth_t) == 0:
+        raise ValueError('the bag has no /truth/relative messages: nothing to analyse')
+    dt = tick_period_s(data.truth_t)
+    t0 = data.truth_t[0]
+    r = np.hypot(data.truth_pos[:, 0], data.truth_pos[:, 1])
+    imax = int(np.nanargmax(r))
+    lateral = {'max_m': _f(r[imax]), 'max_at_s': data.truth_t[imax] / NS, 'tick_period_s': dt,
+               'time_above_s': {f'{thr:g}': float(np.sum(r > thr) * dt) for thr in RADIUS_THRESHOLDS_M}}
+
+    if distance_m is not None:
+        d, d_src = float(distance_m), '--distance'
+    elif summary.get('formation_distance_m') is not None:
+        d, d_src = float(summary['formation_distance_m']), 'summary.json formation_distance_m'
+    else:
+        d = round(data.truth_pos[0, 2] / DISTANCE_ROUNDING_M) * DISTANCE_ROUNDING_M
+        d_src = f'first true z rounded to {DISTANCE_ROUNDING_M / 1e3:g} km (a guess: pass --distance)'
+        notes.append(f'nominal distance guessed as {d:.0f} m; pass --distance for an exact longitudinal error')
+    dz = data.truth_pos[:, 2] - d
+    jmax = int(np.nanargmax(np.abs(dz)))
+    longitudinal = {'nominal_distance_m': d, 'distance_source': d_src, 'max_abs_error_m': _f(abs(dz[jmax])),
+                    'max_at_s': data.truth_t[jmax] / NS, 'final_error_m': _f(dz[-1])}
+
+    if targeting_radius_m is not None:
+        R, r_src = float(targeting_radius_m), '--targeting-radius'
+    elif summary.get('targeting_radius_m') is not None:
+        R, r_src = float(summary['targeting_radius_m']), 'summary.json targeting_radius_m'
+    else:
+        R, r_src = DEFAULT_TARGETING_RADIUS_M, 'default (inner threshold)'
+
+    burns = burns_from(data)
+    n_nonzero = int(np.sum(np.any(data.thr > 0, axis=1))) if len(data.thr) else 0
+    n_dv = int(np.sum(np.any(data.dv != 0, axis=1))) if len(data.dv) else 0
+    burn_check = {'burns': len(burns), 'nonzero_thruster_cmds': n_nonzero, 'nonzero_delta_v_cmds': n_dv,
+                  'thruster_cmd_messages': int(len(data.thr)), 'consistent': len(burns) == n_nonzero}
+    if not burn_check['consistent']:
+        notes.append(f'burn count mismatch: {len(burns)} burn decisions on /diagnostics but '
+                     f'{n_nonzero} non-zero /gnc/thruster_cmd messages')
+
+    lat_acc = np.hypot(data.acc[:, 0], data.acc[:, 1]) if len(data.acc) else np.zeros(0)
+    a_mean = float(np.mean(lat_acc)) if len(lat_acc) else None
+    ideal = 4.0 * math.sqrt(R / a_mean) if a_mean else None
+    drift = drift_times(burns)
+    drift.update(ideal_s=_f(ideal), targeting_radius_m=R, targeting_radius_source=r_src,
+                 mean_lateral_accel_mps2=_f(a_mean),
+                 mean_over_ideal=_f(drift['all']['mean'] / ideal) if ideal and drift['all']['mean'] else None)
+
+    def tot(key, absolute=False):
+        vals = [b[key] for b in burns if b.get(key) is not None]
+        return float(np.sum(np.abs(vals) if absolute else vals)) if vals else 0.0
+
+    realised = [np.linalg.norm(b['realised_dv_mps']) for b in burns if b.get('realised_dv_mps')]
+    delta_v = {'lateral_commanded_mps': tot('lateral_dv_mps'),
+               'longitudinal_commanded_mps': tot('longitudinal_dv_mps', absolute=True),
+               'realised_total_mps': float(np.sum(realised)) if realised else 0.0,
+               'propellant_kg': tot('propellant_kg'),
+               'expected_propellant_kg': tot('expected_propellant_kg')}
+
+    est, _ = estimation_errors(data)
+    diags = diagnostics_summary(data)
+    lat_ok = lateral['max_m'] is not None and lateral['max_m'] <= LATERAL_LIMIT_M
+    lon_ok = longitudinal['max_abs_error_m'] is not None and longitudinal['max_abs_error_m'] <= LONGITUDINAL_LIMIT_M
+    verdicts = {'lateral_within_1m': bool(lat_ok), 'longitudinal_within_250km': bool(lon_ok),
+                'requirement_met': bool(lat_ok and lon_ok)}
+
+    report = {
+        'bag': {'path': data.bag, 'kind': data.bag_kind, 'warning': data.warning,
+                'messages': data.counts, 'types': data.types,
+                'start_s': t0 / NS, 'end_s': data.truth_t[-1] / NS,
+                'duration_s': (data.truth_t[-1] - t0) / NS + dt, 'ticks': int(len(data.truth_t))},
+        'verdicts': verdicts,
+        'lateral_radius': lateral,
+        'longitudinal': longitudinal,
+        'burn_count_check': burn_check,
+        'burns_summary': {'burns': len(burns), 'nominal': sum(b['reason'] == 'nominal' for b in burns),
+                          'correction': sum(b['reason'] == 'correction' for b in burns)},
+        'delta_v': delta_v,
+        'drift_times': drift,
+        'estimation_error': est,
+        'diagnostics': diags,
+        'burns': burns,
+        'notes': notes,
+    }
+    if summary:
+        report['summary_check'] = _summary_check(summary, report)
+    return report
+
+
+def _summary_check(summary: dict, report: dict) -> dict:
+    """Compare the run's own summary.json with what the bag says (flags disagreements)."""
+    pairs = {'max_lateral_m': report['lateral_radius']['max_m'],
+             'burns': report['burns_summary']['burns'],
+             'correction_burns': report['burns_summary']['correction'],
+             'requirement_met': report['verdicts']['requirement_met']}
+    out = {}
+    for key, ours in pairs.items():
+        if key in summary:
+            theirs = summary[key]
+            same = (abs(float(theirs) - float(ours)) <= 1e-3 if isinstance(ours, float) else theirs == ours)
+            out[key] = {'summary': theirs, 'bag': ours, 'agree': bool(same)}
+    return out
+
+
+# ----------------------------------------------------------------------------- output
+
+def _fmt(x, spec='.4g') -> str:
+    return '–' if x is None else format(x, spec)
+
+
+def render_markdown(report: dict, plots: list[str]) -> str:
+    """A person-readable summary of the report (the JSON has everything)."""
+    b, v, lat, lon = report['bag'], report['verdicts'], report['lateral_radius'], report['longitudinal']
+    dr, dv, bc = report['drift_times'], report['delta_v'], report['burn_count_check']
+    ok = lambda x: 'PASS' if x else 'FAIL'
+    lines = [f'# Formation run report: `{b["path"]}`', '',
+             f'{b["ticks"]} ticks, {b["duration_s"]:.0f} s of sim time ({b["kind"]} bag).', '']
+    if report['notes']:
+        lines += ['**Notes**', ''] + [f'- {n}' for n in report['notes']] + ['']
+    lines += ['## Requirements', '', '| requirement | value | verdict |', '|---|---|---|',
+              f'| lateral radius ≤ 1 m | max {_fmt(lat["max_m"])} m at t = {lat["max_at_s"]:.0f} s | {ok(v["lateral_within_1m"])} |',
+              f'| \\|z − d\\| ≤ 250 km | max {_fmt(lon["max_abs_error_m"] / 1e3 if lon["max_abs_error_m"] is not None else None)} km '
+              f'at t = {lon["max_at_s"]:.0f} s | {ok(v["longitudinal_within_250km"])} |',
+              f'| overall | | {ok(v["requirement_met"])} |', '',
+              f'Nominal distance d = {lon["nominal_distance_m"]:.0f} m ({lon["distance_source"]}).', '',
+              '## Lateral radius', '', '| threshold | time above (s) |', '|---|---|']
+    lines += [f'| {k} m | {t:.0f} |' for k, t in lat['time_above_s'].items()]
+    lines += ['', '## Burns', '',
+              f'{report["burns_summary"]["burns"]} burns ({report["burns_summary"]["nominal"]} nominal, '
+              f'{report["burns_summary"]["correction"]} correction); non-zero thruster commands: '
+              f'{bc["nonzero_thruster_cmds"]} ({"consistent" if bc["consistent"] else "MISMATCH"}).', '',
+              f'Δv: lateral {dv["lateral_commanded_mps"]:.4g} m/s, longitudinal {dv["longitudinal_commanded_mps"]:.4g} m/s '
+              f'(commanded); realised {dv["realised_total_mps"]:.4g} m/s; propellant {dv["propellant_kg"]:.4g} kg.', '',
+              '| # | t (s) | reason | lateral Δv (mm/s) | longitudinal Δv (mm/s) | radius (m) | propellant (g) |',
+              '|---|---|---|---|---|---|---|']
+    for i, burn in enumerate(report['burns'], 1):
+        lines.append(f'| {i} | {burn["t_s"]:.0f} | {burn["reason"]} | '
+                     f'{_fmt(burn["lateral_dv_mps"] * 1e3 if burn["lateral_dv_mps"] is not None else None)} | '
+                     f'{_fmt(burn["longitudinal_dv_mps"] * 1e3 if burn["longitudinal_dv_mps"] is not None else None)} | '
+                     f'{_fmt(burn["radius_m"])} | '
+                     f'{_fmt(burn["propellant_kg"] * 1e3 if burn["propellant_kg"] is not None else None)} |')
+    lines += ['', '## Drift times between burns', '',
+              f'Ideal 4·√(R/a) = {_fmt(dr["ideal_s"], ".0f")} s (R = {dr["targeting_radius_m"]} m, '
+              f'{dr["targeting_radius_source"]}; a = mean |lateral accel| = {_fmt(dr["mean_lateral_accel_mps2"])} m/s²); '
+              f'mean / ideal = {_fmt(dr["mean_over_ideal"], ".3f")}.', '',
+              '| drifts | count | mean (s) | min (s) | max (s) |', '|---|---|---|---|---|']
+    for key in ('all', 'after_nominal', 'after_correction', 'ended_by_nominal', 'ended_by_correction'):
+        s = dr[key]
+        lines.append(f'| {key.replace("_", " ")} | {s["count"]} | {_fmt(s["mean"], ".0f")} | '
+                     f'{_fmt(s["min"], ".0f")} | {_fmt(s["max"], ".0f")} |')
+    lines += ['', '## Estimation error (estimate − truth)', '',
+              '| quantity | axis | max \\|err\\| | rms | median 3σ | within 3σ |', '|---|---|---|---|---|---|']
+    for key, blk in report['estimation_error'].items():
+        if blk is None:
+            lines.append(f'| {key} | – | no data | | | |')
+            continue
+        for axis in 'xyz':
+            a = blk[axis]
+            lines.append(f'| {key} | {axis} | {_fmt(a["max_abs"])} | {_fmt(a["rms"])} | {_fmt(a["median_3sigma"])} | '
+                         f'{_fmt(a["fraction_within_3sigma"] * 100 if a["fraction_within_3sigma"] is not None else None, ".1f")} % |')
+    d = report['diagnostics']
+    lines += ['', '## Diagnostics', '', f'Status levels: {d["status_levels"]}.', '',
+              f'Rejected measurements: {d["rejected_total"]}.']
+    lines += [f'- {k}: {n}' for k, n in d['rejected'].items()]
+    lines += ['', f'Faults (WARN/ERROR other than rejections): {d["faults_total"]}.']
+    lines += [f'- {f["status"]}: {f["count"]} (first at t = {f["first_t_s"]:.0f} s)' for f in d['faults']]
+    if 'summary_check' in report:
+        lines += ['', '## summary.json vs bag', '', '| key | summary | bag | agree |', '|---|---|---|---|']
+        lines += [f'| {k} | {c["summary"]} | {c["bag"]} | {c["agree"]} |' for k, c in report['summary_check'].items()]
+    if plots:
+        lines += ['', '## Plots', ''] + [f'![{Path(p).stem}]({Path(p).name})' for p in plots]
+    return '\n'.join(lines) + '\n'
+
+
+def find_summary(bag_path: str | Path) -> dict | None:
+    """The run's summary.json: next to the bag directory (RUN_DIR/summary.json) or inside it."""
+    p = Path(bag_path)
+    base = p if p.is_dir() else p.parent
+    for cand in (base.parent / 'summary.json', base / 'summary.json'):
+        if cand.is_file():
+            try:
+                return json.loads(cand.read_text())
+            except (OSError, ValueError):
+                return None
+    return None
+
+
+def run(bag_path: str | Path, out_dir: str | Path, *, distance_m: float | None = None,
+        targeting_radius_m: float | None = None, plots: bool = True) -> dict:
+    """Analyse `bag_path` into `out_dir` (report.json, report.md and the PNGs). Raises BagError
+    for an unreadable bag and ValueError for a bag without the truth."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    data = load(bag_path)
+    report = analyze(data, distance_m=distance_m, targeting_radius_m=targeting_radius_m,
+                     summary=find_summary(bag_path))
+    pngs = []
+    if plots:
+        from .plots import make_plots    # matplotlib only when plotting
+        pngs = make_plots(data, report, out)
+    report['plots'] = [Path(p).name for p in pngs]
+    (out / 'report.json').write_text(json.dumps(report, indent=1))
+    (out / 'report.md').write_text(render_markdown(report, pngs))
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line of scripts/analyze_bag.py (see its docstring)."""
+    import argparse
+    import time
+
+    from .bagio import BagError
+    ap = argparse.ArgumentParser(prog='analyze_bag.py', description='Analyse a formation run bag.')
+    ap.add_argument('bag', help='rosbag2 directory (mcap or sqlite3), or a .mcap / .db3 file')
+    ap.add_argument('--out', required=True, help='output directory for report.json, report.md, PNGs')
+    ap.add_argument('--distance', type=float, default=None,
+                    help='nominal telescope–starshade distance d (m); default: summary.json '
+                         'formation_distance_m, else the first true z rounded to 100 km')
+    ap.add_argument('--targeting-radius', type=float, default=None,
+                    help='R of the ideal drift 4√(R/a) (m); default: summary.json targeting_radius_m, else 0.7')
+    ap.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        report = run(args.bag, args.out, distance_m=args.distance,
+                     targeting_radius_m=args.targeting_radius, plots=not args.no_plots)
+    except (BagError, ValueError, OSError) as exc:
+        print(f'analyze_bag: error: {exc}', file=sys.stderr)
+        return 1
+    if report['bag']['warning']:
+        print(f'analyze_bag: warning: {report["bag"]["warning"]}', file=sys.stderr)
+    v, lat, lon = report['verdicts'], report['lateral_radius'], report['longitudinal']
+    dr = report['drift_times']
+    print(f'{report["bag"]["ticks"]} ticks; max lateral {lat["max_m"]:.4f} m; max |z−d| '
+          f'{lon["max_abs_error_m"] / 1e3:.3f} km; burns {report["burns_summary"]["burns"]} '
+          f'({report["burns_summary"]["correction"]} correction); mean drift {_fmt(dr["all"]["mean"], ".0f")} s '
+          f'vs ideal {_fmt(dr["ideal_s"], ".0f")} s; requirement {"met" if v["requirement_met"] else "NOT met"}')
+    for note in report['notes']:
+        if note != report['bag']['warning']:
+            print(f'note: {note}')
+    print(f'report: {Path(args.out) / "report.md"} ({time.perf_counter() - t0:.1f} s)')
+    return 0
