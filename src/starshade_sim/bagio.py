@@ -18,6 +18,7 @@ metadata.yaml) so that every other tool, including `ros2 bag`, can open it again
 from __future__ import annotations
 
 import sqlite3
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -161,6 +162,7 @@ def _open_fallback(path: Path, mcaps: list[Path], db3s: list[Path], why: str) ->
 def _iter_mcap(files: list[Path], wanted: set[str] | None, stats: dict | None = None) -> Iterator[RawMessage]:
     """Messages of mcap files read front to back; a truncated tail ends the file quietly (the
     reason goes into stats['stop'])."""
+    from mcap.exceptions import EndOfFile, McapError
     from mcap.reader import NonSeekingReader
     for f in files:
         with open(f, 'rb') as stream:
@@ -172,9 +174,11 @@ def _iter_mcap(files: list[Path], wanted: set[str] | None, stats: dict | None = 
                     schema, channel, message = next(it)
                 except StopIteration:
                     break
-                except Exception as exc:  # truncated chunk/record, bad magic, short read
+                except (struct.error, EOFError, McapError) as exc:
+                    # A killed writer leaves a partial last record (short read) and no footer.
                     if stats is not None:
-                        stats['stop'] = f'{f.name}: {_one_line(exc)}'
+                        what = 'truncated record' if isinstance(exc, (struct.error, EOFError, EndOfFile)) else _one_line(exc)
+                        stats['stop'] = f'{f.name}: {what} after {f.stat().st_size} bytes'
                     break
                 msgtype = schema.name if schema is not None else ''
                 yield RawMessage(channel.topic, msgtype, message.log_time, message.data)
@@ -224,3 +228,23 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, str | None]:
         extra = f'skipped unknown types {", ".join(unknown)}'
         warning = f'{warning}; {extra}' if warning else extra
     return written, warning
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line of scripts/recover_bag.py (see its docstring)."""
+    import argparse
+    import sys
+    ap = argparse.ArgumentParser(prog='recover_bag.py',
+                                 description='Rewrite the readable part of a damaged bag into a new rosbag2 mcap bag.')
+    ap.add_argument('src', help='damaged bag: directory (mcap/db3 without metadata.yaml) or .mcap/.db3 file')
+    ap.add_argument('dst', help='new bag directory (must not exist)')
+    args = ap.parse_args(argv)
+    try:
+        n, warning = recover(args.src, args.dst)
+    except (BagError, OSError) as exc:
+        print(f'recover_bag: error: {exc}', file=sys.stderr)
+        return 1
+    if warning:
+        print(f'recover_bag: warning: {warning}', file=sys.stderr)
+    print(f'wrote {n} messages to {args.dst}')
+    return 0

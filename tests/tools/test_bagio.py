@@ -1,0 +1,104 @@
+"""Reading damaged bags: truncated mcap (killed writer), missing metadata.yaml, garbage; recover."""
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import synthbag
+from starshade_sim.bagio import BagError, open_bag, recover
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory):
+    d = tmp_path_factory.mktemp('bagio')
+    return synthbag.write_bag(synthbag.simulate(2000), d / 'bag')
+
+
+def _total(reader):
+    return sum(1 for _ in reader.messages())
+
+
+def test_intact_bag(bag):
+    with open_bag(bag) as b:
+        assert b.kind == 'rosbag2' and b.warning is None
+        assert b.topics == synthbag.TOPIC_TYPES
+        assert _total(b) == sum(b.counts.values())
+
+
+def test_missing_metadata_recovers_everything(bag, tmp_path):
+    d = tmp_path / 'nometa'
+    d.mkdir()
+    shutil.copy(next(bag.glob('*.mcap')), d)
+    with open_bag(bag) as ref:
+        want = dict(ref.counts)
+    with open_bag(d) as b:
+        assert b.kind == 'recovered mcap'
+        assert 'no metadata.yaml' in b.warning
+        assert b.counts == want
+        assert b.topics == synthbag.TOPIC_TYPES
+        for m in b.messages(['/gnc/estimate']):
+            assert b.deserialize(m.data, m.msgtype).header.frame_id == 'formation'
+
+
+def test_truncated_mcap_recovers_a_prefix(bag, tmp_path):
+    data = next(bag.glob('*.mcap')).read_bytes()
+    d = tmp_path / 'killed'
+    d.mkdir()
+    (d / 'bag.mcap').write_bytes(data[: int(len(data) * 0.6)])   # cut mid-chunk, no footer
+    with open_bag(bag) as ref:
+        total = sum(ref.counts.values())
+    with open_bag(d) as b:
+        got = _total(b)
+        assert 0 < got < total
+        assert 'truncated' in b.warning
+        # Every recovered message deserialises: cuts happen only between whole records.
+        for m in b.messages():
+            b.deserialize(m.data, m.msgtype)
+    out = tmp_path / 'recovered'
+    n, warning = recover(d, out)
+    assert n == got and 'truncated' in warning
+    with open_bag(out) as b:
+        assert b.kind == 'rosbag2' and b.warning is None
+        assert sum(b.counts.values()) == got
+
+
+def test_sqlite_without_metadata(tmp_path):
+    bag = synthbag.write_bag(synthbag.simulate(300), tmp_path / 'bag', storage='sqlite3')
+    (bag / 'metadata.yaml').unlink()
+    with open_bag(bag) as b:
+        assert b.kind == 'recovered sqlite3'
+        assert b.counts['/truth/relative'] == 300
+
+
+def test_unreadable_inputs_raise_one_line(tmp_path):
+    (tmp_path / 'garbage.mcap').write_bytes(b'not an mcap file at all' * 10)
+    (tmp_path / 'empty').mkdir()
+    for p in (tmp_path / 'garbage.mcap', tmp_path / 'empty', tmp_path / 'missing'):
+        with pytest.raises(BagError) as e:
+            open_bag(p)
+        assert '\n' not in str(e.value)
+
+
+def test_cli_on_damaged_bags(bag, tmp_path):
+    data = next(bag.glob('*.mcap')).read_bytes()
+    d = tmp_path / 'killed'
+    d.mkdir()
+    (d / 'bag.mcap').write_bytes(data[: len(data) // 2])
+    script = str(ROOT / 'scripts' / 'analyze_bag.py')
+    res = subprocess.run([sys.executable, script, str(d), '--out', str(tmp_path / 'o'), '--no-plots'],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert 'warning' in res.stderr and 'Traceback' not in res.stderr
+    (tmp_path / 'garbage.mcap').write_bytes(b'\x00' * 1000)
+    res = subprocess.run([sys.executable, script, str(tmp_path / 'garbage.mcap'), '--out', str(tmp_path / 'o2')],
+                         capture_output=True, text=True)
+    assert res.returncode == 1 and 'Traceback' not in res.stderr
+    assert res.stderr.startswith('analyze_bag: error:')
+    rec = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'recover_bag.py'), str(d), str(tmp_path / 'fixed')],
+                         capture_output=True, text=True)
+    assert rec.returncode == 0, rec.stderr
+    assert (tmp_path / 'fixed' / 'metadata.yaml').is_file()
