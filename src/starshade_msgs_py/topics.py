@@ -67,3 +67,21 @@ GRAPH_NODES = (NODE_ENV, NODE_SHEAR, NODE_RANGE, NODE_ATTITUDE, NODE_ESTIMATOR, 
 # publishes at most a few messages per topic and the loop waits for the allocator each tick).
 QOS_DEPTH = 1000
 
+
+# Who subscribes to what (besides optional tools such as echo): the start-up handshake waits until
+# every publisher sees at least this many matched subscriptions.
+SUBSCRIBERS: dict[str, tuple[str, ...]] = {
+    CLOCK.name: (NODE_ESTIMATOR, NODE_RECORDER),
+    TRUTH_TELESCOPE.name: (NODE_RECORDER,),
+    TRUTH_RELATIVE.name: (NODE_SHEAR, NODE_RANGE, NODE_RECORDER),
+    TRUTH_RELATIVE_ACCEL.name: (NODE_SHEAR, NODE_RANGE, NODE_RECORDER),
+    TRUTH_ATTITUDE.name: (NODE_ATTITUDE, NODE_RECORDER),
+    SENSOR_SHEAR.name: (NODE_ESTIMATOR, NODE_RECORDER),
+    SENSOR_RANGE.name: (NODE_ESTIMATOR, NODE_RECORDER),
+    SENSOR_ATTITUDE.name: (NODE_ALLOCATOR, NODE_RECORDER),
+    GNC_ESTIMATE.name: (NODE_CONTROLLER, NODE_RECORDER),
+    GNC_ACCEL_ESTIMATE.name: (NODE_CONTROLLER, NODE_RECORDER),
+    GNC_DELTA_V.name: (NODE_ESTIMATOR, NODE_ALLOCATOR, NODE_RECORDER),
+    GNC_THRUSTER.name: (NODE_ENV, NODE_RECORDER),
+    DIAGNOSTICS.name: (NODE_ENV, NODE_RECORDER),
+}

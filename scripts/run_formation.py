@@ -1,0 +1,11 @@
+#!/usr/bin/env python3
+"""Run the starshade formation-keeping graph (sets up .venv on first use). See --help."""
+import sys
+
+import _bootstrap
+
+_bootstrap.ensure_venv()
+
+from starshade_sim.orchestrator import main  # noqa: E402
+
+sys.exit(main())

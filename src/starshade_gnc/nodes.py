@@ -1,0 +1,162 @@
+"""GNC node shells. Each waits for its tick's inputs (paired by stamp, or one message per sensor
+per tick), converts them, calls its core and publishes exactly one output per tick."""
+from __future__ import annotations
+
+from collections import deque
+
+from starshade_msgs_py import ros
+from starshade_msgs_py.rosnode import STEADY, GraphNode, run_node, wall_time
+from starshade_msgs_py.shell import NODE_SHELL_PARAMS
+from starshade_msgs_py.topics import NODE_ALLOCATOR, NODE_CONTROLLER, NODE_ESTIMATOR
+from starshade_msgs_py.types import NS_PER_S, Diagnostic, Level
+
+from .allocator import ThrustAllocator
+from .config import (ALLOCATOR_PARAMS, CONTROLLER_PARAMS, ESTIMATOR_PARAMS, AllocatorConfig, ControllerConfig,
+                     EstimatorConfig)
+from .deadband import DeadbandController
+from .estimator import Estimator
+
+
+def _pop_pair(a: deque, b: deque, stamp_a, stamp_b):
+    """Pop the oldest pair of messages with equal stamps, dropping unmatched older ones."""
+    while a and b:
+        ta, tb = stamp_a(a[0]), stamp_b(b[0])
+        if ta == tb:
+            return a.popleft(), b.popleft()
+        (a if ta < tb else b).popleft()
+    return None
+
+
+def _header_ns(msg) -> int:
+    return ros.from_time(msg.header.stamp)
+
+
+class EstimatorNode(GraphNode):
+    """Tick k = a /clock message; it is processed once the controller's tick k−1 command is in
+    and one shear and one range message arrived (or `input_timeout_s` passed: estimate without)."""
+
+    def __init__(self):
+        super().__init__(NODE_ESTIMATOR, (*ESTIMATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ESTIMATOR]))
+        self.core = Estimator(EstimatorConfig.from_params(self.params))
+        self.pub('/gnc/estimate')
+        self.pub('/gnc/accel_estimate')
+        self.clocks: deque = deque()
+        self.shear: deque = deque()
+        self.range: deque = deque()
+        self.commands: deque = deque()
+        self.sub('/clock', self._on_clock)
+        self.sub('/sensors/shear', lambda m: self._push(self.shear, m))
+        self.sub('/sensors/range', lambda m: self._push(self.range, m))
+        self.sub('/gnc/delta_v_cmd', lambda m: self._push(self.commands, m))
+        self.first_tick = True
+        self.create_timer(0.01, self._process, clock=STEADY)
+
+    def _on_clock(self, msg) -> None:
+        self.mark_started()
+        self.clocks.append((ros.from_time(msg.clock), wall_time()))
+        self._process()
+
+    def _push(self, queue: deque, msg) -> None:
+        queue.append(msg)
+        self._process()
+
+    def _measurements(self, queue: deque, topic: str, convert, t_ns: int, diags: list):
+        out = []
+        while queue:
+            msg = queue.popleft()
+            if not ros.measurement_frame_ok(msg):
+                diags.append(Diagnostic(t_ns, Level.WARN, NODE_ESTIMATOR,
+                                        f'rejected {topic}: frame {msg.header.frame_id!r} is not "formation"',
+                                        {'topic': topic, 'reason': 'wrong frame'}))
+                continue
+            m = convert(msg)
+            if m is not None:
+                out.append(m)
+        return out
+
+    def _process(self) -> None:
+        while self.clocks:
+            t_ns, arrived = self.clocks[0]
+            previous_tick = t_ns - NS_PER_S
+            while self.commands and _header_ns(self.commands[0]) < previous_tick:
+                self.commands.popleft()
+            have_command = bool(self.commands) and _header_ns(self.commands[0]) == previous_tick
+            if not self.first_tick and not have_command:
+                return
+            complete = bool(self.shear) and bool(self.range)
+            if not complete and wall_time() - arrived < self.params['input_timeout_s']:
+                return
+            command = ros.delta_v_from_msg(self.commands.popleft()) if have_command else None
+            self.clocks.popleft()
+            self.first_tick = False
+            diags: list[Diagnostic] = []
+            for queue, topic in ((self.shear, '/sensors/shear'), (self.range, '/sensors/range')):
+                if not queue:
+                    diags.append(Diagnostic(t_ns, Level.WARN, NODE_ESTIMATOR, f'no {topic} message this tick',
+                                            {'topic': topic, 'reason': 'input timeout'}))
+            shears = self._measurements(self.shear, '/sensors/shear', ros.shear_from_msg, t_ns, diags)
+            ranges = self._measurements(self.range, '/sensors/range', ros.range_from_msg, t_ns, diags)
+            # Late messages of earlier ticks first; the tick's burn goes with the last call.
+            while len(shears) > 1 or len(ranges) > 1:
+                _, d = self.core.step(t_ns, shears.pop(0) if len(shears) > 1 else None,
+                                      ranges.pop(0) if len(ranges) > 1 else None, None)
+                diags += d
+            estimate, d = self.core.step(t_ns, shears[0] if shears else None, ranges[0] if ranges else None,
+                                         command)
+            diags += d
+            odom, accel = ros.estimate_msgs(estimate)
+            self.pub('/gnc/estimate').publish(odom)
+            self.pub('/gnc/accel_estimate').publish(accel)
+            self.publish_diagnostics(diags, t_ns)
+
+
+class ControllerNode(GraphNode):
+    def __init__(self):
+        super().__init__(NODE_CONTROLLER, (*CONTROLLER_PARAMS, *NODE_SHELL_PARAMS[NODE_CONTROLLER]))
+        self.core = DeadbandController(ControllerConfig.from_params(self.params))
+        self.pub('/gnc/delta_v_cmd')
+        self.odom: deque = deque()
+        self.accel: deque = deque()
+        self.sub('/gnc/estimate', lambda m: self._push(self.odom, m))
+        self.sub('/gnc/accel_estimate', lambda m: self._push(self.accel, m))
+
+    def _push(self, queue: deque, msg) -> None:
+        self.mark_started()
+        queue.append(msg)
+        while (pair := _pop_pair(self.odom, self.accel, _header_ns, _header_ns)) is not None:
+            estimate = ros.estimate_from_msgs(*pair)
+            command, _reason, diags = self.core.step(estimate)
+            self.pub('/gnc/delta_v_cmd').publish(ros.delta_v_msg(command))
+            self.publish_diagnostics(diags, estimate.stamp_ns)
+
+
+class AllocatorNode(GraphNode):
+    def __init__(self):
+        super().__init__(NODE_ALLOCATOR, (*ALLOCATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ALLOCATOR]))
+        self.core = ThrustAllocator(AllocatorConfig.from_params(self.params))
+        self.pub('/gnc/thruster_cmd')
+        self.commands: deque = deque()
+        self.attitudes: deque = deque()
+        self.sub('/gnc/delta_v_cmd', lambda m: self._push(self.commands, m))
+        self.sub('/sensors/attitude', lambda m: self._push(self.attitudes, m))
+
+    def _push(self, queue: deque, msg) -> None:
+        self.mark_started()
+        queue.append(msg)
+        while (pair := _pop_pair(self.commands, self.attitudes, _header_ns, _header_ns)) is not None:
+            command = ros.delta_v_from_msg(pair[0])
+            thrusters, diags = self.core.step(command, ros.attitude_from_msg(pair[1]))
+            self.pub('/gnc/thruster_cmd').publish(ros.thruster_msg(thrusters))
+            self.publish_diagnostics(diags, command.stamp_ns)
+
+
+def estimator_main(args=None) -> int:
+    return run_node(EstimatorNode, args)
+
+
+def controller_main(args=None) -> int:
+    return run_node(ControllerNode, args)
+
+
+def allocator_main(args=None) -> int:
+    return run_node(AllocatorNode, args)

@@ -1,0 +1,146 @@
+"""What every node shell shares: parameter declaration from `ParamSpec`s, reliable QoS, the
+start-up "ready" handshake, diagnostics publishing, wall-clock timers, and a `main` that turns
+parameter errors into exit code 2 and SIGINT/SIGTERM into a clean shutdown."""
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, Callable, Sequence
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from . import ros
+from .params import COMMON_PARAMS, ParameterError, ParamSpec, validate
+from .topics import QOS_DEPTH, SUBSCRIBERS, TOPIC_BY_NAME
+from .types import Diagnostic, Level
+
+RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+STEADY = Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def message_class(type_name: str):
+    """'geometry_msgs/msg/Vector3Stamped' -> the rclpy message class."""
+    import importlib
+    pkg, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=spec.description)
+    if spec.minimum is not None and spec.maximum is not None and spec.kind in ('int', 'float'):
+        if spec.kind == 'int':
+            d.integer_range = [IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum), step=0)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(spec.minimum),
+                                                         to_value=float(spec.maximum), step=0.0)]
+    return d
+
+
+class GraphNode(Node):
+    """Base of every node of the graph. Subclasses pass their parameter specs, create their
+    publishers/subscriptions with `pub()`/`sub()`, and call `publish_diagnostics()`."""
+
+    def __init__(self, name: str, specs: Sequence[ParamSpec]):
+        super().__init__(name, automatically_declare_parameters_from_overrides=False)
+        self.params = self._declare(specs)
+        self._publishers: dict[str, Any] = {}
+        self._ready_reported = False
+        self._started = False
+        self.diagnostics_pub = self.pub('/diagnostics')
+        self._ready_timer = self.create_timer(self.params.get('ready_period_s', 0.2), self._report_ready,
+                                              clock=STEADY)
+
+    # --------------------------------------------------------------------- parameters
+    def _declare(self, specs: Sequence[ParamSpec]) -> dict[str, Any]:
+        names = {s.name for s in specs} | {s.name for s in COMMON_PARAMS}
+        unknown = sorted(set(self._parameter_overrides) - names)
+        if unknown:
+            raise ParameterError(f'{self.get_name()}.{unknown[0]}', 'unknown parameter')
+        values = {}
+        for spec in specs:
+            default = list(spec.default) if isinstance(spec.default, (list, tuple)) else spec.default
+            values[spec.name] = self.declare_parameter(spec.name, default, _descriptor(spec)).value
+        values['seed'] = self.declare_parameter('seed', 0, ParameterDescriptor(
+            description='run seed')).value
+        values['use_sim_time'] = self.get_parameter('use_sim_time').value
+        return validate(specs, values, where=self.get_name())
+
+    # --------------------------------------------------------------------- topics
+    def pub(self, topic: str):
+        if topic not in self._publishers:
+            self._publishers[topic] = self.create_publisher(message_class(TOPIC_BY_NAME[topic].type), topic,
+                                                            RELIABLE)
+        return self._publishers[topic]
+
+    def sub(self, topic: str, callback: Callable, raw: bool = False):
+        return self.create_subscription(message_class(TOPIC_BY_NAME[topic].type), topic, callback, RELIABLE,
+                                        raw=raw)
+
+    def publish_diagnostics(self, diags: list[Diagnostic], stamp_ns: int) -> None:
+        if diags:
+            self.diagnostics_pub.publish(ros.diagnostics_msg(diags, stamp_ns))
+
+    # --------------------------------------------------------------------- start-up handshake
+    def links_matched(self) -> bool:
+        """Every publisher of ours sees at least as many matched subscriptions as the graph has
+        subscribers of that topic (SUBSCRIBERS), so no tick-0 message can be lost."""
+        for topic, publisher in self._publishers.items():
+            if publisher.get_subscription_count() < len(SUBSCRIBERS.get(topic, ())):
+                return False
+        return True
+
+    def extra_ready_condition(self) -> bool:
+        return True
+
+    def mark_started(self) -> None:
+        """Called when the first tick arrives: stop the ready reports."""
+        if not self._started:
+            self._started = True
+            self._ready_timer.cancel()
+
+    def _report_ready(self) -> None:
+        if self._started or not (self.links_matched() and self.extra_ready_condition()):
+            return
+        self.publish_diagnostics([Diagnostic(0, Level.OK, self.get_name(), 'ready')], 0)
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Entry point body of every node: init, build, spin (EventsExecutor, the fastest rclpy
+    executor here), shut down cleanly on SIGINT/SIGTERM. A bad parameter exits 2 with one line."""
+    from rclpy.experimental import EventsExecutor
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not getattr(node, 'finished', False):
+            executor.spin_once(timeout_sec=0.1)
+        code = getattr(node, 'exit_code', 0)
+    except ParameterError as e:
+        print(f'error: {e}', file=sys.stderr)
+        code = 2
+    except rclpy.exceptions.InvalidParameterTypeException as e:
+        print(f'error: {e}', file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        if node is not None:
+            closer = getattr(node, 'close', None)
+            if closer is not None:
+                closer()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def wall_time() -> float:
+    return time.monotonic()

@@ -1,0 +1,94 @@
+"""Sensor node shells: each takes the truth of a tick, calls its core, and publishes exactly one
+message per tick (a "no sample" marker when the core has no new sample), so the estimator can
+wait for one message per sensor per tick. Fault injection (`fault.drop_fraction`) withholds
+messages to exercise the estimator's input timeout."""
+from __future__ import annotations
+
+from collections import deque
+
+from starshade_msgs_py import ros
+from starshade_msgs_py.params import component_rng
+from starshade_msgs_py.rosnode import GraphNode, run_node
+from starshade_msgs_py.shell import NODE_SHELL_PARAMS
+from starshade_msgs_py.topics import NODE_ATTITUDE, NODE_RANGE, NODE_SHEAR
+
+from .attitude import AttitudeSensor
+from .config import (ATTITUDE_PARAMS, RANGE_PARAMS, SHEAR_PARAMS, AttitudeSensorConfig, RangeConfig,
+                     ShearConfig)
+from .range import RangeSensor
+from .shear import ShearSensor
+
+
+class _TruthPairNode(GraphNode):
+    """Pairs /truth/relative and /truth/relative_accel of the same tick, then `measure()`."""
+    topic = ''
+
+    def __init__(self, name, specs):
+        super().__init__(name, specs)
+        self.pub(self.topic)
+        self._relative: deque = deque()
+        self._accel: deque = deque()
+        self.sub('/truth/relative', lambda m: self._push(self._relative, m))
+        self.sub('/truth/relative_accel', lambda m: self._push(self._accel, m))
+        self._faults = component_rng(self.params['seed'], f'{name}/{self.params["fault.seed_stream"]}')
+
+    def _push(self, queue: deque, msg) -> None:
+        self.mark_started()
+        queue.append(msg)
+        while self._relative and self._accel:
+            relative = ros.relative_from_msg(self._relative.popleft())
+            accel = ros.accel_from_msg(self._accel.popleft())
+            msg_out = self.measure(relative, accel)
+            if self._faults.random() >= self.params['fault.drop_fraction']:
+                self.pub(self.topic).publish(msg_out)
+
+    def measure(self, relative, accel):
+        raise NotImplementedError
+
+
+class ShearSensorNode(_TruthPairNode):
+    topic = '/sensors/shear'
+
+    def __init__(self):
+        super().__init__(NODE_SHEAR, (*SHEAR_PARAMS, *NODE_SHELL_PARAMS[NODE_SHEAR]))
+        self.core = ShearSensor(ShearConfig.from_params(self.params), component_rng(self.params['seed'], NODE_SHEAR))
+
+    def measure(self, relative, accel):
+        return ros.shear_msg(self.core.observe(relative, accel), relative.stamp_ns)
+
+
+class RangeSensorNode(_TruthPairNode):
+    topic = '/sensors/range'
+
+    def __init__(self):
+        super().__init__(NODE_RANGE, (*RANGE_PARAMS, *NODE_SHELL_PARAMS[NODE_RANGE]))
+        self.core = RangeSensor(RangeConfig.from_params(self.params), component_rng(self.params['seed'], NODE_RANGE))
+
+    def measure(self, relative, accel):
+        return ros.range_msg(self.core.observe(relative, accel), relative.stamp_ns)
+
+
+class AttitudeSensorNode(GraphNode):
+    def __init__(self):
+        super().__init__(NODE_ATTITUDE, (*ATTITUDE_PARAMS, *NODE_SHELL_PARAMS[NODE_ATTITUDE]))
+        self.core = AttitudeSensor(AttitudeSensorConfig.from_params(self.params),
+                                   component_rng(self.params['seed'], NODE_ATTITUDE))
+        self.pub('/sensors/attitude')
+        self.sub('/truth/attitude', self._on_attitude)
+
+    def _on_attitude(self, msg) -> None:
+        self.mark_started()
+        measured = self.core.observe(ros.attitude_from_msg(msg))
+        self.pub('/sensors/attitude').publish(ros.attitude_msg(measured))
+
+
+def shear_main(args=None) -> int:
+    return run_node(ShearSensorNode, args)
+
+
+def range_main(args=None) -> int:
+    return run_node(RangeSensorNode, args)
+
+
+def attitude_main(args=None) -> int:
+    return run_node(AttitudeSensorNode, args)

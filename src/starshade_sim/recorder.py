@@ -1,0 +1,102 @@
+"""Recorder node: subscribes raw (CDR bytes, no deserialisation cost) to every topic of the graph
+and writes them to a rosbag2 bag with rosbags; feeds the run statistics from the same messages.
+Closes the bag on 'run complete' (once every per-tick topic has all its ticks), SIGINT or SIGTERM.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from rclpy.serialization import deserialize_message
+
+from starshade_msgs_py import ros
+from starshade_msgs_py.rosnode import STEADY, GraphNode, message_class, run_node, wall_time
+from starshade_msgs_py.shell import NODE_SHELL_PARAMS
+from starshade_msgs_py.topics import ALL_TOPICS, DIAGNOSTICS, NODE_ENV, NODE_RECORDER, SUBSCRIBERS
+
+from .bagwriter import BagWriter
+from .summary import RunStats
+
+PER_TICK = tuple(t.name for t in ALL_TOPICS if t.name != DIAGNOSTICS.name)
+_DRAIN_TIMEOUT_S = 5.0
+
+
+class RecorderNode(GraphNode):
+    def __init__(self):
+        super().__init__(NODE_RECORDER, NODE_SHELL_PARAMS[NODE_RECORDER])
+        p = self.params
+        self.writer = BagWriter(p['bag_path'], p['storage']) if p['bag_path'] else None
+        self.stats = RunStats(p['formation_distance_m'], p['targeting_radius_m'])
+        self.counts = {t.name: 0 for t in ALL_TOPICS}
+        self.t_ns = 0
+        self._pending_relative = None
+        self._pending_accel = None
+        self._complete_ticks: int | None = None
+        self._complete_since = 0.0
+        self.finished = False
+        self._closed = False
+        for topic in ALL_TOPICS:
+            self.sub(topic.name, self._callback(topic.name, message_class(topic.type)), raw=True)
+        self.create_timer(0.05, self._check_complete, clock=STEADY)
+
+    def _callback(self, topic: str, cls):
+        def on_message(raw: bytes) -> None:
+            if topic == '/clock':
+                self.mark_started()
+                self.t_ns = ros.from_time(deserialize_message(raw, cls).clock)
+            self.counts[topic] += 1
+            if self.writer is not None:
+                self.writer.write(topic, self.t_ns, raw)
+            self._feed(topic, raw, cls)
+        return on_message
+
+    def _feed(self, topic: str, raw: bytes, cls) -> None:
+        if topic == '/truth/relative':
+            self._pending_relative = ros.relative_from_msg(deserialize_message(raw, cls))
+        elif topic == '/truth/relative_accel':
+            self._pending_accel = ros.accel_from_msg(deserialize_message(raw, cls))
+        elif topic == '/gnc/thruster_cmd':
+            self.stats.add_thruster_command(ros.thruster_from_msg(deserialize_message(raw, cls), self.t_ns))
+        elif topic == '/diagnostics':
+            diags = ros.diagnostics_from_msg(deserialize_message(raw, cls))
+            self.stats.add_diagnostics(diags)
+            for d in diags:
+                if d.name == NODE_ENV and d.message == 'run complete':
+                    self._complete_ticks = int(d.values.get('ticks', '0'))
+                    self._complete_since = wall_time()
+        if self._pending_relative is not None and self._pending_accel is not None:
+            self.stats.add_truth(self._pending_relative, self._pending_accel)
+            self._pending_relative = self._pending_accel = None
+
+    def extra_ready_condition(self) -> bool:
+        # Every topic must have its publisher matched before tick 0, or its first messages are lost.
+        return all(sub.get_publisher_count() > 0 for sub in self.subscriptions
+                   if sub.topic_name in SUBSCRIBERS and sub.topic_name != DIAGNOSTICS.name)
+
+    def _check_complete(self) -> None:
+        if self._complete_ticks is None:
+            return
+        have_all = all(self.counts[t] >= self._complete_ticks for t in PER_TICK)
+        if have_all or wall_time() - self._complete_since > _DRAIN_TIMEOUT_S:
+            self.close()
+            self.finished = True
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self.writer is not None:
+            self.writer.close()
+        if self.params['stats_path']:
+            out = self.stats.summary()
+            out['bag_messages'] = dict(self.counts)
+            Path(self.params['stats_path']).write_text(json.dumps(out, indent=2) + '\n')
+
+
+def main(args=None) -> int:
+    # rclpy turns SIGINT and SIGTERM into a shutdown of spin; run_node then calls close().
+    return run_node(RecorderNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

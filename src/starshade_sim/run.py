@@ -1,0 +1,190 @@
+"""Setting up one run (scenario + seed → every node's parameters) and running it in-process: the
+same cores the nodes wrap, stepped by a plain loop in the lockstep order, exchanging the same
+dataclasses the nodes convert to and from messages."""
+from __future__ import annotations
+
+import json
+import math
+import resource
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from starshade_msgs_py.params import component_rng, validate
+from starshade_msgs_py.topics import (GRAPH_NODES, NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER,
+                                      NODE_ENV, NODE_ESTIMATOR, NODE_RANGE, NODE_SHEAR)
+from starshade_msgs_py.types import NS_PER_S, Diagnostic
+
+from . import dispersions
+from .scenario import Scenario, node_specs
+from .summary import RunStats
+
+
+@dataclass
+class RunSetup:
+    """Everything that defines a run: resolved, validated parameters of every node (including the
+    drawn per-run dispersions and the seed) and the environment core built from them at t = 0."""
+    seed: int
+    duration_s: float
+    node_params: dict[str, dict[str, Any]]
+    environment: Any            # starshade_env.environment.Environment, not yet stepped
+
+    @property
+    def ticks(self) -> int:
+        return int(round(self.duration_s))
+
+    def dispersion_record(self) -> dict[str, dict[str, Any]]:
+        """The drawn per-run values, as saved with the run's result."""
+        return {node: {k: v for k, v in p.items() if k.startswith(('dispersion.', 'initial.'))}
+                for node, p in self.node_params.items()
+                if any(k.startswith(('dispersion.', 'initial.')) for k in p)}
+
+    def run_info(self) -> dict[str, Any]:
+        env = self.environment
+        return {
+            'seed': self.seed,
+            'duration_s': self.duration_s,
+            'epoch_tdb_jd': float(env.epoch_tdb_jd),
+            'formation_frame_icrf': {axis: [float(x) for x in row]
+                                     for axis, row in zip('xyz', np.asarray(env.formation_frame_icrf))},
+            'dispersions': self.dispersion_record(),
+        }
+
+
+def prepare_run(scenario: Scenario, seed: int, duration_s: float) -> RunSetup:
+    from starshade_env.config import EnvConfig
+    from starshade_env.environment import Environment
+
+    params = {node: scenario.params(node) for node in GRAPH_NODES}
+    draw = dispersions.draw(scenario.dispersions(), seed)
+    for node, values in draw.node_params.items():
+        params[node].update(values)
+    for node in GRAPH_NODES:
+        params[node]['seed'] = int(seed)
+    params[NODE_ENV]['duration_s'] = float(duration_s)
+    env = Environment(EnvConfig.from_params(params[NODE_ENV]), component_rng(seed, NODE_ENV))
+    params[NODE_ESTIMATOR].update(draw.initial_estimate_params(env.truth()))
+    params = {node: validate(node_specs(node), p, where=node) for node, p in params.items()}
+    return RunSetup(int(seed), float(duration_s), params, env)
+
+
+def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 'mcap',
+                  progress: Callable[[float, float], None] | None = None) -> dict[str, Any]:
+    """Run the lockstep loop without DDS. With `bag_path`, every message the nodes would publish
+    is serialised with rclpy and written to a rosbag2 bag. Returns the run's statistics."""
+    from starshade_gnc.allocator import ThrustAllocator
+    from starshade_gnc.config import AllocatorConfig, ControllerConfig, EstimatorConfig
+    from starshade_gnc.deadband import DeadbandController
+    from starshade_gnc.estimator import Estimator
+    from starshade_sensing.attitude import AttitudeSensor
+    from starshade_sensing.config import AttitudeSensorConfig, RangeConfig, ShearConfig
+    from starshade_sensing.range import RangeSensor
+    from starshade_sensing.shear import ShearSensor
+
+    p, seed = setup.node_params, setup.seed
+    env = setup.environment
+    shear_sensor = ShearSensor(ShearConfig.from_params(p[NODE_SHEAR]), component_rng(seed, NODE_SHEAR))
+    range_sensor = RangeSensor(RangeConfig.from_params(p[NODE_RANGE]), component_rng(seed, NODE_RANGE))
+    attitude_sensor = AttitudeSensor(AttitudeSensorConfig.from_params(p[NODE_ATTITUDE]),
+                                     component_rng(seed, NODE_ATTITUDE))
+    estimator = Estimator(EstimatorConfig.from_params(p[NODE_ESTIMATOR]))
+    controller = DeadbandController(ControllerConfig.from_params(p[NODE_CONTROLLER]))
+    allocator = ThrustAllocator(AllocatorConfig.from_params(p[NODE_ALLOCATOR]))
+    stats = RunStats(p[NODE_ENV]['formation.distance_m'], p[NODE_CONTROLLER]['targeting_radius_m'])
+    recorder = _InProcessRecorder(bag_path, storage) if bag_path is not None else None
+    from starshade_msgs_py.ros import published_estimate
+
+    wall0 = time.perf_counter()
+    previous_command = None
+    try:
+        for k in range(setup.ticks):
+            truth = env.truth()
+            t_ns = truth.stamp_ns
+            shear = shear_sensor.observe(truth.relative, truth.relative_accel)
+            range_ = range_sensor.observe(truth.relative, truth.relative_accel)
+            attitude = attitude_sensor.observe(truth.attitude)
+            estimate, d_est = estimator.step(t_ns, shear, range_, previous_command)
+            estimate = published_estimate(estimate)
+            command, _reason, d_ctl = controller.step(estimate)
+            thrusters, d_alloc = allocator.step(command, attitude)
+            d_env = env.step(thrusters)
+            stats.add_truth(truth.relative, truth.relative_accel)
+            stats.add_thruster_command(thrusters)
+            for diags in (d_est, d_ctl, d_alloc, d_env):
+                stats.add_diagnostics(diags)
+            if recorder is not None:
+                recorder.tick(t_ns, truth, shear, range_, attitude, estimate, command, thrusters,
+                              (d_est, d_ctl, d_alloc, d_env))
+            previous_command = command
+            if progress is not None and (k % 60 == 0 or k == setup.ticks - 1):
+                progress((k + 1) / 1.0, stats.last_lateral_m)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    wall = time.perf_counter() - wall0
+    out = stats.summary()
+    out.update(wall_s=wall, realtime_factor=setup.duration_s / wall if wall > 0 else math.inf,
+               mode='inprocess', propellant_used_kg_truth=float(env.propellant_used_kg),
+               peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    if recorder is not None:
+        out['bag_messages'] = dict(recorder.writer.counts)
+    return out
+
+
+class _InProcessRecorder:
+    """Serialises exactly what each node would publish at this tick, in the order they would."""
+
+    def __init__(self, path: Path, storage: str):
+        from rclpy.serialization import serialize_message
+
+        from starshade_msgs_py import ros
+
+        from .bagwriter import BagWriter
+        self.ros = ros
+        self.serialize = serialize_message
+        self.writer = BagWriter(path, storage)
+
+    def _w(self, topic: str, t_ns: int, msg) -> None:
+        self.writer.write(topic, t_ns, self.serialize(msg))
+
+    def tick(self, t_ns, truth, shear, range_, attitude, estimate, command, thrusters,
+             diagnostics: tuple[list[Diagnostic], ...]) -> None:
+        r = self.ros
+        self._w('/clock', t_ns, r.clock_msg(t_ns))
+        self._w('/truth/telescope', t_ns, r.telescope_msg(truth.telescope))
+        self._w('/truth/relative', t_ns, r.relative_msg(truth.relative))
+        self._w('/truth/relative_accel', t_ns, r.accel_msg(truth.relative_accel))
+        self._w('/truth/attitude', t_ns, r.attitude_msg(truth.attitude))
+        self._w('/sensors/shear', t_ns, r.shear_msg(shear, t_ns))
+        self._w('/sensors/range', t_ns, r.range_msg(range_, t_ns))
+        self._w('/sensors/attitude', t_ns, r.attitude_msg(attitude))
+        odom, accel = r.estimate_msgs(estimate)
+        self._w('/gnc/estimate', t_ns, odom)
+        self._w('/gnc/accel_estimate', t_ns, accel)
+        self._w('/gnc/delta_v_cmd', t_ns, r.delta_v_msg(command))
+        self._w('/gnc/thruster_cmd', t_ns, r.thruster_msg(thrusters))
+        for diags in diagnostics:
+            if diags:
+                self._w('/diagnostics', t_ns, r.diagnostics_msg(diags, t_ns))
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def write_summary(path: Path, summary: dict[str, Any]) -> None:
+    path.write_text(json.dumps(summary, indent=2, default=_json_default) + '\n')
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(type(x))
+
+
+def tick_ns(k: int) -> int:
+    return k * NS_PER_S
