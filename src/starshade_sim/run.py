@@ -16,7 +16,7 @@ import numpy as np
 from starshade_msgs_py.params import component_rng, validate
 from starshade_msgs_py.topics import (GRAPH_NODES, NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER,
                                       NODE_ENV, NODE_ESTIMATOR, NODE_RANGE, NODE_SHEAR)
-from starshade_msgs_py.types import NS_PER_S, Diagnostic
+from starshade_msgs_py.types import Diagnostic
 
 from . import dispersions
 from .scenario import Scenario, node_specs
@@ -30,17 +30,12 @@ class RunSetup:
     seed: int
     duration_s: float
     node_params: dict[str, dict[str, Any]]
+    drawn: dict[str, dict[str, Any]]    # the per-run values drawn for this seed, by node
     environment: Any            # starshade_env.environment.Environment, not yet stepped
 
     @property
     def ticks(self) -> int:
         return int(round(self.duration_s))
-
-    def dispersion_record(self) -> dict[str, dict[str, Any]]:
-        """The drawn per-run values, as saved with the run's result."""
-        return {node: {k: v for k, v in p.items() if k.startswith(('dispersion.', 'initial.'))}
-                for node, p in self.node_params.items()
-                if any(k.startswith(('dispersion.', 'initial.')) for k in p)}
 
     def run_info(self) -> dict[str, Any]:
         env = self.environment
@@ -50,7 +45,7 @@ class RunSetup:
             'epoch_tdb_jd': float(env.epoch_tdb_jd),
             'formation_frame_icrf': {axis: [float(x) for x in row]
                                      for axis, row in zip('xyz', np.asarray(env.formation_frame_icrf))},
-            'dispersions': self.dispersion_record(),
+            'dispersions': self.drawn,
         }
 
 
@@ -66,9 +61,10 @@ def prepare_run(scenario: Scenario, seed: int, duration_s: float) -> RunSetup:
         params[node]['seed'] = int(seed)
     params[NODE_ENV]['duration_s'] = float(duration_s)
     env = Environment(EnvConfig.from_params(params[NODE_ENV]), component_rng(seed, NODE_ENV))
-    params[NODE_ESTIMATOR].update(draw.initial_estimate_params(env.truth()))
+    drawn = {**draw.node_params, NODE_ESTIMATOR: draw.initial_estimate_params(env.truth())}
+    params[NODE_ESTIMATOR].update(drawn[NODE_ESTIMATOR])
     params = {node: validate(node_specs(node), p, where=node) for node, p in params.items()}
-    return RunSetup(int(seed), float(duration_s), params, env)
+    return RunSetup(int(seed), float(duration_s), params, drawn, env)
 
 
 def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 'mcap',
@@ -120,7 +116,7 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
                               (d_est, d_ctl, d_alloc, d_env))
             previous_command = command
             if progress is not None and (k % 60 == 0 or k == setup.ticks - 1):
-                progress((k + 1) / 1.0, stats.last_lateral_m)
+                progress(k + 1.0, stats.last_lateral_m)
     finally:
         if recorder is not None:
             recorder.close()
@@ -184,7 +180,3 @@ def _json_default(x):
     if isinstance(x, np.ndarray):
         return x.tolist()
     raise TypeError(type(x))
-
-
-def tick_ns(k: int) -> int:
-    return k * NS_PER_S

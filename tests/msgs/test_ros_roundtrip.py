@@ -1,0 +1,103 @@
+"""Every conversion of starshade_msgs_py.ros survives message -> CDR bytes -> message exactly, so a
+core fed through DDS sees the numbers a core fed in-process sees."""
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from starshade_msgs_py import ros
+from starshade_msgs_py.topics import ALL_TOPICS, FRAME_FORMATION
+from starshade_msgs_py.types import (Attitude, DeltaVCommand, Diagnostic, Level, RangeMeasurement,
+                                     RelativeAcceleration, RelativeState, ShearMeasurement, StateEstimate,
+                                     TelescopeState, ThrusterCommand)
+
+rng = np.random.default_rng(7)
+
+
+def _cdr(msg):
+    return deserialize_message(serialize_message(msg), type(msg))
+
+
+def _spd(n):
+    a = rng.standard_normal((n, n))
+    return a @ a.T + n * np.eye(n)
+
+
+def test_time_roundtrip_is_exact_for_any_ns():
+    for t in (0, 1, 999_999_999, 1_000_000_000, 21_600_123_456_789, 2**40 + 17):
+        assert ros.from_time(_cdr(ros.clock_msg(t)).clock) == t
+
+
+@pytest.mark.parametrize('make,to_msg,from_msg', [
+    (lambda: TelescopeState(123, rng.standard_normal(3) * 1e11, rng.standard_normal(3) * 3e4),
+     ros.telescope_msg, ros.telescope_from_msg),
+    (lambda: RelativeState(456, np.array([0.123456789012345, -0.7, 38.8e6 + 1e-3]), rng.standard_normal(3) * 1e-2),
+     ros.relative_msg, ros.relative_from_msg),
+    (lambda: RelativeAcceleration(789, rng.standard_normal(3) * 1e-5), ros.accel_msg, ros.accel_from_msg),
+])
+def test_truth_roundtrip(make, to_msg, from_msg):
+    x = make()
+    y = from_msg(_cdr(to_msg(x)))
+    assert y.stamp_ns == x.stamp_ns
+    for name in vars(x):
+        np.testing.assert_array_equal(getattr(y, name), getattr(x, name))
+
+
+def test_attitude_roundtrip():
+    q = rng.standard_normal(4)
+    a = Attitude(5_000_000_000, q / np.linalg.norm(q), rng.standard_normal(3) * 0.03, _spd(3) * 1e-9, _spd(3) * 1e-10)
+    b = ros.attitude_from_msg(_cdr(ros.attitude_msg(a)))
+    for name in ('quaternion', 'body_rate', 'quaternion_cov', 'rate_cov'):
+        np.testing.assert_array_equal(getattr(b, name), getattr(a, name))
+    assert b.stamp_ns == a.stamp_ns
+
+
+def test_measurements_roundtrip_and_no_sample_marker():
+    s = ShearMeasurement(3_999_876_543, np.array([0.31, -0.42]), _spd(2) * 0.01)
+    s2 = ros.shear_from_msg(_cdr(ros.shear_msg(s, 5_000_000_000)))
+    assert s2.stamp_ns == s.stamp_ns
+    np.testing.assert_array_equal(s2.shear, s.shear)
+    np.testing.assert_array_equal(s2.covariance, s.covariance)
+    r = RangeMeasurement(3_999_000_001, 38.8e6 + 123.25, (500 / 3) ** 2)
+    r2 = ros.range_from_msg(_cdr(ros.range_msg(r, 5_000_000_000)))
+    assert (r2.stamp_ns, r2.range_m, r2.variance) == (r.stamp_ns, r.range_m, r.variance)
+    for to_msg, from_msg in ((ros.shear_msg, ros.shear_from_msg), (ros.range_msg, ros.range_from_msg)):
+        marker = _cdr(to_msg(None, 7_000_000_000))
+        assert ros.is_no_sample(marker) and from_msg(marker) is None
+        assert ros.from_time(marker.header.stamp) == 7_000_000_000
+        assert marker.header.frame_id == FRAME_FORMATION
+
+
+def test_estimate_roundtrip_keeps_exactly_the_published_blocks():
+    e = StateEstimate(10**9, rng.standard_normal(3), rng.standard_normal(3), rng.standard_normal(3) * 1e-5, _spd(9))
+    back = ros.estimate_from_msgs(*(_cdr(m) for m in ros.estimate_msgs(e)))
+    view = ros.published_estimate(e)
+    for name in ('position', 'velocity', 'acceleration', 'covariance'):
+        np.testing.assert_array_equal(getattr(back, name), getattr(view, name))
+    # the cross-covariances are what a standard message cannot carry
+    assert np.any(e.covariance[0:3, 3:6] != 0) and np.all(view.covariance[0:3, 3:6] == 0)
+
+
+def test_commands_roundtrip():
+    c = DeltaVCommand(42 * 10**9, np.array([1e-3, -2e-3, 5e-4]))
+    c2 = ros.delta_v_from_msg(_cdr(ros.delta_v_msg(c)))
+    assert c2.stamp_ns == c.stamp_ns
+    np.testing.assert_array_equal(c2.delta_v, c.delta_v)
+    t = ThrusterCommand(42 * 10**9, np.r_[np.zeros(8), np.full(8, 0.0125)])
+    msg = _cdr(ros.thruster_msg(t))
+    assert msg.layout.dim[0].label == 'thruster' and msg.layout.dim[0].size == 16
+    t2 = ros.thruster_from_msg(msg, t.stamp_ns)
+    np.testing.assert_array_equal(t2.on_times, t.on_times)
+
+
+def test_diagnostics_roundtrip():
+    d = [Diagnostic(9, Level.WARN, 'estimator', 'rejected /sensors/shear: non-finite', {'reason': 'nan', 'n': '3'}),
+         Diagnostic(9, Level.OK, 'deadband_controller', 'burn', {'reason': 'inner'})]
+    back = ros.diagnostics_from_msg(_cdr(ros.diagnostics_msg(d, 9)))
+    assert back == d
+
+
+def test_every_contract_topic_type_is_importable():
+    from starshade_msgs_py.rosnode import message_class
+    for t in ALL_TOPICS:
+        cls = message_class(t.type)
+        assert cls.__name__ == t.type.split('/')[-1]

@@ -1,0 +1,69 @@
+"""A bad scenario stops the run before anything starts, with one line naming the key and exit 2."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from starshade_sim.orchestrator import main
+from starshade_sim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _default():
+    return yaml.safe_load(DEFAULT_SCENARIO.read_text())
+
+
+def test_default_scenario_loads_and_fills_defaults():
+    s = load_scenario()
+    env = s.params('starshade_env')
+    assert env['formation.distance_m'] == 38.8e6
+    # '/**' entries reach every node that declares them and only those
+    assert s.params('thrust_allocator')['thrusters.force_n'] == 22.0
+    assert 'thrusters.force_n' not in s.raw.get('shear_sensor', {})
+
+
+@pytest.mark.parametrize('edit,key', [
+    (lambda d: d['estimator']['ros__parameters'].update(bogus=1) if 'estimator' in d else d.update(
+        estimator={'ros__parameters': {'bogus': 1}}), 'estimator.bogus'),
+    (lambda d: d['starshade_env']['ros__parameters']['formation'].update(distance_m='far'),
+     'starshade_env.formation.distance_m'),
+    (lambda d: d['/**']['ros__parameters']['mass'].update(dry_kg=-5.0), 'mass.dry_kg'),
+    (lambda d: d['deadband_controller']['ros__parameters'].update(inner_threshold_m=0.95), 'deadband_controller.'),
+    (lambda d: d.update(no_such_node={'ros__parameters': {}}), 'no_such_node'),
+    (lambda d: d['/**']['ros__parameters'].update(nobody_declares_this=1.0), 'nobody_declares_this'),
+    (lambda d: d['dispersions']['ros__parameters'].update(propellant_mass_3sigma_kg=-1.0),
+     'dispersions.propellant_mass_3sigma_kg'),
+    (lambda d: d['shear_sensor'].update(extra=1), 'shear_sensor'),
+])
+def test_bad_scenarios_name_the_key(edit, key):
+    d = _default()
+    edit(d)
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(d, 'test.yaml')
+    assert key in str(e.value)
+    assert str(e.value).startswith('test.yaml: ')
+
+
+def test_cli_exit_code_2_before_any_process(tmp_path, capsys):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('starshade_env:\n  ros__parameters:\n    formation: {distance_m: [1, 2}\n')
+    assert main(['--scenario', str(bad), '--out', str(tmp_path / 'o')]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'not valid YAML' in err[0]
+    assert main(['--scenario', str(tmp_path / 'missing.yaml'), '--out', str(tmp_path / 'o')]) == 2
+    assert 'no such scenario file' in capsys.readouterr().err
+    assert main(['--set', 'thrust_allocator.min_on_time_s=-1', '--out', str(tmp_path / 'o')]) == 2
+    assert 'thrust_allocator.min_on_time_s' in capsys.readouterr().err
+    assert not (tmp_path / 'o').exists()
+
+
+def test_script_exit_code_is_2_for_a_wrong_type(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('range_sensor:\n  ros__parameters:\n    sigma_3_m: "five hundred"\n')
+    r = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--scenario', str(bad),
+                        '--out', str(tmp_path / 'o')], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert 'range_sensor.sigma_3_m' in r.stderr
