@@ -1,0 +1,214 @@
+"""6-DOF thrust allocation as a quadratic programme solved with OSQP (the JPL QPCAP idea,
+DESIGN.md section 6).
+
+For a commanded Δv_F (frame F, m/s) find the 16 on-times t ∈ [0, t_max] (s) minimising
+    |A_F t − m·Δv_B|² + (w·|A_T t|)² + c·Σt
+where column i of A_F is F_i d_i (known magnitude bias and tilts applied, body frame B, N) and of
+A_T is r_i × F_i d_i (N·m); m is the on-board mass (dry + known propellant − what this allocator
+has commanded so far), w = `torque_weight_m` and c = `propellant_weight` (small: propellant only
+chooses among exact solutions, e.g. never fires opposing thrusters). P is constant for a run, so
+the problem is set up once and only q and the bounds change (warm-started).
+
+Attitude: Δv_B = R(t_mid)ᵀ Δv_F with R body→F predicted from the measured attitude by
+propagating it with the measured body rate (constant in B) to the middle of the burn, t_mid =
+command stamp + command delay + half the burn duration; the duration comes from a first solve.
+The spin (2°/s) turns the body by ~2.4° over the delay and the burn, so this matters.
+
+On-board limits: thrusters that came out with 0 < t < min_on_time are removed (upper bound 0)
+and the QP re-solved until none is left; then on-times are quantized by choosing, for every
+active thruster, the lower or upper multiple of the quantum (no multiple below the minimum
+on-time) so that the 6-DOF residual is smallest (exhaustive over ≤ 12 active thrusters, greedy
+coordinate descent beyond), not by plain rounding.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from scipy.spatial.transform import Rotation
+
+from starshade_msgs_py.spacecraft import G0, tilted_directions
+from starshade_msgs_py.types import NS_PER_S, N_THRUSTERS, Attitude, DeltaVCommand, Diagnostic, Level, ThrusterCommand
+
+from .config import AllocatorConfig
+
+NAME = 'thrust_allocator'
+COMMAND_TOPIC = '/gnc/delta_v_cmd'
+ATTITUDE_TOPIC = '/sensors/attitude'
+
+_ACTIVE_S = 1e-7            # on-times below this out of the QP are numerically zero
+_EXHAUSTIVE_MAX = 12        # active thrusters up to which quantization is exhaustive (2^12 combos)
+_RESIDUAL_WARN = 0.01       # relative impulse residual above which the allocation is reported WARN
+
+
+def predict_attitude(attitude: Attitude, t_ns: int) -> Rotation:
+    """Rotation body→F at t_ns, propagated from the measured attitude with its body rate held
+    constant in B (right-multiplied: the rate is expressed in the body frame)."""
+    dt = (t_ns - attitude.stamp_ns) / NS_PER_S
+    q = np.asarray(attitude.quaternion, dtype=float)
+    return Rotation.from_quat(q) * Rotation.from_rotvec(np.asarray(attitude.body_rate, dtype=float) * dt)
+
+
+class ThrustAllocator:
+    """Turns Δv commands into 16 thruster on-times. One `step` per 1 s tick."""
+
+    def __init__(self, config: AllocatorConfig):
+        self.config = config
+        lay = config.layout
+        dirs = tilted_directions(lay.directions, config.angle_bias_known_rad)
+        forces = lay.force_n * (1.0 + config.magnitude_bias_known)
+        self.force_cols = (dirs * forces[:, None]).T                      # A_F (3, 16), N
+        self.torque_cols = np.cross(lay.positions, dirs * forces[:, None]).T  # A_T (3, 16), N·m
+        self.mass_flow = forces / (lay.isp_s * G0)                         # kg/s per thruster
+        self.M = np.vstack([self.force_cols, config.torque_weight_m * self.torque_cols])
+        H = 2.0 * self.M.T @ self.M
+        # A tiny ridge makes P strictly convex (unique solution) without biasing the answer.
+        H += 1e-9 * np.trace(H) / N_THRUSTERS * np.eye(N_THRUSTERS)
+        self._u_max = np.full(N_THRUSTERS, config.max_on_time_s)
+        self._solver = osqp.OSQP()
+        self._solver.setup(sp.csc_matrix(np.triu(H)), np.zeros(N_THRUSTERS), sp.identity(N_THRUSTERS, format='csc'),
+                           np.zeros(N_THRUSTERS), self._u_max.copy(), verbose=False, eps_abs=1e-10,
+                           eps_rel=1e-10, max_iter=20000, polishing=True, warm_starting=True)
+        q = config.quantization_s
+        self._min_grid = math.ceil(config.min_on_time_s / q - 1e-9) * q     # shortest allowed on-time
+        self._max_grid = math.floor(config.max_on_time_s / q + 1e-9) * q
+        self.propellant_used_kg = 0.0
+        self.rejected_total = 0
+        self._patterns: dict[int, np.ndarray] = {}
+
+    @property
+    def mass_kg(self) -> float:
+        """On-board mass estimate: dry + known propellant − propellant commanded so far (kg)."""
+        c = self.config
+        return c.dry_mass_kg + c.propellant_kg - self.propellant_used_kg
+
+    def step(self, command: DeltaVCommand, attitude: Attitude) -> tuple[ThrusterCommand, list[Diagnostic]]:
+        """On-times (s) for `command` (Δv in F, to realise one command delay after its stamp),
+        using the measured `attitude` (quaternion body→F, body rate in B). Zero Δv → all zero."""
+        stamp = command.stamp_ns
+        zero = ThrusterCommand(stamp, np.zeros(N_THRUSTERS))
+        dv = np.asarray(command.delta_v, dtype=float)
+        if not np.isfinite(dv).all():
+            return zero, [self._reject(stamp, COMMAND_TOPIC, 'non-finite')]
+        if not command.is_burn:
+            return zero, []
+        mag = float(np.linalg.norm(dv))
+        if mag > self.config.max_delta_v_mps:
+            return zero, [self._reject(stamp, COMMAND_TOPIC, f'implausible |dv| {mag:.3g} m/s')]
+        quat = np.asarray(attitude.quaternion, dtype=float)
+        rate = np.asarray(attitude.body_rate, dtype=float)
+        if not (np.isfinite(quat).all() and np.isfinite(rate).all()) or abs(np.linalg.norm(quat) - 1.0) > 1e-3:
+            return zero, [self._reject(stamp, ATTITUDE_TOPIC, 'invalid attitude')]
+
+        t_start = stamp + int(round(self.config.command_delay_s * NS_PER_S))
+        impulse_f = self.mass_kg * dv                                       # N·s in F
+        # First pass at thrust start gives the burn length; second pass at mid-burn.
+        rot = predict_attitude(attitude, t_start)
+        t, ok = self._solve(rot.inv().apply(impulse_f), self._u_max)
+        if ok:
+            rot = predict_attitude(attitude, t_start + int(round(0.5 * t.max() * NS_PER_S)))
+            target = rot.inv().apply(impulse_f)
+            t, ok = self._solve(target, self._u_max)
+        if ok:
+            t, ok = self._enforce_min_on_time(t, target)
+        if not ok:
+            self.rejected_total += 1
+            return zero, [Diagnostic(stamp, Level.ERROR, NAME, 'allocation failed: QP not solved',
+                                     {'topic': COMMAND_TOPIC, 'reason': 'qp failed',
+                                      'rejected_total': str(self.rejected_total)})]
+        t = self._quantize(t, target)
+        propellant = float(self.mass_flow @ t)
+        self.propellant_used_kg += propellant
+        res_imp = self.force_cols @ t - target
+        res_ang = self.torque_cols @ t
+        duration = float(t.max()) if t.any() else 0.0
+        rel = float(np.linalg.norm(res_imp) / np.linalg.norm(target))
+        div = duration if duration > 0.0 else 1.0
+        diag = Diagnostic(stamp, Level.OK if rel <= _RESIDUAL_WARN else Level.WARN, NAME, 'allocation', {
+            'residual_force_n': f'{np.linalg.norm(res_imp) / div:.6g}',
+            'residual_torque_nm': f'{np.linalg.norm(res_ang) / div:.6g}',
+            'residual_impulse_ns': f'{np.linalg.norm(res_imp):.6g}',
+            'residual_angular_impulse_nms': f'{np.linalg.norm(res_ang):.6g}',
+            'relative_impulse_error': f'{rel:.6g}',
+            'active_thrusters': str(int(np.count_nonzero(t))),
+            'burn_duration_s': f'{duration:.6g}',
+            'propellant_kg': f'{propellant:.6g}',
+            'mass_kg': f'{self.mass_kg:.6g}',
+        })
+        return ThrusterCommand(stamp, t), [diag]
+
+    # ------------------------------------------------------------------------- internals
+
+    def _reject(self, stamp: int, topic: str, reason: str) -> Diagnostic:
+        self.rejected_total += 1
+        return Diagnostic(stamp, Level.ERROR, NAME, f'rejected {topic}: {reason}',
+                          {'topic': topic, 'reason': reason, 'rejected_total': str(self.rejected_total)})
+
+    def _solve(self, target_b: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, bool]:
+        """QP for body-frame impulse target (N·s) with per-thruster upper bounds (s)."""
+        g = np.concatenate([target_b, np.zeros(3)])
+        q = -2.0 * self.M.T @ g + self.config.propellant_weight
+        self._solver.update(q=q, u=upper)
+        res = self._solver.solve()
+        if res.info.status_val not in (osqp.constant('OSQP_SOLVED'), osqp.constant('OSQP_SOLVED_INACCURATE')):
+            return np.zeros(N_THRUSTERS), False
+        t = np.clip(np.asarray(res.x, dtype=float), 0.0, upper)
+        t[t < _ACTIVE_S] = 0.0
+        return t, bool(np.isfinite(t).all())
+
+    def _enforce_min_on_time(self, t: np.ndarray, target_b: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Remove thrusters below the minimum on-time and re-solve until none is left."""
+        upper = self._u_max.copy()
+        for _ in range(N_THRUSTERS):
+            short = (t > 0.0) & (t < self.config.min_on_time_s)
+            if not short.any():
+                return t, True
+            upper[short] = 0.0
+            t, ok = self._solve(target_b, upper)
+            if not ok:
+                return t, False
+        return t, True
+
+    def _cost(self, T: np.ndarray, target_b: np.ndarray) -> np.ndarray:
+        """Squared 6-DOF residual of on-time sets T (n, 16)."""
+        g = np.concatenate([target_b, np.zeros(3)])
+        r = T @ self.M.T - g
+        return np.einsum('ij,ij->i', r, r)
+
+    def _quantize(self, t: np.ndarray, target_b: np.ndarray) -> np.ndarray:
+        """Multiples of the quantum, each active thruster at the grid point just below or above
+        its QP value (never below the minimum on-time), minimising the residual."""
+        q = self.config.quantization_s
+        active = np.flatnonzero(t)
+        lo = np.floor(t[active] / q + 1e-9) * q
+        hi = lo + q
+        lo = np.where(lo < self._min_grid, self._min_grid, lo)      # below the minimum: go up
+        hi = np.where(hi > self._max_grid, self._max_grid, np.maximum(hi, lo))
+        k = active.size
+        if k == 0:
+            return t
+        if k <= _EXHAUSTIVE_MAX:
+            bits = self._patterns.get(k)
+            if bits is None:
+                bits = ((np.arange(2 ** k)[:, None] >> np.arange(k)[None, :]) & 1).astype(bool)
+                self._patterns[k] = bits
+            T = np.zeros((bits.shape[0], N_THRUSTERS))
+            T[:, active] = np.where(bits, hi, lo)
+            out = T[int(np.argmin(self._cost(T, target_b)))]
+        else:
+            out = np.zeros(N_THRUSTERS)
+            out[active] = np.where(t[active] - lo < hi - t[active], lo, hi)
+            best = self._cost(out[None], target_b)[0]
+            improved = True
+            while improved:
+                improved = False
+                for j, i in enumerate(active):
+                    trial = out.copy()
+                    trial[i] = hi[j] if out[i] == lo[j] else lo[j]
+                    c = self._cost(trial[None], target_b)[0]
+                    if c < best:
+                        out, best, improved = trial, c, True
+        # Exact multiples of the quantum (floating noise from the products above removed).
+        return np.round(out / q) * q

@@ -1,0 +1,202 @@
+"""Two-axis disk deadbanding (DESIGN.md section 6, developed for S5) with longitudinal rate damping.
+
+Nondimensional targeting problem (`plan_drift`): lengths / R (targeting radius), time / √(R/a),
+velocities / √(aR), axes rotated so that the lateral acceleration is (0, −1); the well is (0, −1).
+From p0 find v0 so that p(t) = p0 + v0 t − ½t²ŷ touches the unit circle tangentially at one point q
+(angle φ from the top) and then reaches the well. Solution by working outward from q:
+- q → well: the velocity at q is tangential, u = s(cos φ, −sin φ); reaching (0, −1) gives
+  s·τ = −tan φ and τ² = 2(1 + 1/cos φ) (τ = time from q to the well).
+- q ← p0 (backward, time σ): p0 = q − uσ − ½σ²ŷ. Eliminating s and σ gives, in t = tan(φ/2),
+      (x0² − 2(1+y0)) t⁴ + 2(x0² + 1 + y0) t² − 4 x0 t + x0² = 0,
+  and σ² = 2((1 − x0 sin φ)/cos φ − y0).
+A root is admissible if it is real, its σ satisfies the backward equation (the quartic came from a
+squared relation), and the parabola is locally inside the circle at q: its curvature there,
+2cos²φ/(1 − cos φ), must be ≥ 1, i.e. cos φ ≥ ½ (tangent point within 60° of the top). A
+parabola meets a circle at most 4 times (the tangency counts twice, the well once), so an
+admissible trajectory from a start inside the circle never leaves it. Among admissible roots the
+longest drift T = σ + τ wins. The vertical start x0 = 0 is the root t = 0 (tangent at the apex);
+a start on the circle near the top is the root with σ = 0 (it starts at its own tangent point).
+
+Starts outside the circle (the burn fires beyond the targeting radius) enter it once and then
+behave as above. Where no admissible root exists (outside and above, e.g. an outer-threshold burn
+near the top), the problem is solved on the circle through p0 (radius |p0|), which always has a
+solution: the trajectory stays within |p0| ≤ the outer threshold and ends at the bottom, where the
+next burn re-targets the real circle.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from starshade_msgs_py.types import BurnReason, DeltaVCommand, Diagnostic, Level, StateEstimate, ns_to_s
+
+from .config import ControllerConfig
+from .longitudinal import rate_damping_dv
+
+NAME = 'deadband_controller'
+
+# cos φ ≥ ½ up to rounding: the closed-form solution for a start on the circle at 120° from the
+# well has its tangent point exactly at 60°.
+_COS_LIMIT = 0.5 - 1e-12
+# Residual of the backward equation (nondimensional lengths) below which a root is genuine.
+_RESIDUAL_TOL = 1e-7
+_ROOT_IMAG_TOL = 1e-6
+
+
+class DriftPlan(NamedTuple):
+    """Nondimensional solution of the targeting problem."""
+    v0: np.ndarray              # (2,) initial velocity, units √(aR)
+    drift_time: float           # T from p0 to the well, units √(R/a)
+    tangent_point: np.ndarray   # (2,) point of tangency (on the circle of the plan), units R
+
+
+def _candidate(x0: float, y0: float, sin_phi: float, cos_phi: float):
+    """(v0, T, q) for tangent angle φ if it solves the problem admissibly, else None."""
+    if cos_phi < _COS_LIMIT:
+        return None
+    half_sigma_sq = (1.0 - x0 * sin_phi) / cos_phi - y0
+    if half_sigma_sq < -_RESIDUAL_TOL:
+        return None
+    sigma = math.sqrt(max(2.0 * half_sigma_sq, 0.0))
+    tau = math.sqrt(2.0 * (1.0 + 1.0 / cos_phi))
+    s = -(sin_phi / cos_phi) / tau
+    ux, uy = s * cos_phi, -s * sin_phi
+    # Backward equation p0 + uσ + ½σ²ŷ = q: rejects the sign-flipped roots of the squared relation.
+    rx = x0 + ux * sigma - sin_phi
+    ry = y0 + uy * sigma + 0.5 * sigma * sigma - cos_phi
+    if math.hypot(rx, ry) > _RESIDUAL_TOL:
+        return None
+    return np.array([ux, uy + sigma]), sigma + tau, np.array([sin_phi, cos_phi])
+
+
+def _solve_unit(x0: float, y0: float) -> DriftPlan | None:
+    coeffs = [x0 * x0 - 2.0 * (1.0 + y0), 0.0, 2.0 * (x0 * x0 + 1.0 + y0), -4.0 * x0, x0 * x0]
+    scale = max(abs(c) for c in coeffs)
+    best = None
+    # The apex-tangent root t = 0 (x0 = 0) is always tried: at the well every coefficient vanishes.
+    candidates = [(0.0, 1.0)]
+    if scale > 0.0:
+        # Leading coefficients that vanish relative to the rest (start at or near the well) are
+        # dropped so that np.roots does not manufacture huge spurious roots.
+        while abs(coeffs[0]) <= 1e-14 * scale:
+            coeffs = coeffs[1:]
+        if len(coeffs) > 1:
+            for r in np.roots(coeffs):
+                if abs(r.imag) > _ROOT_IMAG_TOL * max(1.0, abs(r.real)):
+                    continue
+                t = float(r.real)
+                d = 1.0 + t * t
+                candidates.append((2.0 * t / d, (1.0 - t * t) / d))
+    for sin_phi, cos_phi in candidates:
+        c = _candidate(x0, y0, sin_phi, cos_phi)
+        if c is not None and (best is None or c[1] > best[1]):
+            best = c
+    return None if best is None else DriftPlan(*best)
+
+
+def plan_drift(p0_nd) -> DriftPlan:
+    """Solve the nondimensional targeting problem from start p0_nd = (x0, y0) (acceleration (0, −1),
+    well (0, −1), unit targeting circle). Returns the initial velocity, drift time to the well and
+    tangent point. Starts with no admissible solution (outside and above the circle) are planned on
+    the circle through the start (see the module docstring): then the trajectory ends at (0, −|p0|)."""
+    x0, y0 = float(p0_nd[0]), float(p0_nd[1])
+    plan = _solve_unit(x0, y0)
+    if plan is not None:
+        return plan
+    r0 = math.hypot(x0, y0)
+    if r0 <= 1.0:
+        # Not reached for any start inside the circle (checked by a dense sweep in the tests);
+        # kept as an explicit error rather than a silent wrong answer.
+        raise ArithmeticError(f'no drift solution from inside the circle at {p0_nd!r}')
+    unit = _solve_unit(x0 / r0, y0 / r0)
+    k = math.sqrt(r0)
+    return DriftPlan(unit.v0 * k, unit.drift_time * k, unit.tangent_point * r0)
+
+
+def trajectory_nd(p0_nd, v0_nd, t_nd) -> np.ndarray:
+    """Nondimensional positions p0 + v0 t − ½t²ŷ at times t_nd (array) → (n, 2)."""
+    t = np.asarray(t_nd, dtype=float)[:, None]
+    return np.asarray(p0_nd, float) + np.asarray(v0_nd, float) * t - 0.5 * t * t * np.array([0.0, 1.0])
+
+
+class DeadbandController:
+    """Lateral disk deadband + longitudinal rate damping. One `step` per 1 s tick."""
+
+    def __init__(self, config: ControllerConfig):
+        self.config = config
+        self._last_burn_s = -math.inf
+
+    def step(self, estimate: StateEstimate) -> tuple[DeltaVCommand, BurnReason, list[Diagnostic]]:
+        """Decide on a burn from the estimate at tick time `estimate.stamp_ns` (frame F).
+
+        Returns the command (stamp = estimate stamp; Δv in F, m/s, to realise one command delay
+        later; zero = no burn), the reason, and diagnostics ('burn' when firing)."""
+        cfg = self.config
+        stamp = estimate.stamp_ns
+        p, v, a = estimate.position, estimate.velocity, estimate.acceleration
+        # Plain floats: the no-burn path runs every tick and numpy scalar overhead dominates here.
+        px, py, pz = float(p[0]), float(p[1]), float(p[2])
+        vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+        ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+        zero = DeltaVCommand(stamp, np.zeros(3))
+        if not all(map(math.isfinite, (px, py, pz, vx, vy, vz, ax, ay, az))):
+            return zero, BurnReason.NONE, [Diagnostic(
+                stamp, Level.ERROR, NAME, 'rejected /gnc/estimate: non-finite',
+                {'topic': '/gnc/estimate', 'reason': 'non-finite', 'rejected_total': '1'})]
+        # State at thrust time (constant acceleration over the command delay).
+        d = cfg.command_delay_s
+        px += vx * d + 0.5 * ax * d * d
+        py += vy * d + 0.5 * ay * d * d
+        vx += ax * d
+        vy += ay * d
+        vz += az * d
+        r = math.hypot(px, py)
+        outward = px * vx + py * vy > 0.0
+        if outward and r > cfg.outer_threshold_m:
+            reason = BurnReason.OUTER
+        elif outward and r > cfg.inner_threshold_m and px * ax + py * ay > 0.0:
+            reason = BurnReason.INNER
+        else:
+            return zero, BurnReason.NONE, []
+        t_s = ns_to_s(stamp)
+        if not cfg.enabled or t_s - self._last_burn_s < cfg.min_burn_interval_s:
+            return zero, BurnReason.NONE, []
+
+        v0, drift_s = self.plan_lateral(np.array([px, py]), np.array([ax, ay]))
+        dv_lat = v0 - np.array([vx, vy])
+        lat = float(np.hypot(dv_lat[0], dv_lat[1]))
+        dv_z = rate_damping_dv(vz, lat, cfg.rate_deadzone_mps, cfg.longitudinal_cap_fraction)
+        self._last_burn_s = t_s
+        cmd = DeltaVCommand(stamp, np.array([dv_lat[0], dv_lat[1], dv_z]))
+        diag = Diagnostic(stamp, Level.OK, NAME, 'burn', {
+            'reason': 'inner' if reason == BurnReason.INNER else 'outer',
+            'lateral_dv_mps': f'{lat:.9g}',
+            'longitudinal_dv_mps': f'{dv_z:.9g}',
+            'radius_m': f'{r:.6g}',
+            'planned_drift_s': f'{drift_s:.6g}',
+        })
+        return cmd, reason, [diag]
+
+    def plan_lateral(self, p_lat: np.ndarray, a_lat: np.ndarray) -> tuple[np.ndarray, float]:
+        """Lateral velocity (m/s, F x/y) to give at lateral position p_lat (m) under lateral
+        acceleration a_lat (m/s²), and the planned drift time (s) to the well."""
+        cfg = self.config
+        R = cfg.targeting_radius_m
+        amag = float(np.hypot(a_lat[0], a_lat[1]))
+        if amag > 0.0:
+            down = a_lat / amag
+        else:
+            # No acceleration knowledge at all: treat the current direction as "down", so the
+            # well is the nearest boundary point.
+            rp = float(np.hypot(p_lat[0], p_lat[1]))
+            down = p_lat / rp if rp > 0.0 else np.array([0.0, -1.0])
+        amag = max(amag, cfg.min_accel_mps2)
+        up = -down
+        side = np.array([up[1], -up[0]])           # x' axis: (x', y'=up) right-handed
+        p_nd = np.array([p_lat @ side, p_lat @ up]) / R
+        plan = plan_drift(p_nd)
+        vscale = math.sqrt(amag * R)
+        v0 = vscale * (plan.v0[0] * side + plan.v0[1] * up)
+        return v0, plan.drift_time * math.sqrt(R / amag)
