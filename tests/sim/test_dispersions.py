@@ -40,7 +40,8 @@ def test_disabled_means_nominal():
 
 def test_sample_statistics_match_the_seeds_three_sigma():
     n = 2000
-    draws = [draw(_disp(), s) for s in range(n)]
+    disp = _disp()
+    draws = [draw(disp, s) for s in range(n)]
     mass = np.array([d.node_params['starshade_env']['dispersion.propellant_mass_error_kg'] for d in draws])
     lat = np.array([d.node_params['starshade_env']['dispersion.initial_position_offset_m'][0] for d in draws])
     lon = np.array([d.node_params['starshade_env']['dispersion.initial_position_offset_m'][2] for d in draws])
