@@ -1,0 +1,73 @@
+"""Ephemeris table and telescope orbit against direct DE421 evaluation and known constants."""
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from starshade_env.config import default_config
+from starshade_env.ephemeris import BODIES, EARTH, GM, MOON, SUN, EphemerisTable, direct_states
+from starshade_env.orbit import TelescopeOrbit, l2_gamma, lissajous_constants, lissajous_initial_state
+from starshade_env.relative_dynamics import differential_gravity
+
+EPOCH = 2461406.5
+
+
+def test_gravitational_parameters_are_the_known_values():
+    assert GM[SUN] == pytest.approx(1.32712440e20, rel=1e-8)
+    assert GM[EARTH] == pytest.approx(3.986004e14, rel=1e-6)
+    assert GM[MOON] == pytest.approx(4.9028e12, rel=1e-4)
+    assert GM[BODIES.index('jupiter')] == pytest.approx(1.26712767e17, rel=1e-6)
+
+
+def test_interpolation_error_is_invisible_to_the_dynamics():
+    """Cubic Hermite on the 360 s grid against direct jplephem at off-grid times. Direct
+    jplephem itself only resolves time to ~6e-7 s (it adds days to a ~46000-day offset in
+    float64), i.e. ~2 cm for a 30 km/s planet, so positions agree to a few cm; what matters is
+    the differential acceleration on the starshade, which must agree to ≪ 1e-12 m/s²."""
+    table = EphemerisTable(EPOCH, 360.0, span_s=3600.0)
+    t = np.random.default_rng(1).uniform(0.0, 8 * 3600.0, 64)     # also exercises table growth
+    interp = table.positions(t)
+    direct, vel = direct_states(EPOCH, t)
+    err = np.linalg.norm(interp - direct, axis=2)
+    speed = np.linalg.norm(vel, axis=2)
+    assert np.all(err < 2e-6 * speed + 1e-4)          # ≤ the timing resolution of jplephem itself
+    telescope = lissajous_initial_state(EPOCH, 2.72e8, 3.0e8, 0.0, 0.0)[0]
+    rho = np.array([3.0e7, 1.0e7, 2.2e7])
+    for i in range(0, len(t), 8):
+        a_i = differential_gravity(telescope - interp[i], rho, GM).sum(axis=0)
+        a_d = differential_gravity(telescope - direct[i], rho, GM).sum(axis=0)
+        assert np.linalg.norm(a_i - a_d) < 1e-15
+
+
+def test_scalar_and_grid_evaluation():
+    table = EphemerisTable(EPOCH, 360.0)
+    assert table.positions(720.0).shape == (len(BODIES), 3)
+    assert np.allclose(table.positions(720.0), direct_states(EPOCH, [720.0])[0][0], rtol=0, atol=0.1)
+
+
+def test_l2_location_matches_the_textbook_value():
+    mu = 3.040423e-6                          # Sun-(Earth+Moon)
+    assert l2_gamma(mu) == pytest.approx(0.0100782, rel=1e-5)
+    c = lissajous_constants(mu)
+    assert c['omega_p'] == pytest.approx(2.0570, abs=2e-4)      # Richardson: λ ≈ 2.057 for L2
+    assert c['kappa'] == pytest.approx(3.1872, abs=2e-4)
+
+
+def test_telescope_orbit_stays_near_l2_and_matches_a_direct_integration():
+    cfg = default_config()
+    r0, v0 = lissajous_initial_state(cfg.epoch_tdb_jd, cfg.orbit_ax_m, cfg.orbit_az_m, 0.0, 0.0)
+    orbit = TelescopeOrbit(EphemerisTable(cfg.epoch_tdb_jd), r0, v0, 0.0, 0.0, 4.56e-6)
+    earth = direct_states(cfg.epoch_tdb_jd, [0.0, 6 * 3600.0])[0][:, EARTH]
+    d0 = np.linalg.norm(orbit.states([0.0])[0, :3] - earth[0])
+    d6 = np.linalg.norm(orbit.states([6 * 3600.0])[0, :3] - earth[1])
+    assert d0 == pytest.approx(1.21e9, rel=0.01)
+    assert abs(d6 - d0) < 1e6                  # closest approach: the distance is stationary
+    emb_v = direct_states(cfg.epoch_tdb_jd, [0.0])[1][0, EARTH]
+    assert 100.0 < np.linalg.norm(v0 - emb_v) < 1500.0      # Lissajous speeds: a few hundred m/s
+
+    def rhs(t, y):
+        d = (r0 - direct_states(cfg.epoch_tdb_jd, [t])[0][0]) + y[:3]
+        return np.concatenate([y[3:], -(GM / np.sum(d * d, axis=1) ** 1.5) @ d])
+
+    sol = solve_ivp(rhs, (0.0, 3600.0), np.concatenate([np.zeros(3), v0]), method='DOP853', rtol=1e-13,
+                    atol=1e-9)
+    assert np.linalg.norm(orbit.states([3600.0])[0, :3] - (r0 + sol.y[:3, -1])) < 0.01
