@@ -37,11 +37,16 @@ from .longitudinal import rate_damping_dv
 
 NAME = 'deadband_controller'
 
-# cos φ ≥ ½ up to rounding: the closed-form solution for a start on the circle at 120° from the
-# well has its tangent point exactly at 60°.
-_COS_LIMIT = 0.5 - 1e-12
-# Residual of the backward equation (nondimensional lengths) below which a root is genuine.
-_RESIDUAL_TOL = 1e-7
+# cos φ ≥ ½ up to root accuracy: at a start on the circle 120° from the well the two admissible
+# families meet at φ = 60° in a double root, which np.roots + Newton polishing give to ~1e-8.
+# A tangent point 1e-7 beyond 60° leaves the circle by < 1e-7 R (70 nm at R = 0.7 m).
+_COS_LIMIT = 0.5 - 1e-7
+# Residual of the backward equation (nondimensional lengths) below which a root is genuine. A
+# sign-flipped root of the squared relation misses by ~2σ|u|, large unless the start is next to
+# its tangent point, where both give nearly the same trajectory. Near a start on the circle 120°
+# from the well three roots merge (a triple root: ~1e-5 accuracy in double precision), hence
+# the loose value; starts exactly on the circle get their two solutions in closed form.
+_RESIDUAL_TOL = 1e-5
 _ROOT_IMAG_TOL = 1e-6
 
 
@@ -71,13 +76,40 @@ def _candidate(x0: float, y0: float, sin_phi: float, cos_phi: float):
     return np.array([ux, uy + sigma]), sigma + tau, np.array([sin_phi, cos_phi])
 
 
+def _polish(coeffs: list[float], t: float) -> float:
+    """Newton iterations on the polynomial (highest power first): np.roots loses digits where
+    roots cluster (near-multiple roots); Newton converges there too, if only linearly."""
+    for _ in range(60):
+        p, dp = 0.0, 0.0
+        for c in coeffs:
+            dp = dp * t + p
+            p = p * t + c
+        if dp == 0.0:
+            break
+        step = p / dp
+        t -= step
+        if abs(step) <= 1e-15 * max(1.0, abs(t)):
+            break
+    return t
+
+
 def _solve_unit(x0: float, y0: float) -> DriftPlan | None:
     coeffs = [x0 * x0 - 2.0 * (1.0 + y0), 0.0, 2.0 * (x0 * x0 + 1.0 + y0), -4.0 * x0, x0 * x0]
     scale = max(abs(c) for c in coeffs)
     best = None
     # The apex-tangent root t = 0 (x0 = 0) is always tried: at the well every coefficient vanishes.
     candidates = [(0.0, 1.0)]
-    if scale > 0.0:
+    r0 = math.hypot(x0, y0)
+    if abs(r0 - 1.0) <= 1e-12:
+        # On the circle at signed angle β from the top: tangent at (π − |β|)/2 from the top on the
+        # start's side (DESIGN.md's closed form: α/2 with α = π − |β| from the well), or the start
+        # is its own tangent point.
+        beta = math.atan2(x0, y0)
+        half = math.copysign(0.5 * (math.pi - abs(beta)), beta)
+        # These are the quartic's admissible roots there; the numerical ones would only add
+        # copies degraded by the triple root at 120°.
+        candidates += [(math.sin(half), math.cos(half)), (x0 / r0, y0 / r0)]
+    elif scale > 0.0:
         # Leading coefficients that vanish relative to the rest (start at or near the well) are
         # dropped so that np.roots does not manufacture huge spurious roots.
         while abs(coeffs[0]) <= 1e-14 * scale:
@@ -86,7 +118,7 @@ def _solve_unit(x0: float, y0: float) -> DriftPlan | None:
             for r in np.roots(coeffs):
                 if abs(r.imag) > _ROOT_IMAG_TOL * max(1.0, abs(r.real)):
                     continue
-                t = float(r.real)
+                t = _polish(coeffs, float(r.real))
                 d = 1.0 + t * t
                 candidates.append((2.0 * t / d, (1.0 - t * t) / d))
     for sin_phi, cos_phi in candidates:
@@ -100,16 +132,15 @@ def plan_drift(p0_nd) -> DriftPlan:
     """Solve the nondimensional targeting problem from start p0_nd = (x0, y0) (acceleration (0, −1),
     well (0, −1), unit targeting circle). Returns the initial velocity, drift time to the well and
     tangent point. Starts with no admissible solution (outside and above the circle) are planned on
-    the circle through the start (see the module docstring): then the trajectory ends at (0, −|p0|)."""
+    the circle through the start (see the module docstring): then the trajectory ends at (0, −|p0|).
+    The origin always has the vertical solution, so r0 > 0 there."""
     x0, y0 = float(p0_nd[0]), float(p0_nd[1])
     plan = _solve_unit(x0, y0)
     if plan is not None:
         return plan
+    # Every start inside the circle has an admissible root (dense sweep in the tests); if rounding
+    # ever defeated that, the circle through p0 is a safe plan there too (it stays within |p0|).
     r0 = math.hypot(x0, y0)
-    if r0 <= 1.0:
-        # Not reached for any start inside the circle (checked by a dense sweep in the tests);
-        # kept as an explicit error rather than a silent wrong answer.
-        raise ArithmeticError(f'no drift solution from inside the circle at {p0_nd!r}')
     unit = _solve_unit(x0 / r0, y0 / r0)
     k = math.sqrt(r0)
     return DriftPlan(unit.v0 * k, unit.drift_time * k, unit.tangent_point * r0)

@@ -1,0 +1,340 @@
+"""Disk deadband controller: the nondimensional targeting problem against DESIGN.md's reference
+solutions, containment of every planned trajectory, convergence of repeated drifts to the
+vertical trajectory on ideal dynamics, the double-threshold logic and longitudinal rate damping."""
+import math
+
+import numpy as np
+import pytest
+
+from starshade_gnc.config import CONTROLLER_PARAMS, ControllerConfig
+from starshade_gnc.deadband import DeadbandController, plan_drift, trajectory_nd
+from starshade_gnc.longitudinal import rate_damping_dv
+from starshade_msgs_py.params import ParameterError, validate
+from starshade_msgs_py.types import NS_PER_S, BurnReason, Level, StateEstimate
+
+WELL = np.array([0.0, -1.0])
+
+
+def controller(**overrides) -> DeadbandController:
+    return DeadbandController(ControllerConfig.from_params(validate(CONTROLLER_PARAMS, overrides)))
+
+
+def estimate(p_lat, v_lat, a_lat, t_s=1000.0, vz=0.0, az=0.0) -> StateEstimate:
+    return StateEstimate(int(t_s * NS_PER_S), np.array([p_lat[0], p_lat[1], 38.8e6]),
+                         np.array([v_lat[0], v_lat[1], vz]), np.array([a_lat[0], a_lat[1], az]),
+                         np.eye(9) * 1e-6)
+
+
+# Containment tolerance (units of R): the tangent angle is limited to 60° to within root accuracy.
+INSIDE_TOL = 1e-7
+END_TOL = 1e-7
+
+
+def check_plan(p0, plan, inside=1.0):
+    """The plan reaches the well at T and stays inside the circle."""
+    end = trajectory_nd(p0, plan.v0, [plan.drift_time])[0]
+    assert np.allclose(end, WELL, atol=END_TOL)
+    t = np.linspace(0.0, plan.drift_time, 2001)
+    traj = trajectory_nd(p0, plan.v0, t)
+    r = np.hypot(traj[:, 0], traj[:, 1])
+    if np.hypot(*p0) <= 1.0:
+        assert r.max() <= inside + INSIDE_TOL
+    return traj, r
+
+
+# ----------------------------------------------------------------------------- targeting problem
+
+@pytest.mark.parametrize('p0, T_ref', [
+    ((0.0, -1.0), 4.0),
+    ((0.5, -0.866), 3.8976),
+    ((-0.7, -0.7), 3.7685),
+    ((0.9, 0.0), 3.1937),
+    ((0.0, 0.0), 2.0 + math.sqrt(2.0)),
+])
+def test_reference_solutions(p0, T_ref):
+    plan = plan_drift(p0)
+    # DESIGN.md quotes 4 decimals; the exact values are reproduced to 1e-6 below for the cases
+    # with a closed form, and these agree with the quoted digits.
+    assert plan.drift_time == pytest.approx(T_ref, abs=5e-5)
+    check_plan(p0, plan)
+    q = plan.tangent_point
+    assert np.hypot(*q) == pytest.approx(1.0, abs=1e-12)
+    # Tangency: the velocity at the tangent point is perpendicular to the radius.
+    # Tangency: the trajectory reaches the circle exactly at q (and never crosses it: check_plan).
+    t_q = _time_at(p0, plan, q)
+    assert np.linalg.norm(trajectory_nd(p0, plan.v0, [t_q])[0] - q) <= 1e-7
+    assert q[1] >= 0.5 - 1e-12          # within 60° of the top
+
+
+def _time_at(p0, plan, q):
+    """Time of closest approach to q: grid search, then Newton on (p(t) − q)·p'(t) = 0."""
+    t = np.linspace(0.0, plan.drift_time, 20001)
+    traj = trajectory_nd(p0, plan.v0, t)
+    tq = float(t[np.argmin(np.linalg.norm(traj - q, axis=1))])
+    for _ in range(20):
+        d = trajectory_nd(p0, plan.v0, [tq])[0] - q
+        vel = plan.v0 - np.array([0.0, tq])
+        f = d @ vel
+        df = vel @ vel + d @ np.array([0.0, -1.0])
+        if abs(f) < 1e-15 or df == 0.0:
+            break
+        tq -= f / df
+    return tq
+
+
+def test_reference_values_to_1e6():
+    """The exact reference values behind DESIGN.md's rounded digits: the well (4, v0 = (0, 2)),
+    the centre (2 + √2), and the three off-axis starts, recomputed by an independent brute-force
+    maximisation over tangent points."""
+    plan = plan_drift((0.0, -1.0))
+    assert plan.drift_time == pytest.approx(4.0, abs=1e-9)
+    assert np.allclose(plan.v0, [0.0, 2.0], atol=1e-9)
+    assert plan_drift((0.0, 0.0)).drift_time == pytest.approx(2.0 + math.sqrt(2.0), abs=1e-9)
+    for p0 in [(0.5, -0.866), (-0.7, -0.7), (0.9, 0.0)]:
+        assert plan_drift(p0).drift_time == pytest.approx(_brute_force_T(p0), abs=1e-6)
+
+
+def _brute_force_T(p0):
+    """Independent solution: for each tangent angle φ, the arc q → well fixes the velocity at q;
+    integrate backward and find the φ whose backward arc passes through p0 (root of the
+    perpendicular miss distance), by bisection on a fine grid."""
+    x0, y0 = p0
+
+    def miss(phi):
+        c, s_ = math.cos(phi), math.sin(phi)
+        tau = math.sqrt(2.0 * (1.0 + 1.0 / c))
+        sv = -(s_ / c) / tau
+        u = np.array([sv * c, -sv * s_])
+        # backward: p(σ) = q − uσ − ½σ²ŷ; choose σ to match x, report y miss
+        if abs(u[0]) < 1e-15:
+            return None
+        sig = (s_ - x0) / u[0]
+        if sig < 0:
+            return None
+        y = c - u[1] * sig - 0.5 * sig * sig
+        return y - y0, sig + tau
+
+    best = None
+    phis = np.linspace(-math.pi / 3, math.pi / 3, 20001)
+    vals = [miss(p) for p in phis]
+    for i in range(len(phis) - 1):
+        a, b = vals[i], vals[i + 1]
+        if a is None or b is None or np.sign(a[0]) == np.sign(b[0]):
+            continue
+        lo, hi = phis[i], phis[i + 1]
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            m = miss(mid)
+            if m is None:
+                break
+            if np.sign(m[0]) == np.sign(miss(lo)[0]):
+                lo = mid
+            else:
+                hi = mid
+        T = miss(0.5 * (lo + hi))[1]
+        best = T if best is None else max(best, T)
+    return best
+
+
+@pytest.mark.parametrize('alpha_deg', [1.0, 15.0, 45.0, 60.0, 90.0, 110.0, 120.0])
+def test_closed_form_on_circle(alpha_deg):
+    """Start on the circle at angle α from the well: tangent point at α/2 from the top and
+    T = 2√(2C(1+C)), C = cos(α/2), both to 1e-6."""
+    for sign in (+1.0, -1.0):
+        a = math.radians(alpha_deg)
+        p0 = (sign * math.sin(a), -math.cos(a))
+        plan = plan_drift(p0)
+        C = math.cos(a / 2.0)
+        assert plan.drift_time == pytest.approx(2.0 * math.sqrt(2.0 * C * (1.0 + C)), abs=1e-6)
+        phi = math.atan2(plan.tangent_point[0], plan.tangent_point[1])
+        assert abs(phi) == pytest.approx(a / 2.0, abs=1e-6)
+        assert np.sign(phi) == sign        # on the start's side of the top
+        check_plan(p0, plan)
+
+
+def test_every_planned_trajectory_stays_inside():
+    rng = np.random.default_rng(7)
+    n = 3000
+    r = np.sqrt(rng.uniform(0.0, 1.0, n))
+    r[:200] = 1.0                                   # starts on the circle, all around it
+    th = rng.uniform(0.0, 2.0 * np.pi, n)
+    worst = 0.0
+    for ri, ti in zip(r, th):
+        p0 = (ri * math.cos(ti), ri * math.sin(ti))
+        plan = plan_drift(p0)
+        _, rad = check_plan(p0, plan)
+        worst = max(worst, rad.max())
+        # The drift can never beat the global optimum from the well.
+        assert 0.0 < plan.drift_time <= 4.0 + 1e-9
+    assert worst <= 1.0 + INSIDE_TOL
+
+
+def test_starts_outside_the_circle():
+    """Burns fire beyond the targeting radius (inner threshold = targeting radius; outer threshold
+    at 0.9/0.7 ≈ 1.29). The plan enters once and then stays inside the circle if it can reach the
+    well; otherwise (outside and above) it stays within |p0| and ends at (0, −|p0|)."""
+    rng = np.random.default_rng(3)
+    for _ in range(1000):
+        r0 = rng.uniform(1.0, 0.9 / 0.7)
+        th = rng.uniform(0.0, 2.0 * np.pi)
+        p0 = np.array([r0 * math.cos(th), r0 * math.sin(th)])
+        plan = plan_drift(p0)
+        t = np.linspace(0.0, plan.drift_time, 4001)
+        traj = trajectory_nd(p0, plan.v0, t)
+        rad = np.hypot(traj[:, 0], traj[:, 1])
+        end = traj[-1]
+        assert rad.max() <= r0 + INSIDE_TOL
+        if np.allclose(end, WELL, atol=END_TOL):
+            entered = np.argmax(rad <= 1.0 + 1e-12)
+            assert rad[entered:].max() <= 1.0 + INSIDE_TOL
+        else:
+            assert np.allclose(end, [0.0, -r0], atol=END_TOL)
+            assert p0[1] > -1.0            # only starts not below the well need the fallback
+
+
+# ----------------------------------------------------------------------------- convergence
+
+def test_repeated_drifts_converge_to_vertical():
+    """Ideal constant-acceleration dynamics, perfect knowledge, 1 s ticks, the command executed
+    exactly one delay later: the drift times between burns converge to 4√(R/a) within 2 %, and
+    the trajectory to the vertical one through the well."""
+    a_mag, R = 15.2e-6, 0.7
+    ctl = controller(min_burn_interval_s=0.0)
+    rng = np.random.default_rng(11)
+    ang = rng.uniform(0, 2 * np.pi)
+    a = a_mag * np.array([math.cos(ang), math.sin(ang)])
+    p = np.array([0.3, -0.2])
+    v = np.array([2e-3, -1e-3])
+    pending = None
+    burns = []
+    ideal = 4.0 * math.sqrt(R / a_mag)
+    for k in range(int(6 * 3600)):
+        if pending is not None:
+            v = v + pending
+            pending = None
+        cmd, reason, diags = ctl.step(estimate(p, v, a, t_s=float(k)))
+        if cmd.is_burn:
+            pending = cmd.delta_v[:2]
+            burns.append((k, reason, np.hypot(*p)))
+            assert diags[0].message == 'burn'
+        p = p + v + 0.5 * a
+        v = v + a
+        assert np.hypot(*p) < 1.0
+    times = np.array([b[0] for b in burns])
+    drifts = np.diff(times)
+    assert len(drifts) >= 15
+    assert np.all(np.abs(drifts[-10:] - ideal) / ideal < 0.02), (drifts, ideal)
+    assert all(b[1] == BurnReason.INNER for b in burns[3:])
+
+
+# ----------------------------------------------------------------------------- thresholds
+
+A = np.array([0.0, -15.2e-6])      # acceleration "down" (−y)
+
+
+@pytest.mark.parametrize('p, v, expected', [
+    ((0.0, -0.8), (0.0, -1e-3), BurnReason.INNER),       # acceleration side, outward
+    ((0.6, -0.5), (1e-3, -1e-3), BurnReason.INNER),
+    ((0.0, 0.8), (0.0, 1e-3), BurnReason.NONE),          # top half: small overshoot tolerated
+    ((0.8, 0.05), (1e-3, 0.0), BurnReason.NONE),         # side, just above the horizontal
+    ((0.0, -0.8), (0.0, 1e-3), BurnReason.NONE),         # moving inward
+    ((0.0, -0.6), (0.0, -1e-3), BurnReason.NONE),        # inside the inner threshold
+    ((0.0, 0.95), (0.0, 1e-3), BurnReason.OUTER),        # beyond the outer threshold, outward
+    ((0.95, 0.0), (1e-3, 0.0), BurnReason.OUTER),
+    ((0.0, 0.95), (0.0, -1e-3), BurnReason.NONE),        # beyond but coming back
+])
+def test_threshold_logic(p, v, expected):
+    # Positions are at thrust time: the command delay's motion is removed from the estimate.
+    d = 1.0
+    p_now = np.array(p) - np.array(v) * d + 0.5 * A * d * d
+    v_now = np.array(v) - A * d
+    cmd, reason, diags = controller().step(estimate(p_now, v_now, A))
+    assert reason == expected
+    assert cmd.is_burn == (expected != BurnReason.NONE)
+    if cmd.is_burn:
+        (diag,) = diags
+        assert diag.level == Level.OK and diag.name == 'deadband_controller' and diag.message == 'burn'
+        assert diag.values['reason'] == ('inner' if expected == BurnReason.INNER else 'outer')
+        assert set(diag.values) >= {'reason', 'lateral_dv_mps', 'longitudinal_dv_mps', 'radius_m', 'planned_drift_s'}
+        assert float(diag.values['radius_m']) == pytest.approx(np.hypot(*p), rel=1e-5)
+    else:
+        assert diags == []
+
+
+def test_plans_from_thrust_time_state():
+    """At r = 0.695 m moving outward at 6 mm/s the threshold is crossed only at thrust time; the
+    commanded Δv makes the thrust-time velocity equal the planned one."""
+    ctl = controller()
+    p, v = np.array([0.0, -0.695]), np.array([0.0, -6e-3])
+    cmd, reason, _ = ctl.step(estimate(p, v, A))
+    assert reason == BurnReason.INNER
+    p_t = p + v + 0.5 * A
+    v_t = v + A
+    v0, _ = ctl.plan_lateral(p_t, A)
+    assert np.allclose(cmd.delta_v[:2], v0 - v_t, atol=1e-12)
+    # From just below the well the plan is the vertical throw: v0 ≈ (0, +2√(aR)).
+    assert v0[0] == pytest.approx(0.0, abs=1e-9)
+    assert v0[1] == pytest.approx(2.0 * math.sqrt(15.2e-6 * 0.7), rel=0.01)
+
+
+def test_disabled_and_min_interval():
+    p, v = (0.0, -0.8), (0.0, -1e-3)
+    cmd, reason, diags = controller(enabled=False).step(estimate(p, v, A))
+    assert not cmd.is_burn and reason == BurnReason.NONE and diags == []
+    ctl = controller(min_burn_interval_s=10.0)
+    assert ctl.step(estimate(p, v, A, t_s=100.0))[0].is_burn
+    assert not ctl.step(estimate(p, v, A, t_s=105.0))[0].is_burn
+    assert ctl.step(estimate(p, v, A, t_s=110.0))[0].is_burn
+
+
+def test_one_command_per_tick_with_stamp():
+    ctl = controller()
+    for t in (0.0, 1.0, 2.0):
+        est = estimate((0.1, 0.1), (0.0, 0.0), A, t_s=t)
+        cmd, reason, diags = ctl.step(est)
+        assert cmd.stamp_ns == est.stamp_ns and not cmd.is_burn and cmd.delta_v.shape == (3,)
+
+
+def test_non_finite_estimate_never_burns():
+    est = estimate((0.0, -0.8), (0.0, -1e-3), A)
+    est.velocity[0] = np.nan
+    cmd, reason, diags = controller().step(est)
+    assert not cmd.is_burn and np.isfinite(cmd.delta_v).all()
+    assert diags[0].level == Level.ERROR and diags[0].message.startswith('rejected /gnc/estimate')
+
+
+# ----------------------------------------------------------------------------- longitudinal
+
+def test_rate_damping_rules():
+    assert rate_damping_dv(0.15, 0.01, 0.1, 0.5) == pytest.approx(-0.005)     # capped, opposing
+    assert rate_damping_dv(-0.15, 0.01, 0.1, 0.5) == pytest.approx(0.005)
+    assert rate_damping_dv(0.05, 0.01, 0.1, 0.5) == 0.0                        # inside the deadzone
+    assert rate_damping_dv(0.15, 0.0, 0.1, 0.5) == 0.0                         # no lateral burn
+    assert rate_damping_dv(0.101, 1.0, 0.1, 0.5) == pytest.approx(-0.101)      # cap not binding
+
+
+def test_controller_longitudinal_only_with_lateral_burn():
+    ctl = controller()
+    # Longitudinal speed above the deadzone but no lateral burn: nothing.
+    cmd, _, _ = ctl.step(estimate((0.1, 0.0), (0.0, 0.0), A, vz=0.3))
+    assert not cmd.is_burn
+    # With a lateral burn: opposing v_z at thrust time, 50 % of the lateral Δv.
+    cmd, _, diags = ctl.step(estimate((0.0, -0.8), (0.0, -1e-3), A, vz=0.3, az=11e-6))
+    lat = np.hypot(*cmd.delta_v[:2])
+    assert cmd.delta_v[2] == pytest.approx(-0.5 * lat)
+    assert float(diags[0].values['longitudinal_dv_mps']) == pytest.approx(cmd.delta_v[2], rel=1e-6)
+    cmd, _, _ = controller().step(estimate((0.0, -0.8), (0.0, -1e-3), A, vz=-0.05))
+    assert cmd.delta_v[2] == 0.0
+
+
+# ----------------------------------------------------------------------------- configuration
+
+@pytest.mark.parametrize('overrides, key', [
+    ({'inner_threshold_m': 0.9, 'outer_threshold_m': 0.9}, 'inner_threshold_m'),
+    ({'outer_threshold_m': 1.1}, 'outer_threshold_m'),
+    ({'targeting_radius_m': 0.95}, 'targeting_radius_m'),
+])
+def test_cross_field_checks(overrides, key):
+    with pytest.raises(ParameterError) as e:
+        ControllerConfig.from_params(validate(CONTROLLER_PARAMS, overrides))
+    assert e.value.key == key
