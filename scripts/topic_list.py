@@ -1,0 +1,15 @@
+#!/usr/bin/env python3
+"""List the topics of a ROS 2 graph, like `ros2 topic list` (-t types, -c count, -v publisher and
+subscriber counts), for machines without the ros2 CLI.
+
+    python scripts/topic_list.py -t --domain-id 7
+"""
+import sys
+
+import _bootstrap
+
+_bootstrap.ensure_venv()
+
+from starshade_sim.echo import list_main  # noqa: E402  (needs the venv)
+
+sys.exit(list_main(sys.argv[1:]))

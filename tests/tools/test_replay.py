@@ -1,0 +1,69 @@
+"""replay_bag republishes every recorded message with its original type (counted by a subscriber)."""
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import synthbag
+from conftest import ros_node
+from starshade_sim.bagio import open_bag
+from starshade_sim.echo import import_message
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _replay_and_count(bag, domain, topics_to_listen, extra_args):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    got = {t: [] for t in topics_to_listen}
+    with ros_node('replay_listener', domain) as (node, executor):
+        for topic, type_name in topics_to_listen.items():
+            node.create_subscription(import_message(type_name), topic, got[topic].append,
+                                     QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE))
+        proc = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'replay_bag.py'), str(bag),
+                                 '--domain-id', str(domain), '--rate', '0',
+                                 '--wait-subscribers', str(len(topics_to_listen)), '--wait', '20', *extra_args],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        end = time.monotonic() + 1.0            # drain what is still in flight
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.02)
+        out, err = proc.communicate(timeout=10)
+        assert proc.returncode == 0, err
+    return got, out
+
+
+def test_replay_every_message_with_its_type(tmp_path):
+    run = synthbag.simulate(150)
+    bag = synthbag.write_bag(run, tmp_path / 'bag')
+    with open_bag(bag) as b:
+        counts = dict(b.counts)
+        first_truth = next(b.deserialize(m.data, m.msgtype) for m in b.messages(['/truth/relative']))
+    got, out = _replay_and_count(bag, 56, synthbag.TOPIC_TYPES, [])
+    assert {t: len(v) for t, v in got.items()} == counts
+    for topic, type_name in synthbag.TOPIC_TYPES.items():
+        assert all(type(m) is import_message(type_name) for m in got[topic])
+    m0 = got['/truth/relative'][0]
+    assert m0.pose.pose.position.x == first_truth.pose.pose.position.x
+    assert m0.header.frame_id == 'formation'
+    assert [m.clock.sec for m in got['/clock']] == list(range(150))
+    assert 'synthesised' not in out
+
+
+def test_replay_synthesises_clock(tmp_path):
+    bag = synthbag.write_bag(synthbag.simulate(60), tmp_path / 'bag')
+    listen = {'/truth/relative': 'nav_msgs/msg/Odometry', '/clock': 'rosgraph_msgs/msg/Clock'}
+    got, out = _replay_and_count(bag, 57, listen, ['--topics', '/truth/relative'])
+    assert len(got['/truth/relative']) == 60
+    # One /clock per distinct bag timestamp, from the bag's own log times.
+    assert [m.clock.sec for m in got['/clock']] == list(range(60))
+    assert 'synthesised' in out
+
+
+def test_replay_unreadable_bag(tmp_path):
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'replay_bag.py'), str(tmp_path / 'none')],
+                         capture_output=True, text=True, timeout=30)
+    assert res.returncode == 1 and 'Traceback' not in res.stderr
