@@ -49,7 +49,7 @@ class GraphNode(Node):
     def __init__(self, name: str, specs: Sequence[ParamSpec]):
         super().__init__(name, automatically_declare_parameters_from_overrides=False)
         self.params = self._declare(specs)
-        self._publishers: dict[str, Any] = {}
+        self._topic_publishers: dict[str, Any] = {}
         self._ready_reported = False
         self._started = False
         self.diagnostics_pub = self.pub('/diagnostics')
@@ -73,10 +73,10 @@ class GraphNode(Node):
 
     # --------------------------------------------------------------------- topics
     def pub(self, topic: str):
-        if topic not in self._publishers:
-            self._publishers[topic] = self.create_publisher(message_class(TOPIC_BY_NAME[topic].type), topic,
+        if topic not in self._topic_publishers:
+            self._topic_publishers[topic] = self.create_publisher(message_class(TOPIC_BY_NAME[topic].type), topic,
                                                             RELIABLE)
-        return self._publishers[topic]
+        return self._topic_publishers[topic]
 
     def sub(self, topic: str, callback: Callable, raw: bool = False):
         return self.create_subscription(message_class(TOPIC_BY_NAME[topic].type), topic, callback, RELIABLE,
@@ -90,7 +90,7 @@ class GraphNode(Node):
     def links_matched(self) -> bool:
         """Every publisher of ours sees at least as many matched subscriptions as the graph has
         subscribers of that topic (SUBSCRIBERS), so no tick-0 message can be lost."""
-        for topic, publisher in self._publishers.items():
+        for topic, publisher in self._topic_publishers.items():
             if publisher.get_subscription_count() < len(SUBSCRIBERS.get(topic, ())):
                 return False
         return True

@@ -162,6 +162,20 @@ def node_command(node: str, params_file: Path) -> list[str]:
             '--ros-args', '--params-file', str(params_file)]
 
 
+def graph_params(setup: RunSetup, bag_path: Path | None, storage: str, stats_path: Path,
+                 realtime: bool = False) -> dict[str, dict[str, Any]]:
+    """Every node's parameters for a DDS run, the recorder's included."""
+    params = {**setup.node_params}
+    params[NODE_ENV] = {**params[NODE_ENV], 'realtime': bool(realtime)}
+    params[NODE_RECORDER] = {
+        'seed': setup.seed, 'use_sim_time': True, 'bag_path': str(bag_path) if bag_path else '',
+        'storage': storage, 'stats_path': str(stats_path),
+        'formation_distance_m': params[NODE_ENV]['formation.distance_m'],
+        'targeting_radius_m': params[NODE_CONTROLLER]['targeting_radius_m'],
+    }
+    return params
+
+
 def run_dds(setup: RunSetup, out: Path, bag_path: Path | None, args, progress) -> tuple[dict, bool]:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -174,14 +188,7 @@ def run_dds(setup: RunSetup, out: Path, bag_path: Path | None, args, progress) -
     child_env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     stats_path = out / 'recorder_stats.json'
-    params = {**setup.node_params}
-    params[NODE_ENV] = {**params[NODE_ENV], 'realtime': bool(args.realtime)}
-    params[NODE_RECORDER] = {
-        'seed': setup.seed, 'use_sim_time': True, 'bag_path': str(bag_path) if bag_path else '',
-        'storage': args.storage, 'stats_path': str(stats_path),
-        'formation_distance_m': params[NODE_ENV]['formation.distance_m'],
-        'targeting_radius_m': params[NODE_CONTROLLER]['targeting_radius_m'],
-    }
+    params = graph_params(setup, bag_path, args.storage, stats_path, realtime=args.realtime)
     params_file = out / 'params.yaml'
     write_params_file(params_file, params)
     logs = out / 'logs'
@@ -200,6 +207,7 @@ def run_dds(setup: RunSetup, out: Path, bag_path: Path | None, args, progress) -
         raise Interrupted()
     previous = {s: signal.signal(s, interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
     procs: dict[str, subprocess.Popen] = {}
+    peak_rss = 0.0
     wall0 = time.perf_counter()
     completed = False
     try:
@@ -213,15 +221,21 @@ def run_dds(setup: RunSetup, out: Path, bag_path: Path | None, args, progress) -
             procs[node] = subprocess.Popen(node_command(node, params_file), env=child_env, stdout=log,
                                            stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
         wall0 = time.perf_counter()
+        next_sample = 0.0
         while True:
             rclpy.spin_once(monitor, timeout_sec=0.1)
             if progress:
                 progress.update(latest['t'], latest['r'])
+            if time.monotonic() >= next_sample:
+                next_sample = time.monotonic() + 0.5
+                peak_rss = max(peak_rss, sum(_rss_mb(p.pid) for p in procs.values()))
             env_code = procs[NODE_ENV].poll()
             if env_code is not None:
                 completed = env_code == 0
                 break
-            dead = [n for n, p in procs.items() if p.poll() is not None]
+            # The recorder ends by itself (code 0) once it has every tick of a finished run.
+            dead = [n for n, p in procs.items() if p.poll() is not None
+                    and not (n == NODE_RECORDER and p.returncode == 0)]
             if dead:
                 print(f'\nerror: node {dead[0]} exited with code {procs[dead[0]].returncode}; '
                       f'see {logs / (dead[0] + ".log")}', file=sys.stderr)
@@ -240,8 +254,20 @@ def run_dds(setup: RunSetup, out: Path, bag_path: Path | None, args, progress) -
               f'see {logs / "starshade_env.log"}', file=sys.stderr)
     stats = json.loads(stats_path.read_text()) if stats_path.is_file() else {}
     if stats:
-        stats.update(wall_s=wall, realtime_factor=setup.duration_s / wall, mode='dds', domain_id=domain)
+        stats.update(wall_s=wall, realtime_factor=setup.duration_s / wall, mode='dds', domain_id=domain,
+                     peak_rss_total_mb=peak_rss)
     return stats, completed and bool(stats)
+
+
+def _rss_mb(pid: int) -> float:
+    """Resident memory of one process (0 once it has exited)."""
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return 0.0
 
 
 def _our_nodes_in_domain(node, wait_s: float = 1.0) -> list[str]:

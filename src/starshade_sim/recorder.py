@@ -4,7 +4,6 @@ Closes the bag on 'run complete' (once every per-tick topic has all its ticks), 
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from rclpy.serialization import deserialize_message
@@ -15,6 +14,7 @@ from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import ALL_TOPICS, DIAGNOSTICS, NODE_ENV, NODE_RECORDER, SUBSCRIBERS
 
 from .bagwriter import BagWriter
+from .run import write_summary
 from .summary import RunStats
 
 PER_TICK = tuple(t.name for t in ALL_TOPICS if t.name != DIAGNOSTICS.name)
@@ -90,7 +90,7 @@ class RecorderNode(GraphNode):
         if self.params['stats_path']:
             out = self.stats.summary()
             out['bag_messages'] = dict(self.counts)
-            Path(self.params['stats_path']).write_text(json.dumps(out, indent=2) + '\n')
+            write_summary(Path(self.params['stats_path']), out)
 
 
 def main(args=None) -> int:

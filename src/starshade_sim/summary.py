@@ -81,10 +81,12 @@ class RunStats:
 
         def mean(x):
             return float(np.mean(x)) if len(x) else float('nan')
+        lateral_ok = bool(self.max_lateral_m <= LATERAL_REQUIREMENT_M)
+        longitudinal_ok = bool(self.max_abs_longitudinal_m <= LONGITUDINAL_REQUIREMENT_M)
         return {
             'ticks': self.ticks,
-            'max_lateral_m': self.max_lateral_m,
-            'max_abs_longitudinal_m': self.max_abs_longitudinal_m,
+            'max_lateral_m': float(self.max_lateral_m),
+            'max_abs_longitudinal_m': float(self.max_abs_longitudinal_m),
             'burns': len(self.burns),
             'correction_burns': sum(1 for b in self.burns if b.reason == 'outer'),
             'thruster_burns': self.thruster_burns,
@@ -104,8 +106,7 @@ class RunStats:
             'propellant_used_kg': self.propellant_used_kg,
             'rejected_inputs': dict(self.rejected),
             'faults': list(self.faults),
-            'lateral_requirement_met': self.max_lateral_m <= LATERAL_REQUIREMENT_M,
-            'longitudinal_requirement_met': self.max_abs_longitudinal_m <= LONGITUDINAL_REQUIREMENT_M,
-            'requirement_met': (self.max_lateral_m <= LATERAL_REQUIREMENT_M
-                                and self.max_abs_longitudinal_m <= LONGITUDINAL_REQUIREMENT_M),
+            'lateral_requirement_met': lateral_ok,
+            'longitudinal_requirement_met': longitudinal_ok,
+            'requirement_met': lateral_ok and longitudinal_ok,
         }

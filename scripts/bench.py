@@ -1,0 +1,108 @@
+#!/usr/bin/env python3
+"""Benchmark: the default scenario through the full DDS graph with recording, and in-process
+(with and without a bag), printing wall time, real-time factor, peak memory and bag size; plus
+per-step timings of the cores. Numbers, not assertions: quote them in notes.
+
+    python scripts/bench.py [--duration 21600] [--skip-dds] [--out runs/bench]
+"""
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import _bootstrap
+
+_bootstrap.ensure_venv()
+
+
+def _dir_mb(path: Path) -> float:
+    return sum(f.stat().st_size for f in path.rglob('*') if f.is_file()) / 1e6 if path.exists() else 0.0
+
+
+def _run_formation(args: list[str]) -> tuple[dict, float, float]:
+    """Run the orchestrator as a child; return its summary, wall time and the largest peak RSS
+    (MB) of any process it waited for."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, str(_bootstrap.ROOT / 'scripts' / 'run_formation.py'), '--no-progress', *args],
+                   check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    out = Path(args[args.index('--out') + 1])
+    return json.loads((out / 'summary.json').read_text()), wall, peak / 1024.0
+
+
+def _core_timings(n: int = 3000) -> dict[str, float]:
+    from starshade_msgs_py.params import component_rng
+    from starshade_msgs_py.topics import NODE_CONTROLLER, NODE_ESTIMATOR, NODE_RANGE, NODE_SHEAR
+    from starshade_sim.run import prepare_run
+    from starshade_sim.scenario import load_scenario
+    from starshade_gnc.config import ControllerConfig, EstimatorConfig
+    from starshade_gnc.deadband import DeadbandController
+    from starshade_gnc.estimator import Estimator
+    from starshade_sensing.config import RangeConfig, ShearConfig
+    from starshade_sensing.range import RangeSensor
+    from starshade_sensing.shear import ShearSensor
+
+    setup = prepare_run(load_scenario(), 1, n)
+    p = setup.node_params
+    env = setup.environment
+    shear = ShearSensor(ShearConfig.from_params(p[NODE_SHEAR]), component_rng(1, NODE_SHEAR))
+    rng_s = RangeSensor(RangeConfig.from_params(p[NODE_RANGE]), component_rng(1, NODE_RANGE))
+    est = Estimator(EstimatorConfig.from_params(p[NODE_ESTIMATOR]))
+    ctl = DeadbandController(ControllerConfig.from_params(p[NODE_CONTROLLER]))
+    t = {'environment_step': 0.0, 'shear_and_range_observe': 0.0, 'estimator_step': 0.0, 'controller_step': 0.0}
+    for _ in range(n):
+        truth = env.truth()
+        a = time.perf_counter()
+        s, r = shear.observe(truth.relative, truth.relative_accel), rng_s.observe(truth.relative, truth.relative_accel)
+        b = time.perf_counter()
+        e, _ = est.step(truth.stamp_ns, s, r, None)
+        c = time.perf_counter()
+        ctl.step(e)
+        d = time.perf_counter()
+        env.step(None)
+        f = time.perf_counter()
+        t['shear_and_range_observe'] += b - a
+        t['estimator_step'] += c - b
+        t['controller_step'] += d - c
+        t['environment_step'] += f - d
+    return {k: v / n * 1e6 for k, v in t.items()}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--duration', type=float, default=21600.0, help='sim time per run (s)')
+    ap.add_argument('--out', type=Path, default=Path('runs/bench'))
+    ap.add_argument('--skip-dds', action='store_true')
+    ap.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '42')))
+    args = ap.parse_args()
+    stamp = time.strftime('%H%M%S')
+    rows = []
+    d = str(int(args.duration))
+    runs = [('in-process, no bag', ['--in-process', '--no-bag']), ('in-process + bag', ['--in-process'])]
+    if not args.skip_dds:
+        runs.append(('DDS graph + bag', ['--domain-id', str(args.domain_id)]))
+    for label, extra in runs:
+        out = args.out / f'{stamp}-{label.split()[0].strip(",")}-{len(rows)}'
+        summary, wall, peak = _run_formation(['--duration', d, '--seed', '1', '--out', str(out), *extra])
+        peak = summary.get('peak_rss_total_mb', peak)
+        rows.append((label, summary['wall_s'], summary['realtime_factor'], wall, peak, _dir_mb(out / 'bag')))
+    print(f'\nscenario: default worst case, {args.duration:.0f} s of sim time, seed 1')
+    print(f'{"run":<22}{"loop wall s":>12}{"RT factor":>11}{"total wall s":>13}{"peak RSS MB":>13}{"bag MB":>9}')
+    for label, loop_wall, rtf, wall, peak, bag in rows:
+        print(f'{label:<22}{loop_wall:>12.1f}{rtf:>11.0f}{wall:>13.1f}{peak:>13.0f}{bag:>9.1f}')
+    print('(peak RSS: in-process = the run process; DDS = all node processes together, sampled each 0.5 s)')
+    timings = _core_timings()
+    print('\ncore step timings (µs per 1 s tick, mean over 3000 ticks):')
+    for k, v in timings.items():
+        if not k.startswith('_'):
+            print(f'  {k:<26}{v:8.1f}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
