@@ -26,7 +26,7 @@ from scipy.optimize import minimize_scalar
 
 from starshade_msgs_py.topics import GNC_THRUSTER, NODE_ENV
 from starshade_msgs_py.types import (Attitude, Diagnostic, Level, RelativeAcceleration, RelativeState,
-                                     TelescopeState, ThrusterCommand, Truth, NS_PER_S, N_THRUSTERS)
+                                     TelescopeState, ThrusterCommand, Truth, NS_PER_S)
 
 from .attitude import PrescribedAttitude
 from .config import EnvConfig

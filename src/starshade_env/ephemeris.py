@@ -5,11 +5,13 @@ Saturn, Uranus, Neptune, Pluto barycentres. Positions are barycentric ICRF (m), 
 times in TDB seconds since the epoch.
 
 Interpolation: cubic Hermite on positions and velocities at the grid nodes (default 360 s, the
-seeds' SPICE step). Its error is h⁴/384·|x⁽⁴⁾|: for the Moon's geocentric motion (the fastest
-curvature among the bodies) ~1e-6 m at h = 360 s, for Earth a few 1e-7 m; the tidal acceleration
-error this causes on the starshade is below 1e-18 m/s² (tested against direct jplephem).
-jplephem is only called to build the table, never in the integrators' inner loops; the table
-extends itself when asked for a later time.
+seeds' SPICE step). Its truncation error h⁴/384·|x⁽⁴⁾| is ~1e-6 m for the Moon's geocentric
+motion (the fastest curvature among the bodies). jplephem itself resolves time only to ~6e-7 s
+(it adds the day offset to a ~46000-day count in float64), a jitter of ~2 cm for a 30 km/s
+planet in the nodes and in any direct evaluation alike; either way the differential acceleration
+on the starshade changes by < 1e-15 m/s² (tested against direct jplephem). jplephem is only
+called to build the table, never in the integrators' inner loops; the table extends itself
+when asked for a later time.
 """
 from __future__ import annotations
 

@@ -23,8 +23,7 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .ephemeris import BODIES, EARTH, GM, GM_EARTH_MOON, GM_SUN, SUN, EphemerisTable, direct_states, \
-    earth_moon_barycentre_state
+from .ephemeris import GM, GM_EARTH_MOON, GM_SUN, SUN, EphemerisTable, direct_states, earth_moon_barycentre_state
 from .srp import cannonball_acceleration
 
 
@@ -129,6 +128,3 @@ class TelescopeOrbit:
         j = int(min(t.min() // self.chunk_s, max(0.0, (t.max() - 1e-9) // self.chunk_s)))
         return self._chunk(j)(t).T
 
-
-__all__ = ['BODIES', 'EARTH', 'TelescopeOrbit', 'lissajous_initial_state', 'lissajous_constants',
-           'point_mass_acceleration', 'rotating_frame', 'l2_gamma']

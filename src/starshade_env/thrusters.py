@@ -17,7 +17,6 @@ neglected coupling through the tidal gradient, ~5e-13 s⁻² × 1 cm, is ~1e-14 
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -101,6 +100,7 @@ class ThrusterModel:
         starts = np.concatenate([b.start_s + np.zeros(N_THRUSTERS) for b in burns])
         ends = np.concatenate([b.start_s + b.on_times for b in burns])
         firing = np.concatenate([b.on_times > 0.0 for b in burns])
+        flows = np.concatenate([b.mass_flow for b in burns])
         cuts = np.unique(np.clip(np.concatenate([[t0, t1], starts[firing], ends[firing]]), t0, t1))
         m = mass_kg
         for a, b in zip(cuts[:-1], cuts[1:]):
@@ -113,7 +113,6 @@ class ThrusterModel:
             half = 0.5 * (b - a)
             tau = mid + half * _GL_X
             rot = attitude.matrices(tau)                        # (6, 3, 3)
-            flows = np.concatenate([bb.mass_flow for bb in burns])
             mdot = float(flows[active].sum())
             inv_m = 1.0 / (m - mdot * (tau - a))
             for k, burn in enumerate(burns):
@@ -125,8 +124,7 @@ class ThrusterModel:
                 dv = half * (_GL_W @ acc)
                 dr = half * ((_GL_W * (t1 - tau)) @ acc)
                 burn.delta_v += dv
-                dm = float(burn.mass_flow[act].sum()) * (b - a)
-                burn.propellant_kg += dm
+                burn.propellant_kg += float(burn.mass_flow[act].sum()) * (b - a)
                 dv_total += dv
                 dr_total += dr
             used += mdot * (b - a)

@@ -9,7 +9,7 @@ from scipy.integrate import solve_ivp
 
 from starshade_env.config import default_config
 from starshade_env.environment import Environment
-from starshade_env.ephemeris import AU_M, GM, SUN, direct_states
+from starshade_env.ephemeris import GM, SUN, direct_states
 from starshade_env.srp import cannonball_acceleration, flat_plate_force
 
 EPH = Ephemeris(de421)
