@@ -223,7 +223,13 @@ class Environment:
 
     def step(self, command: ThrusterCommand | None) -> list[Diagnostic]:
         """Accept the thruster command issued at the current tick (None = none), then advance
-        the state by 1 s. Returns diagnostics (rejections, executed burns)."""
+        the state by 1 s.
+
+        A command is rejected (ERROR diagnostic, nothing fires) unless it has 16 finite on-times
+        in [0, thrusters.max_on_time_s] and is stamped with the current tick. An accepted burn
+        starts one delay (with its per-burn variation) after the current tick. Returns the
+        diagnostics of this step, stamped with the current (pre-step) tick: rejections and one
+        'burn executed' per burn that finished inside the step."""
         diags: list[Diagnostic] = []
         k = self._k
         t0, t1 = float(k), float(k + 1)
@@ -266,6 +272,7 @@ class Environment:
         if not active:
             return state, diags
         dv, dr, used = ThrusterModel.integrate(active, t0, t1, self._attitude, self._mass)
+        used = float(used)
         self._mass -= used
         self._propellant_used += used
         x, y, z, vx, vy, vz = state

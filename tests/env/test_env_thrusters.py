@@ -151,6 +151,30 @@ def test_per_burn_variations_change_the_impulse_but_mass_bookkeeping_stays_exact
     assert M0 - env.mass_kg == pytest.approx(sum(props), rel=1e-12)
 
 
+def test_overlapping_burns_add_up_and_keep_exact_books():
+    cfg = {**SPIN_ONLY, 'thrusters.max_on_time_s': 1.5}
+    env = Environment(default_config(**cfg), np.random.default_rng(0))
+    twin = Environment(default_config(**cfg), np.random.default_rng(0))
+    diags = run(env, {0: pair(0, 1.4), 1: pair(2, 1.4)}, 5)       # [1, 2.4] and [2, 3.4] overlap
+    run(twin, {}, 5)
+    burns = burn_diags(diags)
+    assert [float(d.values['start_s']) for d in burns] == [1.0, 2.0]
+    total = realised_dv(burns[0]) + realised_dv(burns[1])
+    assert np.allclose(env.truth().relative.velocity - twin.truth().relative.velocity, total, rtol=0, atol=1e-10)
+    for d in burns:
+        assert np.linalg.norm(realised_dv(d)) == pytest.approx(2 * F_N * math.sin(math.radians(45)) * 1.4 / M0,
+                                                               rel=1e-4)
+    assert env.propellant_used_kg == pytest.approx(2 * 2 * F_N * 1.4 / (ISP * G0), rel=1e-12)
+
+
+def test_a_burn_without_enough_propellant_is_not_executed():
+    env = Environment(default_config(**QUIET, **{'mass.propellant_kg': 0.005}), np.random.default_rng(0))
+    diags = run(env, {0: pair(0, 0.5)}, 3)
+    assert [d.message for d in diags] == ['propellant exhausted: burn not executed']
+    assert diags[0].level == Level.ERROR
+    assert env.propellant_used_kg == 0.0 and env.mass_kg == pytest.approx(1200.005)
+
+
 @pytest.mark.parametrize('on_times,why', [
     (np.zeros(15), 'shape'), (np.array([np.nan] + [0.0] * 15), 'non-finite'),
     (np.array([-0.1] + [0.0] * 15), 'negative'), (np.full(16, 0.96), 'maximum')])
