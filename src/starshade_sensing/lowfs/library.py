@@ -1,0 +1,152 @@
+"""Noiseless LOWFS pupil images: rendering at any offset, and the matching library on a grid.
+
+Image model: a starshade at lateral offset s = (x, y) in F casts its shadow centred at s on the
+pupil, so the intensity at pupil point p is I(|p − s|) with I the radial profile of
+`optics.intensity_profile`. Images here are in units of the central spot's peak intensity (a fully
+open pixel at the spot centre = 1); photometry scales them to electrons.
+
+The radial profile is tabulated once against q = ρ² on a uniform grid, so that rendering needs no
+square root: q = (px − x)² + (py − y)² indexes the table directly (nearest entry; with 2²⁰ entries
+the spacing is ~1e-5 m², a relative intensity error ~1e-5, far below the photon noise).
+
+The library (grid of offsets ±extent at `step`) is built once per configuration and cached on disk
+under a key that hashes every parameter shaping it (band geometry, optics constants, pupil, grid,
+format version); a changed parameter gives a new key, hence a rebuild.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import optics
+from .pupil import PupilGeometry, PupilSampling, sample_pupil
+
+FORMAT_VERSION = 1
+_PROFILE_STEP_M = 1e-3      # tabulation step of the Hankel integral, m
+_Q_TABLE_SIZE = 1 << 20
+
+
+@dataclass(frozen=True)
+class LibrarySpec:
+    """Everything that shapes a library."""
+    band: str
+    extent_m: float = 1.5
+    step_m: float = 0.02
+    pupil: PupilGeometry = field(default_factory=PupilGeometry)
+
+    @property
+    def n_side(self) -> int:
+        return 2 * int(round(self.extent_m / self.step_m)) + 1
+
+    def grid(self) -> np.ndarray:
+        """Offsets along one axis, m (the library covers grid × grid)."""
+        half = (self.n_side - 1) // 2
+        return np.arange(-half, half + 1) * self.step_m
+
+    def key(self) -> str:
+        shaping = {
+            'format': FORMAT_VERSION,
+            'band': asdict(optics.BANDS[self.band]),
+            'optics': {'n_wavelengths': optics.N_WAVELENGTHS,
+                       'wavelength_factor': optics.SENSING_WAVELENGTH_FACTOR,
+                       'fractional_bandwidth': optics.SENSING_FRACTIONAL_BANDWIDTH,
+                       'panel_m': optics._PANEL_M, 'nodes': optics._NODES,
+                       'profile_step_m': _PROFILE_STEP_M, 'q_table': _Q_TABLE_SIZE},
+            'pupil': self.pupil.as_dict(),
+            'extent_m': self.extent_m, 'step_m': self.step_m,
+        }
+        return hashlib.sha256(json.dumps(shaping, sort_keys=True).encode()).hexdigest()[:20]
+
+
+class Renderer:
+    """Noiseless pixel images (spot-peak units) of the kept pupil pixels for any offsets."""
+
+    def __init__(self, band: str, pupil: PupilGeometry, max_offset_m: float):
+        self.band = optics.BANDS[band]
+        self.sampling: PupilSampling = sample_pupil(pupil)
+        rho_max = 0.5 * pupil.diameter_m * np.sqrt(2.0) + max_offset_m * np.sqrt(2.0) + 0.05
+        rho = np.arange(0.0, rho_max + _PROFILE_STEP_M, _PROFILE_STEP_M)
+        profile = optics.intensity_profile(self.band, rho)
+        #: spot peak intensity relative to the unobstructed star (photometry scales by it)
+        self.peak_intensity = float(profile[0])
+        self.fwhm_m = optics.spot_fwhm_m(self.band)
+        self._q_max = rho[-1] ** 2
+        q = np.linspace(0.0, self._q_max, _Q_TABLE_SIZE)
+        self._table = np.interp(np.sqrt(q), rho, profile / profile[0]).astype(np.float32)
+        self._q_scale = np.float32((_Q_TABLE_SIZE - 1) / self._q_max)
+        self._x = self.sampling.xy[:, 0].astype(np.float32)
+        self._y = self.sampling.xy[:, 1].astype(np.float32)
+
+    def render(self, offsets_xy: np.ndarray) -> np.ndarray:
+        """(n, n_kept) float32 images for (n, 2) offsets, m."""
+        off = np.asarray(offsets_xy, np.float32).reshape(-1, 2)
+        dx = self._x[None, :] - off[:, :1]
+        dy = self._y[None, :] - off[:, 1:]
+        q = dx * dx + dy * dy
+        idx = (q * self._q_scale + np.float32(0.5)).astype(np.int32)
+        if idx.max() >= _Q_TABLE_SIZE:
+            raise ValueError('offset beyond the tabulated shadow profile')
+        return self.sampling.integrate(self._table[idx])
+
+
+@dataclass
+class Library:
+    """Equalised library images and what matching needs.
+
+    `images` (n_side², n_kept) float32: noiseless images divided by their mean, row-major over
+    (y index, x index) of `grid`; `half_norm2` (n_side²,) float32: ½|image|²; `mean` (n_side²,)
+    float32: mean pixel value before equalisation (spot-peak units); `peak` likewise, brightest
+    pixel."""
+    spec: LibrarySpec
+    grid: np.ndarray
+    images: np.ndarray
+    half_norm2: np.ndarray
+    mean: np.ndarray
+    peak: np.ndarray
+
+    def __post_init__(self):
+        # grid indices (x, y) of every library entry, for neighbourhood masks in matching
+        self.grid_iy, self.grid_ix = np.divmod(np.arange(self.grid.size ** 2), self.grid.size)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.images, self.half_norm2, self.mean, self.peak))
+
+
+def build_library(spec: LibrarySpec, renderer: Renderer) -> Library:
+    grid = spec.grid()
+    n = grid.size
+    images = np.empty((n * n, renderer.sampling.n_pixels_kept), np.float32)
+    for row, y in enumerate(grid):          # one grid row at a time bounds the temporaries (~10 MB)
+        offsets = np.stack([grid, np.full(n, y)], axis=1)
+        images[row * n:(row + 1) * n] = renderer.render(offsets)
+    mean = images.mean(axis=1)
+    peak = images.max(axis=1)
+    images /= mean[:, None]
+    half_norm2 = 0.5 * np.einsum('ij,ij->i', images, images)
+    return Library(spec, grid, images, half_norm2.astype(np.float32), mean.astype(np.float32),
+                   peak.astype(np.float32))
+
+
+def load_or_build(spec: LibrarySpec, renderer: Renderer, cache_dir: Path) -> tuple[Library, bool]:
+    """The library for `spec` from `cache_dir` if present with the same key, else built and saved.
+    Returns (library, built)."""
+    key = spec.key()
+    path = Path(cache_dir) / f'lowfs_{spec.band}_{key}.npz'
+    if path.is_file():
+        with np.load(path) as data:
+            if str(data['key']) == key:
+                return Library(spec, data['grid'], data['images'], data['half_norm2'], data['mean'],
+                               data['peak']), False
+    lib = build_library(spec, renderer)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f'{path.stem}.{os.getpid()}.tmp.npz')   # atomic: parallel runs share the cache
+    np.savez(tmp, key=key, grid=lib.grid, images=lib.images, half_norm2=lib.half_norm2, mean=lib.mean,
+             peak=lib.peak)
+    os.replace(tmp, path)
+    return lib, True

@@ -1,0 +1,79 @@
+"""The LOWFS image-matching shear model used by `ShearSensor` (`sensor_model: image`).
+
+Per sample: render the noiseless pupil image at the TRUE offset (exactly, not from the library
+grid), scale to electrons (star magnitude or spot SNR, `photometry`), add EMCCD noise, match
+against the cached library (`matcher`). The reported covariance is the matcher's own estimate.
+No measurement (None) is reported when the sensor cannot trust the match: no match (border of the
+library, no minimum), the spot's brightest pixel estimated below `MIN_PEAK_E`, or the estimated
+3σ error above `reject_sigma_3_m`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import ShearConfig
+from . import photometry
+from .library import Library, LibrarySpec, Renderer, load_or_build
+from .matcher import Match, match
+from .pupil import PupilGeometry
+
+#: Below ~3 e⁻ at the spot peak the matcher breaks down (DESIGN.md section 5); the estimate of the
+#: peak comes from the image itself, so the threshold is applied with some margin below that.
+MIN_PEAK_E = 2.0
+#: Offsets rendered beyond the library edge (the shadow profile is tabulated that far), m.
+RENDER_MARGIN_M = 1.0
+
+
+@dataclass
+class LowfsCamera:
+    """Library, renderer and photon level of one configuration."""
+    renderer: Renderer
+    library: Library
+    peak_e: float           # electrons in a fully open pixel at the spot peak
+    exposure_s: float
+    library_built: bool     # True when this instance built (not loaded) the library
+
+    @classmethod
+    def create(cls, band: str, extent_m: float, step_m: float, cache_dir, exposure_s: float,
+               star_magnitude: float, spot_snr: float, pupil: PupilGeometry = PupilGeometry()) -> 'LowfsCamera':
+        renderer = Renderer(band, pupil, extent_m + RENDER_MARGIN_M)
+        library, built = load_or_build(LibrarySpec(band, extent_m, step_m, pupil), renderer, cache_dir)
+        if spot_snr > 0.0:
+            peak = photometry.peak_electrons_from_snr(spot_snr, exposure_s)
+        else:
+            peak = photometry.peak_electrons_from_magnitude(band, star_magnitude, exposure_s, pupil.pixel_m)
+        return cls(renderer, library, peak, exposure_s, built)
+
+    def in_render_range(self, xy: np.ndarray) -> bool:
+        return bool(np.all(np.abs(xy) <= self.library.spec.extent_m + RENDER_MARGIN_M))
+
+    def expected_image_e(self, xy: np.ndarray) -> np.ndarray:
+        """Noiseless signal electrons of the kept pixels for the starshade at offset xy, m."""
+        return self.renderer.render(np.asarray(xy, float).reshape(1, 2))[0] * self.peak_e
+
+    def observe(self, xy: np.ndarray, rng: np.random.Generator) -> Match | None:
+        """Noisy frame at offset xy, matched; None when the matcher refuses."""
+        frame = photometry.emccd_read(self.expected_image_e(xy), self.exposure_s, rng)
+        return match(self.library, frame, photometry.background_mean_e(self.exposure_s))
+
+
+class ImageShearModel:
+    def __init__(self, config: ShearConfig):
+        self.camera = LowfsCamera.create(config.band, config.library_extent_m, config.library_step_m,
+                                         config.cache_dir, config.exposure_s, config.star_magnitude,
+                                         config.spot_snr)
+        self._reject_sigma_3_m = config.reject_sigma_3_m
+
+    def measure(self, true_xy: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
+        """Measured (x, y), m, and the matcher's covariance, m²; None when not trustworthy. A shadow
+        beyond the rendered range falls outside the pupil's useful field: nothing to match."""
+        if not self.camera.in_render_range(true_xy):
+            return None
+        m = self.camera.observe(true_xy, rng)
+        if m is None or m.peak_e < MIN_PEAK_E:
+            return None
+        if 3.0 * np.sqrt(np.linalg.eigvalsh(m.covariance)[-1]) > self._reject_sigma_3_m:
+            return None
+        return m.xy, m.covariance

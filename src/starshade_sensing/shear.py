@@ -1,0 +1,97 @@
+"""LOWFS shear sensor core: lateral offset (x, y) of the starshade in F, 1 Hz, with timing errors.
+
+Two error models behind one interface (DESIGN.md section 5):
+- 'conservative' (default in formation runs, as in the seeds): Gaussian errors whose σ depends on
+  the lateral offset through the image sensor's blue-band, 8th-magnitude 3σ-versus-offset curve
+  (`data/conservative_curve.json`, made by `scripts/lowfs_performance.py`), scaled so that the
+  best 3σ anywhere equals `conservative.best_sigma_3_m` (0.30 m).
+- 'image': the LOWFS image-matching chain (`starshade_sensing.lowfs`).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+from starshade_msgs_py.types import RelativeAcceleration, RelativeState, ShearMeasurement
+
+from .config import ShearConfig
+from .timing import SampleTimer, TruthHistory
+
+CURVE_RESOURCE = 'conservative_curve.json'
+
+
+@dataclass(frozen=True)
+class ErrorCurve:
+    """3σ lateral error versus radial offset |(x, y)|, m; held constant beyond the last point."""
+    radius_m: np.ndarray
+    sigma_3_m: np.ndarray
+
+    def sigma_3_at(self, radius_m: float) -> float:
+        return float(np.interp(radius_m, self.radius_m, self.sigma_3_m))
+
+
+def load_conservative_curve(best_sigma_3_m: float, path=None) -> ErrorCurve:
+    """The shipped image-sensor curve (or the JSON file at `path`) scaled so its minimum is
+    `best_sigma_3_m`. The file stores the unscaled median 3σ of the image sensor."""
+    if path is None:
+        text = resources.files('starshade_sensing.data').joinpath(CURVE_RESOURCE).read_text()
+    else:
+        text = open(path, encoding='utf-8').read()
+    data = json.loads(text)
+    radius = np.asarray(data['radius_m'], float)
+    raw = np.asarray(data['sigma_3_m'], float)
+    return ErrorCurve(radius, raw * (best_sigma_3_m / raw.min()))
+
+
+class ConservativeShearModel:
+    """Gaussian lateral error with the position-dependent σ of the scaled curve."""
+
+    def __init__(self, config: ShearConfig):
+        self.curve = load_conservative_curve(config.best_sigma_3_m)
+
+    def measure(self, true_xy: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
+        """Noisy (x, y), m, and the covariance the sensor reports, m². The noise σ is the curve at
+        the true offset; the reported σ is the curve at the measured offset, the only position the
+        flight sensor knows (the two differ by far less than the curve's own uncertainty)."""
+        sigma = self.curve.sigma_3_at(float(np.hypot(*true_xy))) / 3.0
+        measured = true_xy + rng.normal(0.0, sigma, 2)
+        reported = self.curve.sigma_3_at(float(np.hypot(*measured))) / 3.0
+        return measured, np.eye(2) * reported ** 2
+
+
+class ShearSensor:
+    """`observe()` once per tick with the truth at that tick; returns the sample delivered at this
+    tick (see `starshade_sensing.timing`) or None. `dropped_samples` counts samples superseded in
+    the same tick by a newer one; `rejected_samples` those the image model refused (weak signal)."""
+
+    def __init__(self, config: ShearConfig, rng: np.random.Generator):
+        self.config = config
+        self._rng = rng
+        self._timer = SampleTimer(config.timing, rng)
+        t = config.timing
+        self._history = TruthHistory(span_s=t.systematic_delay_s + 3 * (t.sample_period_s + 1.0))
+        if config.sensor_model == 'conservative':
+            self.model = ConservativeShearModel(config)
+        else:
+            from .lowfs.sensor import ImageShearModel   # heavy (library build), only when chosen
+            self.model = ImageShearModel(config)
+        self.rejected_samples = 0
+
+    @property
+    def dropped_samples(self) -> int:
+        return self._timer.dropped_samples
+
+    def observe(self, relative: RelativeState, accel: RelativeAcceleration) -> ShearMeasurement | None:
+        t_k = self._history.add(relative, accel)
+        sample = self._timer.poll(t_k)
+        if sample is None:
+            return None
+        true_xy = self._history.position_at(sample.true_time_s)[:2]
+        result = self.model.measure(true_xy, self._rng)
+        if result is None:
+            self.rejected_samples += 1
+            return None
+        shear, cov = result
+        return ShearMeasurement(stamp_ns=sample.tag_ns, shear=shear, covariance=cov)
