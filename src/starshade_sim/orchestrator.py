@@ -138,9 +138,8 @@ class _Progress:
                         file=sys.stderr, mininterval=0.5)
 
     def update(self, t_s: float, lateral_m: float) -> None:
-        self.bar.n = int(t_s)
         self.bar.set_postfix_str(f'r={lateral_m:.3f} m', refresh=False)
-        self.bar.refresh()
+        self.bar.update(int(t_s) - self.bar.n)   # tqdm itself limits redraws to mininterval
 
     def close(self) -> None:
         self.bar.close()
