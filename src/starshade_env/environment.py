@@ -113,6 +113,11 @@ class Environment:
         return self._frame.copy()
 
     @property
+    def attitude_model(self) -> PrescribedAttitude:
+        """The prescribed attitude (closed form in sim time, s)."""
+        return self._attitude
+
+    @property
     def mass_kg(self) -> float:
         """True starshade mass (dry + remaining propellant), kg."""
         return self._mass

@@ -66,12 +66,11 @@ def earth_moon_barycentre_state(epoch_tdb_jd: float, t_s: float) -> tuple[np.nda
 
 
 class EphemerisTable:
-    """Body states on a grid t = k·step (k ≥ −1, s after the epoch), cubic-Hermite interpolated."""
+    """Body states on a grid t = k·step (k ≥ 0, s after the epoch), cubic-Hermite interpolated."""
 
     def __init__(self, epoch_tdb_jd: float, step_s: float = 360.0, span_s: float = 7200.0):
         self.epoch_tdb_jd = float(epoch_tdb_jd)
         self.step_s = float(step_s)
-        self._k0 = -1                     # first grid index: integrators may look slightly back
         self._pos = np.empty((0, len(BODIES), 3))
         self._vel = np.empty((0, len(BODIES), 3))
         self._extend(span_s)
@@ -79,11 +78,11 @@ class EphemerisTable:
     @property
     def end_s(self) -> float:
         """Last time covered by the table (s after the epoch)."""
-        return (self._k0 + len(self._pos) - 1) * self.step_s
+        return (len(self._pos) - 1) * self.step_s
 
     def _extend(self, until_s: float) -> None:
         k_end = int(np.ceil(until_s / self.step_s)) + 1
-        k_start = self._k0 + len(self._pos)
+        k_start = len(self._pos)
         if k_end < k_start:
             return
         p, v = direct_states(self.epoch_tdb_jd, np.arange(k_start, k_end + 1) * self.step_s)
@@ -98,16 +97,15 @@ class EphemerisTable:
         if t.max() >= self.end_s:
             # grow geometrically so that a long run extends the table only a few times
             self._extend(max(t.max(), 2.0 * self.end_s) + self.step_s)
-        if t.min() < self._k0 * self.step_s:
-            raise ValueError(f'ephemeris table starts at {self._k0 * self.step_s} s, asked for {t.min()} s')
+        if t.min() < 0.0:
+            raise ValueError(f'the ephemeris table starts at the epoch, asked for {t.min()} s')
         h = self.step_s
         k = np.floor(t / h).astype(int)
-        i = k - self._k0
         s = (t - k * h) / h
         s2, s3 = s * s, s * s * s
         h00 = (2 * s3 - 3 * s2 + 1)[:, None, None]
         h10 = ((s3 - 2 * s2 + s) * h)[:, None, None]
         h01 = (-2 * s3 + 3 * s2)[:, None, None]
         h11 = ((s3 - s2) * h)[:, None, None]
-        out = h00 * self._pos[i] + h10 * self._vel[i] + h01 * self._pos[i + 1] + h11 * self._vel[i + 1]
+        out = h00 * self._pos[k] + h10 * self._vel[k] + h01 * self._pos[k + 1] + h11 * self._vel[k + 1]
         return out[0] if scalar else out

@@ -144,7 +144,7 @@ def test_relative_propagation_matches_absolute_propagation_over_one_hour():
     rt0, vt0 = tr.telescope.position, tr.telescope.velocity
     rs0, vs0 = rt0 + f.T @ tr.relative.position, vt0 + f.T @ tr.relative.velocity
     mass = env.mass_kg
-    att = env._attitude
+    att = env.attitude_model
 
     def rhs(t, y):
         p = direct_states(cfg.epoch_tdb_jd, np.array([t]))[0][0]

@@ -8,7 +8,7 @@ import pytest
 from starshade_msgs_py.params import ParameterError, validate
 from starshade_env.attitude import PrescribedAttitude
 from starshade_env.config import PARAMS, EnvConfig, default_config
-from starshade_env.ephemeris import AU_M, SUN
+from starshade_env.ephemeris import AU_M, SUN, direct_states
 from starshade_env.environment import Environment
 from starshade_env.srp import flat_plate_force, plate_acceleration
 
@@ -54,8 +54,8 @@ def test_environment_srp_is_the_flat_plate_on_the_true_attitude():
     x, y, z, w = q
     normal = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])   # R ẑ_B
     srp = env.acceleration_breakdown()['srp_starshade'] * env.mass_kg
-    row = np.array(env._row_block(env._k, 1)[0])
-    sun_vec = -(row[SUN * 5:SUN * 5 + 3] + tr.relative.position)
+    sun_icrf = direct_states(env.epoch_tdb_jd, [7.0])[0][0, SUN] - tr.telescope.position
+    sun_vec = env.formation_frame_icrf @ sun_icrf - tr.relative.position           # starshade -> Sun, F
     s_hat = sun_vec / np.linalg.norm(sun_vec)
     theta = math.acos(abs(normal @ s_hat))
     fn, ft = textbook(theta, r=np.linalg.norm(sun_vec))

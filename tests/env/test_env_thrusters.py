@@ -99,7 +99,7 @@ def test_delay_and_spin_rotate_the_realised_delta_v():
         assert start != pytest.approx(t_cmd + 1.0, abs=1e-9)        # the delay jitter is there
         assert abs(start - t_cmd - 1.0) < 0.06
         dv = realised_dv(d)
-        rot_cmd = env._attitude.matrices(t_cmd)
+        rot_cmd = env.attitude_model.matrices(t_cmd)
         at_cmd = rot_cmd @ np.array([-math.cos(math.pi / 2), -math.sin(math.pi / 2), 0.0])
         turned = math.atan2(dv[1], dv[0]) - math.atan2(at_cmd[1], at_cmd[0])
         turned = (turned + math.pi) % (2 * math.pi) - math.pi
