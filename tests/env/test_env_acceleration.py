@@ -132,7 +132,7 @@ def test_coasting_from_rest_follows_half_a_t_squared():
     assert np.linalg.norm(drift[:2] - expected[:2]) < 1e-3 * np.linalg.norm(expected[:2])
 
 
-def test_relative_propagation_matches_absolute_propagation_over_one_hour():
+def test_relative_propagation_matches_absolute_propagation_over_more_than_one_hour():
     """Both spacecraft integrated absolutely (DOP853, rtol 1e-13, direct jplephem, same SRP
     models), as displacements from their initial positions so that the 1.5e11 m barycentric
     coordinates do not eat the metre-level relative motion."""
@@ -164,7 +164,7 @@ def test_relative_propagation_matches_absolute_propagation_over_one_hour():
             out[6 * i + 3:6 * i + 6] = a
         return out
 
-    horizon = 3600
+    horizon = 4000                                 # > 1 h: crosses an hourly table boundary
     sol = solve_ivp(rhs, (0.0, horizon), np.concatenate([np.zeros(3), vt0, np.zeros(3), vs0]),
                     method='DOP853', rtol=1e-13, atol=1e-9)
     assert sol.success
