@@ -569,3 +569,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f'note: {note}')
     print(f'report: {Path(args.out) / "report.md"} ({time.perf_counter() - t0:.1f} s)')
     return 0
+
+
+if __name__ == "__main__":     # python -m starshade_sim.analysis (the docker image has no scripts/ venv)
+    sys.exit(main())

@@ -18,6 +18,7 @@ metadata.yaml) so that every other tool, including `ros2 bag`, can open it again
 from __future__ import annotations
 
 import sqlite3
+import sys
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -233,7 +234,6 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, str | None]:
 def main(argv: list[str] | None = None) -> int:
     """Command line of scripts/recover_bag.py (see its docstring)."""
     import argparse
-    import sys
     ap = argparse.ArgumentParser(prog='recover_bag.py',
                                  description='Rewrite the readable part of a damaged bag into a new rosbag2 mcap bag.')
     ap.add_argument('src', help='damaged bag: directory (mcap/db3 without metadata.yaml) or .mcap/.db3 file')
@@ -248,3 +248,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'recover_bag: warning: {warning}', file=sys.stderr)
     print(f'wrote {n} messages to {args.dst}')
     return 0
+
+
+if __name__ == "__main__":     # python -m starshade_sim.bagio (the docker image has no scripts/ venv)
+    sys.exit(main())

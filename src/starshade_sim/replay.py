@@ -167,3 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     return replay(a.bag, rate=a.rate, topics=a.topics, loop=a.loop, domain_id=a.domain_id,
                   wait_subscribers=a.wait_subscribers, wait_s=a.wait)
+
+
+if __name__ == "__main__":     # python -m starshade_sim.replay (the docker image has no scripts/ venv)
+    sys.exit(main())
