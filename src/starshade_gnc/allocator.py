@@ -9,10 +9,13 @@ has commanded so far), w = `torque_weight_m` and c = `propellant_weight` (small:
 chooses among exact solutions, e.g. never fires opposing thrusters). P is constant for a run, so
 the problem is set up once and only q and the bounds change (warm-started).
 
-Attitude: Δv_B = R(t_mid)ᵀ Δv_F with R body→F predicted from the measured attitude by
-propagating it with the measured body rate (constant in B) to the middle of the burn, t_mid =
-command stamp + command delay + half the burn duration; the duration comes from a first solve.
-The spin (2°/s) turns the body by ~2.4° over the delay and the burn, so this matters.
+Attitude: the reference body frame is the attitude at thrust start (command stamp + command
+delay), predicted from the measured attitude by propagating it with the measured body rate
+(constant in B); Δv_B = R(t_start)ᵀ Δv_F. The spin (2°/s) turns the body by ~2° over the delay,
+and by up to ~1° more during a burn, by a different amount for each thruster: thruster i's impulse
+is F_i ∫_0^{t_i} exp([ω×]s) d_i ds ≈ F_i t_i exp([ω×] t_i/2) d_i in that frame. Its difference δ(t)
+from the non-rotating model is compensated by re-solving with the target m·Δv_B − δ(t) a few
+times (fixed point; P stays constant, δ is ~1 % of the target).
 
 On-board limits: thrusters that came out with 0 < t < min_on_time are removed (upper bound 0)
 and the QP re-solved until none is left; then on-times are quantized by choosing, for every
@@ -39,6 +42,7 @@ COMMAND_TOPIC = '/gnc/delta_v_cmd'
 ATTITUDE_TOPIC = '/sensors/attitude'
 
 _ACTIVE_S = 1e-7            # on-times below this out of the QP are numerically zero
+_SPIN_ITERATIONS = 3        # fixed-point passes of the in-burn rotation compensation (δ/target ~1e-2)
 _EXHAUSTIVE_MAX = 12        # active thrusters up to which quantization is exhaustive (2^12 combos)
 _RESIDUAL_WARN = 0.01       # relative impulse residual above which the allocation is reported WARN
 
@@ -64,13 +68,15 @@ class ThrustAllocator:
         self.mass_flow = forces / (lay.isp_s * G0)                         # kg/s per thruster
         self.M = np.vstack([self.force_cols, config.torque_weight_m * self.torque_cols])
         H = 2.0 * self.M.T @ self.M
-        # A tiny ridge makes P strictly convex (unique solution) without biasing the answer.
-        H += 1e-9 * np.trace(H) / N_THRUSTERS * np.eye(N_THRUSTERS)
+        # A small ridge makes P strictly convex (unique solution, and ADMM converges far faster on
+        # this rank-6 problem) while biasing the impulse by only ~1e-6 relative.
+        H += 1e-6 * np.trace(H) / N_THRUSTERS * np.eye(N_THRUSTERS)
         self._u_max = np.full(N_THRUSTERS, config.max_on_time_s)
+        self._zeros = np.zeros(N_THRUSTERS)
         self._solver = osqp.OSQP()
         self._solver.setup(sp.csc_matrix(np.triu(H)), np.zeros(N_THRUSTERS), sp.identity(N_THRUSTERS, format='csc'),
-                           np.zeros(N_THRUSTERS), self._u_max.copy(), verbose=False, eps_abs=1e-10,
-                           eps_rel=1e-10, max_iter=20000, polishing=True, warm_starting=True)
+                           np.zeros(N_THRUSTERS), self._u_max.copy(), verbose=False, eps_abs=1e-8,
+                           eps_rel=1e-8, max_iter=20000, polishing=True, warm_starting=True)
         q = config.quantization_s
         self._min_grid = math.ceil(config.min_on_time_s / q - 1e-9) * q     # shortest allowed on-time
         self._max_grid = math.floor(config.max_on_time_s / q + 1e-9) * q
@@ -103,25 +109,23 @@ class ThrustAllocator:
             return zero, [self._reject(stamp, ATTITUDE_TOPIC, 'invalid attitude')]
 
         t_start = stamp + int(round(self.config.command_delay_s * NS_PER_S))
-        impulse_f = self.mass_kg * dv                                       # N·s in F
-        # First pass at thrust start gives the burn length; second pass at mid-burn.
-        rot = predict_attitude(attitude, t_start)
-        t, ok = self._solve(rot.inv().apply(impulse_f), self._u_max)
+        target = predict_attitude(attitude, t_start).inv().apply(self.mass_kg * dv)   # N·s in B
+        t, ok = np.zeros(N_THRUSTERS), True
+        for _ in range(_SPIN_ITERATIONS):
+            t, ok = self._solve(target - self._spin_correction(t, rate), self._zeros, self._u_max)
+            if not ok:
+                break
         if ok:
-            rot = predict_attitude(attitude, t_start + int(round(0.5 * t.max() * NS_PER_S)))
-            target = rot.inv().apply(impulse_f)
-            t, ok = self._solve(target, self._u_max)
-        if ok:
-            t, ok = self._enforce_min_on_time(t, target)
+            t, ok = self._enforce_min_on_time(t, target, rate)
         if not ok:
             self.rejected_total += 1
             return zero, [Diagnostic(stamp, Level.ERROR, NAME, 'allocation failed: QP not solved',
                                      {'topic': COMMAND_TOPIC, 'reason': 'qp failed',
                                       'rejected_total': str(self.rejected_total)})]
-        t = self._quantize(t, target)
+        t = self._quantize(t, target - self._spin_correction(t, rate))
         propellant = float(self.mass_flow @ t)
         self.propellant_used_kg += propellant
-        res_imp = self.force_cols @ t - target
+        res_imp = self.force_cols @ t + self._spin_correction(t, rate) - target
         res_ang = self.torque_cols @ t
         duration = float(t.max()) if t.any() else 0.0
         rel = float(np.linalg.norm(res_imp) / np.linalg.norm(target))
@@ -146,29 +150,59 @@ class ThrustAllocator:
         return Diagnostic(stamp, Level.ERROR, NAME, f'rejected {topic}: {reason}',
                           {'topic': topic, 'reason': reason, 'rejected_total': str(self.rejected_total)})
 
-    def _solve(self, target_b: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, bool]:
-        """QP for body-frame impulse target (N·s) with per-thruster upper bounds (s)."""
+    def _spin_correction(self, t: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """δ(t) (N·s, body frame at thrust start): impulse of the on-times t with each thruster's
+        direction turned by the body rotation to the middle of its own firing, minus the impulse
+        of the non-rotating model."""
+        if not t.any():
+            return np.zeros(3)
+        cols = self.force_cols.T                                       # (16, 3) F_i d_i
+        turned = Rotation.from_rotvec(np.outer(0.5 * t, rate)).apply(cols)
+        return (turned - cols).T @ t
+
+    def _solve(self, target_b: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, bool]:
+        """QP for body-frame impulse target (N·s) with per-thruster on-time bounds (s)."""
         g = np.concatenate([target_b, np.zeros(3)])
         q = -2.0 * self.M.T @ g + self.config.propellant_weight
-        self._solver.update(q=q, u=upper)
-        res = self._solver.solve()
-        if res.info.status_val not in (osqp.constant('OSQP_SOLVED'), osqp.constant('OSQP_SOLVED_INACCURATE')):
+        self._solver.update(q=q, l=lower, u=upper)
+        res = self._solver.solve(raise_error=False)
+        if res.info.status_val not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
             return np.zeros(N_THRUSTERS), False
-        t = np.clip(np.asarray(res.x, dtype=float), 0.0, upper)
+        t = np.clip(np.asarray(res.x, dtype=float), lower, upper)
         t[t < _ACTIVE_S] = 0.0
         return t, bool(np.isfinite(t).all())
 
-    def _enforce_min_on_time(self, t: np.ndarray, target_b: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Remove thrusters below the minimum on-time and re-solve until none is left."""
-        upper = self._u_max.copy()
+    def _objective(self, t: np.ndarray, target_b: np.ndarray) -> float:
+        return float(self._cost(t[None], target_b)[0] + self.config.propellant_weight * t.sum())
+
+    def _enforce_min_on_time(self, t: np.ndarray, target_b: np.ndarray,
+                             rate: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Until no thruster is left with 0 < t < min on-time: re-solve both with the short ones
+        removed and with them held at the shortest allowed on-time, and keep the better. (Only
+        removing them loses e.g. the small side thrust that trims a burn's direction.)"""
+        lower, upper = np.zeros(N_THRUSTERS), self._u_max.copy()
         for _ in range(N_THRUSTERS):
             short = (t > 0.0) & (t < self.config.min_on_time_s)
             if not short.any():
                 return t, True
-            upper[short] = 0.0
-            t, ok = self._solve(target_b, upper)
-            if not ok:
+            target = target_b - self._spin_correction(t, rate)
+            options = []
+            up = upper.copy()
+            up[short] = 0.0
+            options.append((lower, up))
+            lo = lower.copy()
+            lo[short] = self._min_grid
+            options.append((lo, upper))
+            best = None
+            for lo_i, up_i in options:
+                ti, ok = self._solve(target, lo_i, up_i)
+                if ok:
+                    cost = self._objective(ti, target)
+                    if best is None or cost < best[0]:
+                        best = (cost, ti, lo_i, up_i)
+            if best is None:
                 return t, False
+            _, t, lower, upper = best
         return t, True
 
     def _cost(self, T: np.ndarray, target_b: np.ndarray) -> np.ndarray:

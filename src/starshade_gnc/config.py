@@ -239,7 +239,7 @@ ALLOCATOR_PARAMS: tuple[ParamSpec, ...] = (
               minimum=0.01, maximum=100.0),
     ParamSpec('max_delta_v_mps', 0.1, 'commands with a larger Δv norm (m/s) are implausible and rejected',
               minimum=1e-6, maximum=100.0),
-    ParamSpec('torque_weight_m', 0.2,
+    ParamSpec('torque_weight_m', 1.0,
               'weight of the torque residual relative to the force residual in the QP (1/m: N·m·s × '
               'this is compared with N·s)', minimum=1e-6, maximum=1e3),
     ParamSpec('propellant_weight', 1e-3,

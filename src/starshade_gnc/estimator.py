@@ -282,7 +282,7 @@ class Estimator:
             self._consecutive_gate[topic] += 1
             if self._consecutive_gate[topic] < cfg.reopen_after:
                 return self._reject(t_ns, topic, f'innovation gate (NIS {nis:.3g})', diags)
-            self._reset_axes((0, 1) if is_shear else (2,))
+            self._reset_axes((0, 1) if is_shear else (2,), z)
             diags.append(Diagnostic(t_ns, Level.WARN, NAME, f'{topic}: gate reopened, axes reset', {
                 'topic': topic, 'consecutive_rejections': str(self._consecutive_gate[topic])}))
         self._consecutive_gate[topic] = 0
@@ -317,11 +317,15 @@ class Estimator:
         det = s00 * s11 - s01 * s01
         return (s11 * e0 * e0 - 2.0 * s01 * e0 * e1 + s00 * e1 * e1) / det
 
-    def _reset_axes(self, axes: tuple[int, ...]) -> None:
-        """Reset the position/velocity/acceleration uncertainty of the measured `axes` to the
-        initial covariance (cross-terms with them cleared)."""
+    def _reset_axes(self, axes: tuple[int, ...], z: list[float]) -> None:
+        """Reset the uncertainty of the measured `axes` (cross-terms with them cleared): velocity
+        and acceleration to the initial covariance, position to at least the squared innovation
+        of the sample `z` that is about to be used, so that the filter snaps to it."""
+        init = self.config.initial_covariance
         states = [k + 3 * j for j in range(3) for k in axes]
         self.P[states, :] = 0.0
         self.P[:, states] = 0.0
         for s in states:
-            self.P[s, s] = self.config.initial_covariance[s, s]
+            self.P[s, s] = init[s, s]
+        for k, zk in zip(axes, z):
+            self.P[k, k] = max(init[k, k], (zk - float(self.x[k])) ** 2)

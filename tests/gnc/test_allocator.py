@@ -1,0 +1,170 @@
+"""Thrust allocator: the Δv the thrusters would realise (computed here from the on-times, the
+layout with the known biases, and the true attitude over the delay and the burn) against the
+command at many spin phases; torque, on-time rules, rejection of bad commands, mass bookkeeping."""
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from starshade_gnc.allocator import ThrustAllocator
+from starshade_gnc.config import ALLOCATOR_PARAMS, AllocatorConfig
+from starshade_msgs_py.params import ParameterError, validate
+from starshade_msgs_py.spacecraft import tilted_directions
+from starshade_msgs_py.types import NS_PER_S, N_THRUSTERS, Attitude, DeltaVCommand, Level
+
+SPIN = math.radians(2.0)        # rad/s about body z
+PRECESSION = math.radians(4.0)  # rad/s of the spin axis about F z
+OFFSET = math.radians(1.0)      # spin axis to LOS
+
+
+def allocator(**overrides) -> ThrustAllocator:
+    return ThrustAllocator(AllocatorConfig.from_params(validate(ALLOCATOR_PARAMS, overrides)))
+
+
+def true_rotation(t, spin0, prec0) -> Rotation:
+    """Prescribed attitude body→F: the spin axis, 1° off the LOS, precesses about F z; the body
+    spins about its own z."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))[:, None]
+    R = (Rotation.from_euler('z', prec0 + PRECESSION * t) * Rotation.from_euler('x', OFFSET)
+         * Rotation.from_euler('z', spin0 + SPIN * t))
+    return R if len(R) > 1 else R[0]
+
+
+def measured_attitude(t, spin0, prec0) -> Attitude:
+    """Exact attitude and body rate at t (the allocator's inputs before sensor errors)."""
+    R = true_rotation(t, spin0, prec0)
+    rate_b = R.inv().apply([0.0, 0.0, PRECESSION]) + np.array([0.0, 0.0, SPIN])
+    return Attitude(int(round(t * NS_PER_S)), R.as_quat(), rate_b)
+
+
+def realised_dv(alloc: ThrustAllocator, on_times, t_start, spin0, prec0, mass) -> np.ndarray:
+    """Σ_i F_i ∫_0^{t_i} R(t_start + s) d_i ds / m, integrated with 64 midpoints per thruster,
+    with the forces and directions of the true thrusters before execution errors (= the known
+    biases)."""
+    cfg = alloc.config
+    dirs = tilted_directions(cfg.layout.directions, cfg.angle_bias_known_rad)
+    forces = cfg.layout.force_n * (1.0 + cfg.magnitude_bias_known)
+    total = np.zeros(3)
+    for i in np.flatnonzero(on_times):
+        s = (np.arange(64) + 0.5) / 64 * on_times[i]
+        R = true_rotation(t_start + s, spin0, prec0)
+        total += forces[i] * R.apply(dirs[i]).sum(axis=0) * (on_times[i] / 64)
+    return total / mass
+
+
+def check_rules(alloc, t):
+    q = alloc.config.quantization_s
+    assert t.shape == (N_THRUSTERS,)
+    assert np.all((t == 0.0) | (t >= alloc.config.min_on_time_s))
+    assert np.all(t <= alloc.config.max_on_time_s)
+    assert np.allclose(t / q, np.round(t / q), atol=1e-9, rtol=0.0)
+
+
+DIRECTIONS = [np.array([math.cos(a), math.sin(a), z]) for a in np.radians([0, 20, 45, 100, 200, 290])
+              for z in (0.0, 0.5)] + [np.array([0.3, -0.2, -1.0])]
+
+
+@pytest.mark.parametrize('biases', [False, True])
+def test_realised_delta_v_over_spin_phases(biases):
+    overrides = {}
+    if biases:
+        rng = np.random.default_rng(2)
+        overrides = {'dispersion.thrust_magnitude_bias_known': rng.normal(0, 0.01 / 3, 16).tolist(),
+                     'dispersion.thrust_angle_bias_known_rad': rng.normal(0, math.radians(1.0) / 3, 32).tolist()}
+    alloc = allocator(**overrides)
+    worst_mag, worst_ang, worst_torque = 0.0, 0.0, 0.0
+    delay = alloc.config.command_delay_s
+    cases = 0
+    for phase in np.radians(np.arange(0, 360, 15)):
+        for j, u in enumerate(DIRECTIONS):
+            mag = (5e-3, 9e-3, 14e-3)[(j + int(phase * 10)) % 3]
+            dv = mag * u / np.linalg.norm(u)
+            t_cmd = 1000.0 + cases
+            prec0 = 0.7 * phase + 1.0
+            att = measured_attitude(t_cmd, phase, prec0)
+            mass = alloc.mass_kg
+            cmd, diags = alloc.step(DeltaVCommand(int(t_cmd * NS_PER_S), dv), att)
+            t = cmd.on_times
+            check_rules(alloc, t)
+            assert cmd.stamp_ns == int(t_cmd * NS_PER_S)
+            real = realised_dv(alloc, t, t_cmd + delay, phase, prec0, mass)
+            err_mag = abs(np.linalg.norm(real) - mag) / mag
+            err_ang = math.degrees(math.acos(min(1.0, real @ dv / (np.linalg.norm(real) * mag))))
+            torque = float(np.linalg.norm(alloc.torque_cols @ t))
+            worst_mag, worst_ang, worst_torque = max(worst_mag, err_mag), max(worst_ang, err_ang), max(worst_torque, torque)
+            (d,) = diags
+            assert d.message == 'allocation' and d.level == Level.OK and d.name == 'thrust_allocator'
+            assert set(d.values) >= {'residual_force_n', 'residual_torque_nm', 'active_thrusters', 'propellant_kg'}
+            cases += 1
+    print(f'biases={biases}: {cases} allocations, worst |Δv| error {worst_mag * 100:.3f} %, direction '
+          f'{worst_ang:.3f}°, angular impulse {worst_torque:.4f} N·m·s')
+    assert worst_mag < 0.01
+    assert worst_ang < 0.5
+    # One 0.5 ms quantum of one thruster is 22 N × 5 m × 0.5 ms ≈ 0.055 N·m·s of angular impulse.
+    assert worst_torque < 0.06
+
+
+def test_spin_prediction_matters():
+    """Without predicting the spin over the delay (constant attitude, the seeds' assumption), a
+    lateral burn would point ~2.4° off: the test setup does see the rotation."""
+    alloc = allocator()
+    att = measured_attitude(0.0, 0.3, 0.0)
+    still = Attitude(att.stamp_ns, att.quaternion, np.zeros(3))
+    dv = np.array([0.01, 0.0, 0.0])
+    mass = alloc.mass_kg
+    cmd, _ = alloc.step(DeltaVCommand(0, dv), still)
+    real = realised_dv(alloc, cmd.on_times, 1.0, 0.3, 0.0, mass)
+    ang = math.degrees(math.acos(real @ dv / (np.linalg.norm(real) * 0.01)))
+    assert ang > 1.5
+
+
+def test_no_burn_and_rejections():
+    alloc = allocator()
+    att = measured_attitude(0.0, 0.0, 0.0)
+    cmd, diags = alloc.step(DeltaVCommand(5, np.zeros(3)), att)
+    assert not cmd.is_burn and cmd.stamp_ns == 5 and diags == []
+    for dv, reason in [(np.array([np.nan, 0, 0]), 'non-finite'), (np.array([np.inf, 0, 0]), 'non-finite'),
+                       (np.array([1e30, 0, 0]), 'implausible'), (np.array([0.5, 0, 0]), 'implausible')]:
+        cmd, diags = alloc.step(DeltaVCommand(7, dv), att)
+        assert not cmd.is_burn and np.all(cmd.on_times == 0.0)
+        (d,) = diags
+        assert d.level == Level.ERROR and d.message.startswith('rejected /gnc/delta_v_cmd: ' + reason)
+        assert d.values['topic'] == '/gnc/delta_v_cmd'
+    bad_att = Attitude(0, np.array([np.nan, 0, 0, 1.0]), np.zeros(3))
+    cmd, diags = alloc.step(DeltaVCommand(9, np.array([0.01, 0, 0])), bad_att)
+    assert not cmd.is_burn and diags[0].message.startswith('rejected /sensors/attitude')
+    assert alloc.rejected_total == 5
+    assert alloc.propellant_used_kg == 0.0
+
+
+def test_tiny_delta_v_respects_minimum_on_time():
+    """A Δv needing on-times below the minimum is dropped thruster by thruster, never commanded
+    below 5.25 ms; what cannot be realised shows in the residual (WARN)."""
+    alloc = allocator()
+    att = measured_attitude(0.0, 0.0, 0.0)
+    for mag in (1e-5, 5e-5, 2e-4):
+        cmd, diags = alloc.step(DeltaVCommand(0, np.array([mag, 0.0, 0.0])), att)
+        check_rules(alloc, cmd.on_times)
+        assert diags[0].message == 'allocation'
+
+
+def test_mass_bookkeeping_and_determinism():
+    a1, a2 = allocator(), allocator()
+    att = measured_attitude(10.0, 1.0, 2.0)
+    m0 = a1.mass_kg
+    for k in range(5):
+        cmd1, d1 = a1.step(DeltaVCommand(k * NS_PER_S, np.array([0.01, -0.004, 0.002])), att)
+        cmd2, _ = a2.step(DeltaVCommand(k * NS_PER_S, np.array([0.01, -0.004, 0.002])), att)
+        assert np.array_equal(cmd1.on_times, cmd2.on_times)
+    assert a1.mass_kg < m0
+    assert m0 - a1.mass_kg == pytest.approx(a1.propellant_used_kg)
+    # Propellant of one ~13 N·s burn: impulse / (Isp g0) ≈ 13 / 2256 kg, plus the cant losses.
+    per_burn = a1.propellant_used_kg / 5
+    assert 0.004 < per_burn < 0.02
+
+
+def test_cross_field_checks():
+    with pytest.raises(ParameterError) as e:
+        AllocatorConfig.from_params(validate(ALLOCATOR_PARAMS, {'min_on_time_s': 0.95}))
+    assert e.value.key == 'min_on_time_s'

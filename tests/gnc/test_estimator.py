@@ -1,0 +1,387 @@
+"""Estimator: statistical consistency (NEES within χ² bounds over many simulated runs, with late,
+jittered time tags and burns with execution errors), lateral acceleration convergence, gating of
+bad inputs, burn handling, restore and determinism. The simulated data is generated here with the
+test's own random generator: constant acceleration, 1 Hz samples delivered one tick late."""
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from starshade_gnc.config import ESTIMATOR_PARAMS, EstimatorConfig
+from starshade_gnc.estimator import Estimator
+from starshade_msgs_py.params import ParameterError, validate
+from starshade_msgs_py.types import (NS_PER_S, DeltaVCommand, Level, RangeMeasurement, ShearMeasurement,
+                                     StateEstimate)
+
+D = 38.8e6
+SHEAR_SIGMA = 0.1          # 0.3 m 3σ
+RANGE_SIGMA = 500.0 / 3.0
+LAT_ACCEL = 15.2e-6
+LON_ACCEL = 11e-6
+
+
+def config(**overrides) -> EstimatorConfig:
+    return EstimatorConfig.from_params(validate(ESTIMATOR_PARAMS, overrides))
+
+
+class Truth:
+    """Constant-acceleration relative motion with impulsive burns (continuous time, seconds)."""
+
+    def __init__(self, rng):
+        ang = rng.uniform(0, 2 * np.pi)
+        self.a = np.array([LAT_ACCEL * math.cos(ang), LAT_ACCEL * math.sin(ang), LON_ACCEL])
+        self.p0 = np.array([*rng.normal(0, 0.7 / 3, 2), D + rng.normal(0, 50e3)])
+        self.v0 = np.array([*rng.normal(0, 7.5e-3 / 3, 2), rng.normal(0, 0.2 / 3)])
+        self.burns: list[tuple[float, np.ndarray]] = []   # (time, realised Δv)
+
+    def state(self, t: float) -> np.ndarray:
+        p = self.p0 + self.v0 * t + 0.5 * self.a * t * t
+        v = self.v0 + self.a * t
+        for tb, dv in self.burns:
+            if tb <= t:
+                p = p + dv * (t - tb)
+                v = v + dv
+        return np.concatenate([p, v, self.a])
+
+
+def initial_estimate(truth: Truth, rng, cfg_params=None):
+    """Initial estimate = truth + an error drawn from the configured initial covariance."""
+    base = config()
+    err = rng.multivariate_normal(np.zeros(9), base.initial_covariance)
+    x0 = truth.state(0.0) + err
+    params = {'initial.position_m': x0[0:3].tolist(), 'initial.velocity_mps': x0[3:6].tolist(),
+              'initial.acceleration_mps2': x0[6:9].tolist(), **(cfg_params or {})}
+    return Estimator(config(**params))
+
+
+def nees(est: StateEstimate, x_true: np.ndarray) -> float:
+    x = np.concatenate([est.position, est.velocity, est.acceleration])
+    e = x - x_true
+    # Scale to a correlation matrix first: the covariance spans ~1e-15 .. 1e4.
+    d = np.sqrt(np.diag(est.covariance))
+    C = est.covariance / np.outer(d, d)
+    es = e / d
+    return float(es @ np.linalg.solve(C, es))
+
+
+def run(rng, n_ticks, burn_ticks=(), range_offset_s=-0.37, record=()):
+    """One simulated run; returns {tick: (estimate, true state)} for the ticks in `record`, and
+    the estimator. Shear samples are taken at k − 1 + jitter and delivered at tick k tagged k − 1
+    (1 ms σ sample-time noise unknown to the filter); range samples likewise, offset in time."""
+    truth = Truth(rng)
+    est = initial_estimate(truth, rng)
+    cfg = est.config
+    out = {}
+    previous_cmd = None
+    burn_set = set(burn_ticks)
+    for k in range(1, n_ticks + 1):
+        t_ns = k * NS_PER_S
+        ts = k - 1.0
+        tr = k - 1.0 + range_offset_s
+        xs = truth.state(ts + rng.normal(0, 1e-3))
+        xr = truth.state(tr + rng.normal(0, 1e-3))
+        shear = ShearMeasurement(int(round(ts * NS_PER_S)), xs[:2] + rng.normal(0, SHEAR_SIGMA, 2),
+                                 np.eye(2) * SHEAR_SIGMA ** 2)
+        rng_m = RangeMeasurement(int(round(tr * NS_PER_S)), float(xr[2] + rng.normal(0, RANGE_SIGMA)),
+                                 RANGE_SIGMA ** 2)
+        e, diags = est.step(t_ns, shear, rng_m, previous_cmd)
+        assert not [d for d in diags if d.level >= Level.WARN], diags
+        previous_cmd = None
+        if k in burn_set:
+            dv = np.array([*rng.normal(0, 8e-3, 2), rng.normal(0, 2e-3)])
+            cmd = DeltaVCommand(t_ns, dv)
+            previous_cmd = cmd
+            # Execution errors drawn from the filter's own burn error model (1σ values).
+            u = dv / np.linalg.norm(dv)
+            along = math.hypot(cfg.mass_fraction_sigma, cfg.magnitude_sigma)
+            perp = rng.normal(0, cfg.angle_sigma_rad, 3)
+            perp -= (perp @ u) * u
+            real = dv * (1.0 + rng.normal(0, along)) + np.linalg.norm(dv) * perp
+            truth.burns.append((k + cfg.command_delay_s + rng.normal(0, 0.05 / 3), real))
+        if k in record:
+            out[k] = (e, truth.state(float(k)))
+    return out, est
+
+
+def chi2_bounds(dof: int, runs: int, p: float = 0.005):
+    return stats.chi2.ppf(p, dof * runs) / runs, stats.chi2.ppf(1 - p, dof * runs) / runs
+
+
+# ----------------------------------------------------------------------------- consistency
+
+def test_nees_within_chi2_bounds():
+    rng = np.random.default_rng(20251212)
+    runs, checks = 40, (30, 120, 300, 600)
+    values = {c: [] for c in checks}
+    for _ in range(runs):
+        out, _ = run(rng, 600, record=checks)
+        for c in checks:
+            values[c].append(nees(*out[c]))
+    lo, hi = chi2_bounds(9, runs)
+    for c in checks:
+        m = float(np.mean(values[c]))
+        assert lo <= m <= hi, (c, m, lo, hi)
+
+
+def test_nees_with_burns():
+    """Burns every 150 s with execution errors: the burn process noise keeps the filter
+    consistent right after the burns and later."""
+    rng = np.random.default_rng(4242)
+    runs = 40
+    burns = (100, 250, 400)
+    checks = (102, 110, 160, 252, 300, 402, 500)
+    values = {c: [] for c in checks}
+    for _ in range(runs):
+        out, est = run(rng, 500, burn_ticks=burns, record=checks)
+        assert est.skipped_during_burn >= len(burns)
+        for c in checks:
+            values[c].append(nees(*out[c]))
+    lo, hi = chi2_bounds(9, runs)
+    for c in checks:
+        m = float(np.mean(values[c]))
+        assert lo <= m <= hi, (c, m, lo, hi)
+
+
+def test_lateral_acceleration_converges_within_10_minutes():
+    """0.3 m 3σ shear noise, 500 m 3σ range: at 600 s the lateral acceleration error is below
+    0.5 µm/s² (RMS over runs of the error norm, and in ≥ 90 % of the runs)."""
+    rng = np.random.default_rng(99)
+    errs, sig = [], []
+    for _ in range(40):
+        out, _ = run(rng, 600, record=(600,))
+        e, x = out[600]
+        errs.append(np.linalg.norm(e.acceleration[:2] - x[6:8]))
+        sig.append(math.sqrt(e.covariance[6, 6] + e.covariance[7, 7]))
+    errs = np.array(errs)
+    rms = float(np.sqrt(np.mean(errs ** 2)))
+    print(f'lateral accel error at 600 s: RMS {rms * 1e6:.3f} µm/s², filter 1σ (norm) '
+          f'{np.mean(sig) * 1e6:.3f} µm/s², fraction < 0.5 µm/s²: {np.mean(errs < 0.5e-6):.2f}')
+    assert rms < 0.5e-6
+    assert np.mean(errs < 0.5e-6) >= 0.9
+
+
+# ----------------------------------------------------------------------------- gating
+
+def good_shear(k, offset=(0.0, 0.0)):
+    return ShearMeasurement((k - 1) * NS_PER_S, np.array(offset, dtype=float), np.eye(2) * SHEAR_SIGMA ** 2)
+
+
+def good_range(k):
+    return RangeMeasurement((k - 1) * NS_PER_S, D, RANGE_SIGMA ** 2)
+
+
+def estimator_at_rest():
+    return Estimator(config(**{'initial.position_m': [0.0, 0.0, D]}))
+
+
+def assert_finite(e: StateEstimate):
+    assert np.isfinite(e.position).all() and np.isfinite(e.velocity).all()
+    assert np.isfinite(e.acceleration).all() and np.isfinite(e.covariance).all()
+
+
+@pytest.mark.parametrize('bad_shear, bad_range, reason', [
+    (ShearMeasurement(0, np.array([np.nan, 0.0]), np.eye(2) * 0.01), None, 'non-finite'),
+    (ShearMeasurement(0, np.array([np.inf, 0.0]), np.eye(2) * 0.01), None, 'non-finite'),
+    (ShearMeasurement(0, np.array([0.0, 0.0]), np.full((2, 2), np.nan)), None, 'non-finite'),
+    (ShearMeasurement(0, np.array([1e30, 0.0]), np.eye(2) * 0.01), None, 'absurd value'),
+    (ShearMeasurement(0, np.array([0.0, 0.0]), -np.eye(2) * 0.01), None, 'covariance not positive definite'),
+    (ShearMeasurement(0, np.array([0.0, 0.0]), np.eye(2) * 1e30), None, 'covariance implausibly large'),
+    (None, RangeMeasurement(0, np.nan, RANGE_SIGMA ** 2), 'non-finite'),
+    (None, RangeMeasurement(0, np.inf, RANGE_SIGMA ** 2), 'non-finite'),
+    (None, RangeMeasurement(0, 1e30, RANGE_SIGMA ** 2), 'absurd value'),
+    (None, RangeMeasurement(0, -5.0, RANGE_SIGMA ** 2), 'absurd value'),
+    (None, RangeMeasurement(0, D, 0.0), 'covariance not positive definite'),
+    (ShearMeasurement(0, np.array([3.0, 0.0]), np.eye(2) * 0.01), None, 'innovation gate'),
+    (None, RangeMeasurement(0, D + 20e3, RANGE_SIGMA ** 2), 'innovation gate'),
+])
+def test_bad_samples_rejected(bad_shear, bad_range, reason):
+    """A bad sample is rejected with a WARN diagnostic naming the reason, and the estimate is
+    exactly what it would have been without it."""
+    est, ref = estimator_at_rest(), estimator_at_rest()
+    for k in range(1, 21):
+        est.step(k * NS_PER_S, good_shear(k), good_range(k), None)
+        ref.step(k * NS_PER_S, good_shear(k), good_range(k), None)
+    k = 21
+    if bad_shear is not None:
+        bad_shear.stamp_ns = (k - 1) * NS_PER_S
+    if bad_range is not None:
+        bad_range.stamp_ns = (k - 1) * NS_PER_S
+    e, diags = est.step(k * NS_PER_S, bad_shear or good_shear(k), bad_range or good_range(k), None)
+    r, _ = ref.step(k * NS_PER_S, None if bad_shear else good_shear(k), None if bad_range else good_range(k),
+                    None)
+    (d,) = diags
+    topic = '/sensors/shear' if bad_shear is not None else '/sensors/range'
+    assert d.level == Level.WARN and d.name == 'estimator'
+    assert d.message.startswith(f'rejected {topic}: {reason}')
+    assert d.values['topic'] == topic and d.values['reason'].startswith(reason)
+    assert d.values['rejected_total'] == '1'
+    assert_finite(e)
+    assert np.array_equal(e.position, r.position) and np.array_equal(e.covariance, r.covariance)
+
+
+def test_time_tag_rejections():
+    est = estimator_at_rest()
+    for k in range(1, 31):
+        est.step(k * NS_PER_S, good_shear(k), good_range(k), None)
+    k = 31
+
+    def reasons(shear):
+        _, diags = est.step(k * NS_PER_S, shear, None, None)
+        return [d.values['reason'] for d in diags]
+
+    # The sample of tick 30 again: duplicate.
+    assert reasons(good_shear(30)) == ['duplicate time tag']
+    # Far in the past: stale.
+    old = good_shear(k)
+    old.stamp_ns = (k - 60) * NS_PER_S
+    assert reasons(old) == ['stale time tag']
+    # After the current tick: future.
+    fut = good_shear(k)
+    fut.stamp_ns = (k + 1) * NS_PER_S
+    assert reasons(fut) == ['time tag in the future']
+    # Older than the last one from this sensor, within max age: out of order.
+    ooo = good_shear(k)
+    ooo.stamp_ns = (k - 5) * NS_PER_S
+    assert reasons(ooo) == ['out-of-order time tag']
+    # The filter time moves on with a shear sample tagged 30 s; a range sample tagged 29.5 s is then
+    # newer than the last range tag but older than the filter time beyond the tolerance.
+    est.step(k * NS_PER_S, good_shear(k), None, None)
+    late = good_range(k)
+    late.stamp_ns = (k - 1) * NS_PER_S - 500_000_000
+    _, diags = est.step(k * NS_PER_S, None, late, None)
+    assert [d.values['reason'] for d in diags] == ['older than filter time']
+    # One tagged 0.1 s before the filter time is within tolerance and used.
+    near = good_range(k)
+    near.stamp_ns = (k - 1) * NS_PER_S - 100_000_000
+    n0 = est.updates['/sensors/range']
+    _, diags = est.step(k * NS_PER_S, None, near, None)
+    assert diags == [] and est.updates['/sensors/range'] == n0 + 1
+    assert est.rejected['/sensors/shear'] == 4
+
+
+def test_never_outputs_nan_under_garbage():
+    rng = np.random.default_rng(5)
+    est = estimator_at_rest()
+    garbage = [np.nan, np.inf, -np.inf, 1e30, -1e30, 0.0, 1e-300]
+    for k in range(1, 400):
+        if rng.uniform() < 0.5:
+            sh = ShearMeasurement(int((k - 1 + rng.normal(0, 3)) * NS_PER_S),
+                                  np.array(rng.choice(garbage, 2)), np.eye(2) * rng.choice(garbage))
+        else:
+            sh = good_shear(k, rng.normal(0, SHEAR_SIGMA, 2))
+        rg = RangeMeasurement(int((k - 1) * NS_PER_S), float(rng.choice(garbage)), float(rng.choice(garbage))) \
+            if rng.uniform() < 0.5 else good_range(k)
+        burn = DeltaVCommand((k - 1) * NS_PER_S, np.array(rng.choice(garbage, 3))) if rng.uniform() < 0.05 else None
+        e, _ = est.step(k * NS_PER_S, sh, rg, burn)
+        assert_finite(e)
+        assert np.all(np.linalg.eigvalsh(e.covariance / np.sqrt(np.outer(np.diag(e.covariance),
+                                                                       np.diag(e.covariance)))) > -1e-9)
+    assert np.linalg.norm(e.position[:2]) < 0.5
+
+
+def test_gate_reopens_when_the_filter_is_wrong():
+    """A filter restored from a bad estimate (3 m off, 3 cm σ) rejects the truth `reopen_after` − 1
+    times, then resets the lateral axes, accepts the sample and locks on."""
+    est = Estimator(config(**{'gate.reopen_after': 5}))
+    cov = np.diag([0.03 ** 2] * 2 + [100.0 ** 2] + [1e-10] * 2 + [1e-4] + [1e-14] * 3)
+    est.restore(StateEstimate(0, np.array([3.0, 0.0, D]), np.zeros(3), np.zeros(3), cov))
+    rejected, reopened = 0, 0
+    for k in range(1, 60):
+        e, diags = est.step(k * NS_PER_S, good_shear(k, rng_offsets[k]), good_range(k), None)
+        rejected += sum('innovation gate' in d.message for d in diags)
+        reopened += sum('gate reopened' in d.message for d in diags)
+    assert rejected == 4 and reopened == 1
+    assert abs(e.position[0]) < 0.1
+    assert_finite(e)
+
+
+rng_offsets = np.random.default_rng(17).normal(0, SHEAR_SIGMA, (60, 2))
+
+
+# ----------------------------------------------------------------------------- burns
+
+def test_burn_applied_and_measurements_inside_window_skipped():
+    est = estimator_at_rest()
+    for k in range(1, 101):
+        est.step(k * NS_PER_S, good_shear(k), good_range(k), None)
+    dv = np.array([5e-3, -2e-3, 1e-3])
+    cmd = DeltaVCommand(100 * NS_PER_S, dv)        # commanded at tick 100, thrust at t = 101 s
+    before, _ = est.step(100 * NS_PER_S + 0, None, None, None)
+    e101, _ = est.step(101 * NS_PER_S, good_shear(101), good_range(101), cmd)
+    # The estimate at the thrust time includes the commanded Δv and its extra velocity variance.
+    assert np.allclose(e101.velocity - before.velocity, dv, atol=2e-5)
+    assert e101.covariance[3, 3] > before.covariance[3, 3] + (0.01 * 5e-3) ** 2
+    # The next samples are tagged 101 s: inside the burn window. Even a wild (but plausible) one
+    # is not used.
+    n_upd = dict(est.updates)
+    skipped = est.skipped_during_burn
+    e102, diags = est.step(102 * NS_PER_S, good_shear(102, (0.5, 0.5)), good_range(102), None)
+    assert diags == [] and est.updates == n_upd and est.skipped_during_burn == skipped + 2
+    # The ones tagged 102 s are after the window and are used.
+    est.step(103 * NS_PER_S, good_shear(103), good_range(103), None)
+    assert est.updates['/sensors/shear'] == n_upd['/sensors/shear'] + 1
+
+
+def test_burn_given_once_applied_once_and_implausible_rejected():
+    est = estimator_at_rest()
+    for k in range(1, 11):
+        est.step(k * NS_PER_S, None, None, None)
+    cmd = DeltaVCommand(10 * NS_PER_S, np.array([1e-3, 0.0, 0.0]))
+    e1, _ = est.step(11 * NS_PER_S, None, None, cmd)
+    e2, _ = est.step(12 * NS_PER_S, None, None, cmd)       # the same command again
+    assert e2.velocity[0] == pytest.approx(e1.velocity[0], abs=1e-12)
+    huge = DeltaVCommand(12 * NS_PER_S, np.array([5.0, 0.0, 0.0]))
+    e3, diags = est.step(13 * NS_PER_S, None, None, huge)
+    assert diags[0].message.startswith('rejected /gnc/delta_v_cmd: implausible')
+    assert e3.velocity[0] == pytest.approx(e2.velocity[0], abs=1e-12)
+    nan = DeltaVCommand(13 * NS_PER_S, np.array([np.nan, 0.0, 0.0]))
+    e4, diags = est.step(14 * NS_PER_S, None, None, nan)
+    assert diags[0].values['reason'] == 'non-finite'
+    assert_finite(e4)
+
+
+# ----------------------------------------------------------------------------- restore, determinism
+
+def test_restore_continues_seamlessly():
+    rng = np.random.default_rng(8)
+    truth = Truth(rng)
+    est = initial_estimate(truth, rng)
+    e = None
+    for k in range(1, 301):
+        x = truth.state(k - 1.0)
+        e, _ = est.step(k * NS_PER_S, ShearMeasurement((k - 1) * NS_PER_S, x[:2] + rng.normal(0, 0.1, 2),
+                                                       np.eye(2) * 0.01),
+                        RangeMeasurement((k - 1) * NS_PER_S, float(x[2] + rng.normal(0, RANGE_SIGMA)),
+                                         RANGE_SIGMA ** 2), None)
+        if k == 200:
+            saved = e
+    fresh = Estimator(est.config)
+    fresh.restore(saved)
+    for k in range(201, 301):
+        x = truth.state(k - 1.0)
+        r, diags = fresh.step(k * NS_PER_S, ShearMeasurement((k - 1) * NS_PER_S, x[:2] + rng.normal(0, 0.1, 2),
+                                                             np.eye(2) * 0.01),
+                              RangeMeasurement((k - 1) * NS_PER_S, float(x[2] + rng.normal(0, RANGE_SIGMA)),
+                                               RANGE_SIGMA ** 2), None)
+        assert diags == []
+    assert np.linalg.norm(r.position[:2] - truth.state(300.0)[:2]) < 0.1
+    assert nees(r, truth.state(300.0)) < stats.chi2.ppf(0.999, 9)
+    with pytest.raises(ValueError):
+        fresh.restore(StateEstimate(0, np.full(3, np.nan), np.zeros(3), np.zeros(3), np.eye(9)))
+
+
+def test_deterministic():
+    outs = []
+    for _ in range(2):
+        rng = np.random.default_rng(1)
+        out, _ = run(rng, 200, burn_ticks=(50,), record=(200,))
+        outs.append(out[200][0])
+    assert np.array_equal(outs[0].position, outs[1].position)
+    assert np.array_equal(outs[0].covariance, outs[1].covariance)
+
+
+def test_cross_field_checks():
+    with pytest.raises(ParameterError) as e:
+        config(**{'gate.min_range_m': 3e8})
+    assert e.value.key == 'gate.min_range_m'
