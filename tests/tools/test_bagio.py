@@ -102,3 +102,12 @@ def test_cli_on_damaged_bags(bag, tmp_path):
                          capture_output=True, text=True)
     assert rec.returncode == 0, rec.stderr
     assert (tmp_path / 'fixed' / 'metadata.yaml').is_file()
+
+
+def test_other_front_ends_on_unreadable_bags(tmp_path):
+    (tmp_path / 'garbage.mcap').write_bytes(b'\x00' * 100)
+    for script in ('rerun_gnc.py', 'recover_bag.py'):
+        args = [str(tmp_path / 'garbage.mcap')] + ([str(tmp_path / 'out')] if script == 'recover_bag.py' else [])
+        res = subprocess.run([sys.executable, str(ROOT / 'scripts' / script), *args], capture_output=True, text=True)
+        assert res.returncode == 1 and 'Traceback' not in res.stderr, (script, res.stderr)
+        assert len(res.stderr.strip().splitlines()) == 1

@@ -1,0 +1,335 @@
+"""Offline GNC re-run: the estimator (and the controller's decisions) over a bag's recorded
+measurements, without the environment — the way to test a filter change against a past run.
+
+Inputs per tick k (t_k = the recorded /gnc/estimate stamps):
+- /sensors/shear and /sensors/range messages recorded at tick k. The recorder logs every message
+  at the sim time of the latest /clock, so the bag log time is the tick; "no sample" markers
+  (covariance[0] = −1) and messages in a frame other than `formation` are skipped, as the
+  estimator node does;
+- the /gnc/delta_v_cmd stamped t_{k−1} (the node pairs the previous tick's command by stamp).
+Several samples of one sensor in a tick (late ones) are processed first without the burn, exactly
+like `starshade_gnc.nodes.EstimatorNode`.
+
+Start: by default the filter is restored from the first recorded estimate (`Estimator.restore`)
+and stepped from the second tick. The published estimate has no cross-covariances between
+position, velocity and acceleration, so the re-run differs from the recording at first and
+converges; differences are reported over all ticks and over the second half. With
+`from_start=True` the filter starts from its parameters (the run's resolved params.yaml holds the
+per-run initial estimate) at the first tick: with the run's own parameters it must reproduce the
+recording to rounding, which makes this mode a determinism check as well.
+
+The controller is run twice: on the recorded estimates (must reproduce the recorded commands)
+and on the re-run estimates (the decisions a changed filter would have led to, open loop).
+"""
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .bagio import BagError, open_bag
+
+NS = 1_000_000_000
+NO_SAMPLE = -1.0
+FRAME_FORMATION = 'formation'
+TOPICS = ('/sensors/shear', '/sensors/range', '/gnc/delta_v_cmd', '/gnc/estimate', '/gnc/accel_estimate')
+
+
+def _stamp(header) -> int:
+    return int(header.stamp.sec) * NS + int(header.stamp.nanosec)
+
+
+def _xyz(v) -> np.ndarray:
+    return np.array([v.x, v.y, v.z], dtype=float)
+
+
+# ----------------------------------------------------------------------------- message → dataclass
+# Local conversions from rosbags-deserialised messages (starshade_msgs_py.ros works on rclpy
+# classes; the analysis side must not need rclpy). Layout: docs/architecture.md and ros.py.
+
+def shear_from(msg):
+    """PoseWithCovarianceStamped → ShearMeasurement, None for the no-sample marker."""
+    from starshade_msgs_py.types import ShearMeasurement
+    c = msg.pose.covariance
+    if c[0] == NO_SAMPLE:
+        return None
+    p = msg.pose.pose.position
+    return ShearMeasurement(_stamp(msg.header), np.array([p.x, p.y], dtype=float),
+                            np.array([[c[0], c[1]], [c[6], c[7]]], dtype=float))
+
+
+def range_from(msg):
+    """PoseWithCovarianceStamped → RangeMeasurement (z, variance at [14]), None for the marker."""
+    from starshade_msgs_py.types import RangeMeasurement
+    c = msg.pose.covariance
+    if c[0] == NO_SAMPLE:
+        return None
+    return RangeMeasurement(_stamp(msg.header), float(msg.pose.pose.position.z), float(c[14]))
+
+
+def delta_v_from(msg):
+    from starshade_msgs_py.types import DeltaVCommand
+    return DeltaVCommand(_stamp(msg.header), _xyz(msg.vector))
+
+
+def estimate_from(odom, accel):
+    """Odometry + AccelWithCovarianceStamped → StateEstimate with the block-diagonal 9×9
+    covariance they carry (6×6 row-major (x, y, z, rotx, roty, rotz): the 3×3 top-left blocks)."""
+    from starshade_msgs_py.types import StateEstimate
+    c = np.zeros((9, 9))
+    c[0:3, 0:3] = np.asarray(odom.pose.covariance, dtype=float).reshape(6, 6)[:3, :3]
+    c[3:6, 3:6] = np.asarray(odom.twist.covariance, dtype=float).reshape(6, 6)[:3, :3]
+    if accel is not None:
+        c[6:9, 6:9] = np.asarray(accel.accel.covariance, dtype=float).reshape(6, 6)[:3, :3]
+    a = _xyz(accel.accel.accel.linear) if accel is not None else np.zeros(3)
+    return StateEstimate(_stamp(odom.header), _xyz(odom.pose.pose.position), _xyz(odom.twist.twist.linear), a, c)
+
+
+# ----------------------------------------------------------------------------- parameters
+
+def _flatten(d: dict, prefix: str = '') -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + '.'))
+        else:
+            out[key] = v
+    return out
+
+
+def node_params(params_file: Path | None, node: str, specs) -> dict:
+    """The raw parameters of `node` from a ROS params file (`/**` then the node's own section),
+    restricted to the keys of `specs` (the file also holds the node shells' parameters)."""
+    from starshade_msgs_py.params import COMMON_PARAMS
+    if params_file is None:
+        return {}
+    doc = yaml.safe_load(Path(params_file).read_text()) or {}
+    raw = {}
+    for section in ('/**', node, f'/{node}'):
+        raw.update(_flatten((doc.get(section) or {}).get('ros__parameters') or {}))
+    known = {s.name for s in (*COMMON_PARAMS, *specs)}
+    return {k: v for k, v in raw.items() if k in known}
+
+
+def find_params(bag_path: Path) -> Path | None:
+    """RUN_DIR/params.yaml next to RUN_DIR/bag (written by the orchestrator)."""
+    p = Path(bag_path)
+    base = p if p.is_dir() else p.parent
+    cand = base.parent / 'params.yaml'
+    return cand if cand.is_file() else None
+
+
+# ----------------------------------------------------------------------------- the re-run
+
+@dataclass
+class Recorded:
+    ticks: list[int]
+    shear: dict[int, list] = field(default_factory=dict)     # tick ns → converted samples
+    range: dict[int, list] = field(default_factory=dict)
+    commands: dict[int, object] = field(default_factory=dict)  # stamp ns → DeltaVCommand
+    estimates: dict[int, object] = field(default_factory=dict)  # stamp ns → StateEstimate
+    skipped_frame: int = 0
+    warning: str | None = None
+
+
+def load_recorded(bag_path) -> Recorded:
+    """Deserialise what the re-run needs; raises BagError (unreadable) or ValueError (no estimates)."""
+    shear, rng, cmds, odoms, accels = {}, {}, {}, {}, {}
+    skipped = 0
+    with open_bag(bag_path) as bag:
+        warning = bag.warning
+        for m in bag.messages(TOPICS):
+            msg = bag.deserialize(m.data, m.msgtype)
+            if m.topic in ('/sensors/shear', '/sensors/range'):
+                if msg.header.frame_id != FRAME_FORMATION:
+                    skipped += 1
+                    continue
+                conv = (shear_from if m.topic == '/sensors/shear' else range_from)(msg)
+                if conv is not None:
+                    (shear if m.topic == '/sensors/shear' else rng).setdefault(m.log_ns, []).append(conv)
+            elif m.topic == '/gnc/delta_v_cmd':
+                c = delta_v_from(msg)
+                cmds[c.stamp_ns] = c
+            elif m.topic == '/gnc/estimate':
+                odoms[_stamp(msg.header)] = msg
+            else:
+                accels[_stamp(msg.header)] = msg
+    if not odoms:
+        raise ValueError('the bag has no /gnc/estimate messages: nothing to compare with')
+    ticks = sorted(odoms)
+    estimates = {t: estimate_from(odoms[t], accels.get(t)) for t in ticks}
+    # Recovered bags come in file order: keep each tick's samples in time-tag order.
+    for d in (shear, rng):
+        for v in d.values():
+            v.sort(key=lambda s: s.stamp_ns)
+    return Recorded(ticks, shear, rng, cmds, estimates, skipped, warning)
+
+
+def rerun(rec: Recorded, estimator_raw: dict, controller_raw: dict | None = None, *,
+          from_start: bool = False) -> dict:
+    """Run the estimator (and controller) over `rec`; the comparison report as a dict."""
+    from starshade_gnc.config import (CONTROLLER_PARAMS, ESTIMATOR_PARAMS, ControllerConfig,
+                                      EstimatorConfig)
+    from starshade_gnc.deadband import DeadbandController
+    from starshade_gnc.estimator import Estimator
+    from starshade_msgs_py.params import validate
+    from starshade_msgs_py.types import StateEstimate
+
+    est = Estimator(EstimatorConfig.from_params(validate(ESTIMATOR_PARAMS, estimator_raw)))
+    ticks = rec.ticks
+    if not from_start:
+        est.restore(rec.estimates[ticks[0]])
+        ticks = ticks[1:]
+    produced: dict[int, StateEstimate] = {}
+    rejected: dict[str, int] = {}
+    for t in ticks:
+        shears = list(rec.shear.get(t, []))
+        ranges = list(rec.range.get(t, []))
+        command = rec.commands.get(t - NS)
+        diags = []
+        while len(shears) > 1 or len(ranges) > 1:   # late samples first, as the node does
+            _, d = est.step(t, shears.pop(0) if len(shears) > 1 else None,
+                            ranges.pop(0) if len(ranges) > 1 else None, None)
+            diags += d
+        e, d = est.step(t, shears[0] if shears else None, ranges[0] if ranges else None, command)
+        diags += d
+        produced[t] = e
+        for g in diags:
+            if g.message.startswith('rejected '):
+                key = f'{g.values.get("topic")}: {g.values.get("reason")}'
+                rejected[key] = rejected.get(key, 0) + 1
+
+    report = {'mode': 'from parameters at the first tick' if from_start else 'restored from the first recorded estimate',
+              'ticks_compared': len(produced), 'rejected_in_rerun': dict(sorted(rejected.items())),
+              'estimate_difference': _differences(produced, rec.estimates)}
+    if controller_raw is not None:
+        cfg = ControllerConfig.from_params(validate(CONTROLLER_PARAMS, controller_raw))
+        report['controller_on_recorded_estimates'] = _controller_compare(
+            DeadbandController(cfg), [rec.estimates[t] for t in rec.ticks], rec.commands)
+        report['controller_on_rerun_estimates'] = _controller_compare(
+            DeadbandController(cfg), [_published(produced[t]) for t in ticks], rec.commands)
+    return report
+
+
+def _published(e):
+    """What the controller sees of an estimate over DDS: block-diagonal covariance."""
+    from starshade_msgs_py.types import StateEstimate
+    c = np.zeros((9, 9))
+    for i in range(3):
+        c[3 * i:3 * i + 3, 3 * i:3 * i + 3] = e.covariance[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+    return StateEstimate(e.stamp_ns, e.position, e.velocity, e.acceleration, c)
+
+
+def _differences(produced: dict, recorded: dict) -> dict:
+    """Re-run − recorded per quantity and axis: max |·| and rms, all ticks and second half."""
+    common = sorted(set(produced) & set(recorded))
+    out = {}
+    if not common:
+        return out
+    half = len(common) // 2
+    for name, attr in (('position_m', 'position'), ('velocity_mps', 'velocity'),
+                       ('acceleration_mps2', 'acceleration')):
+        d = np.array([getattr(produced[t], attr) - getattr(recorded[t], attr) for t in common])
+        out[name] = {axis: {'max_abs': float(np.max(np.abs(d[:, i]))),
+                            'rms': float(np.sqrt(np.mean(d[:, i] ** 2))),
+                            'max_abs_second_half': float(np.max(np.abs(d[half:, i])))}
+                     for i, axis in enumerate('xyz')}
+    # The filter's own uncertainty, to judge the differences: ratio of 1σ position (re-run/recorded).
+    s_new = np.array([np.sqrt(np.diag(produced[t].covariance)[:3]) for t in common])
+    s_old = np.array([np.sqrt(np.diag(recorded[t].covariance)[:3]) for t in common])
+    with np.errstate(divide='ignore', invalid='ignore'):
+        ratio = np.where(s_old > 0, s_new / s_old, np.nan)
+    out['position_sigma_ratio_final'] = [float(x) for x in ratio[-1]]
+    return out
+
+
+def _controller_compare(ctrl, estimates: list, recorded_cmds: dict) -> dict:
+    """Step the controller over `estimates` and compare its burns with the recorded commands."""
+    burns, agree, dv_diff = [], 0, 0.0
+    for e in estimates:
+        cmd, reason, _ = ctrl.step(e)
+        rec = recorded_cmds.get(e.stamp_ns)
+        rec_burn = rec is not None and bool(np.any(rec.delta_v != 0))
+        if cmd.is_burn:
+            burns.append({'t_s': e.stamp_ns / NS, 'reason': getattr(reason, 'name', str(reason)).lower(),
+                          'dv_mps': [float(x) for x in cmd.delta_v]})
+        if rec is not None:
+            agree += int(cmd.is_burn == rec_burn)
+            if cmd.is_burn and rec_burn:
+                dv_diff = max(dv_diff, float(np.max(np.abs(cmd.delta_v - rec.delta_v))))
+    recorded_burns = sum(bool(np.any(c.delta_v != 0)) for c in recorded_cmds.values())
+    return {'burns': len(burns), 'recorded_burns': int(recorded_burns),
+            'ticks_with_same_decision': agree, 'ticks': len(estimates),
+            'max_dv_difference_mps': dv_diff, 'burn_list': burns}
+
+
+def render_markdown(rep: dict) -> str:
+    lines = ['# Offline GNC re-run', '', f'Mode: {rep["mode"]}; {rep["ticks_compared"]} ticks; '
+             f'parameters: {rep.get("params_file") or "defaults"}.', '',
+             '| quantity | axis | max \\|re-run − recorded\\| | rms | max, second half |', '|---|---|---|---|---|']
+    for q, blk in rep['estimate_difference'].items():
+        if not isinstance(blk, dict):
+            continue
+        for axis, s in blk.items():
+            lines.append(f'| {q} | {axis} | {s["max_abs"]:.3g} | {s["rms"]:.3g} | {s["max_abs_second_half"]:.3g} |')
+    lines += ['', f'Rejections in the re-run: {rep["rejected_in_rerun"] or "none"}.']
+    for key, title in (('controller_on_recorded_estimates', 'Controller on the recorded estimates'),
+                       ('controller_on_rerun_estimates', 'Controller on the re-run estimates')):
+        if key in rep:
+            c = rep[key]
+            lines += ['', f'{title}: {c["burns"]} burns (recorded {c["recorded_burns"]}), same decision on '
+                          f'{c["ticks_with_same_decision"]} of {c["ticks"]} ticks, max Δv difference '
+                          f'{c["max_dv_difference_mps"]:.3g} m/s.']
+    return '\n'.join(lines) + '\n'
+
+
+def run(bag_path, out_dir=None, *, params_file=None, from_start: bool = False) -> dict:
+    """Load, re-run, compare; writes OUT/offline.json and OUT/offline.md when out_dir is given."""
+    from starshade_gnc.config import CONTROLLER_PARAMS, ESTIMATOR_PARAMS
+    params_file = Path(params_file) if params_file else find_params(Path(bag_path))
+    rec = load_recorded(bag_path)
+    rep = rerun(rec, node_params(params_file, 'estimator', ESTIMATOR_PARAMS),
+                node_params(params_file, 'deadband_controller', CONTROLLER_PARAMS), from_start=from_start)
+    rep['params_file'] = str(params_file) if params_file else None
+    rep['bag_warning'] = rec.warning
+    rep['skipped_wrong_frame'] = rec.skipped_frame
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / 'offline.json').write_text(json.dumps(rep, indent=1))
+        (out / 'offline.md').write_text(render_markdown(rep))
+    return rep
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line of scripts/rerun_gnc.py."""
+    import argparse
+    from starshade_msgs_py.params import ParameterError
+    ap = argparse.ArgumentParser(prog='rerun_gnc.py', description='Re-run the estimator and controller over a bag.')
+    ap.add_argument('bag')
+    ap.add_argument('--out', default=None, help='write offline.json and offline.md here')
+    ap.add_argument('--params', default=None,
+                    help='ROS params file for the estimator/controller (default: RUN_DIR/params.yaml next to the bag, '
+                         'else the defaults)')
+    ap.add_argument('--from-start', action='store_true',
+                    help='start from the parameters (initial estimate) at the first tick instead of restoring '
+                         'the first recorded estimate')
+    a = ap.parse_args(argv)
+    try:
+        rep = run(a.bag, a.out, params_file=a.params, from_start=a.from_start)
+    except (BagError, ValueError, OSError, ParameterError, yaml.YAMLError) as exc:
+        print(f'rerun_gnc: error: {exc}', file=sys.stderr)
+        return 1
+    if rep['bag_warning']:
+        print(f'rerun_gnc: warning: {rep["bag_warning"]}', file=sys.stderr)
+    sys.stdout.write(render_markdown(rep))
+    return 0
+
+
+if __name__ == '__main__':     # python -m starshade_sim.offline (the docker image has no scripts/ venv)
+    sys.exit(main())
