@@ -79,9 +79,10 @@ def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
         ax.axhline(radius, color=color, ls='-' if radius == 1.0 else '--', lw=1, label=label)
     if len(bi):
         ax.scatter(th[bi], r[bi], s=12, c=np.where(burn_corr, 'tab:red', 'k'), zorder=3, label='burns')
-    ax.set(xlabel=tlabel, ylabel='radius (m)', title='Lateral radius', ylim=(0, max(1.1, np.nanmax(r) * 1.05)))
+    # Head room above the 1 m line for a one-row legend that hides no data.
+    ax.set(xlabel=tlabel, ylabel='radius (m)', title='Lateral radius', ylim=(0, max(1.3, np.nanmax(r) * 1.2)))
     ax.grid(alpha=0.3)
-    ax.legend(loc='lower right', fontsize=8, ncol=3)
+    ax.legend(loc='upper center', fontsize=8, ncol=5)
     _save(fig, out, 'radius_vs_time.png', paths)
 
     # 3. The seeds' histogram: drift times split by whether a correction burn ended the drift.
