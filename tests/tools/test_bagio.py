@@ -111,3 +111,40 @@ def test_other_front_ends_on_unreadable_bags(tmp_path):
         res = subprocess.run([sys.executable, str(ROOT / 'scripts' / script), *args], capture_output=True, text=True)
         assert res.returncode == 1 and 'Traceback' not in res.stderr, (script, res.stderr)
         assert len(res.stderr.strip().splitlines()) == 1
+
+
+WRITER = '''
+import sys, time
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+ts = get_typestore(Stores.ROS2_JAZZY)
+Clock, Time = ts.types['rosgraph_msgs/msg/Clock'], ts.types['builtin_interfaces/msg/Time']
+w = Writer(sys.argv[1], version=9, storage_plugin=StoragePlugin.MCAP)
+w.open()
+c = w.add_connection('/clock', 'rosgraph_msgs/msg/Clock', typestore=ts)
+for k in range(int(sys.argv[2])):
+    w.write(c, k * 10**9, ts.serialize_cdr(Clock(clock=Time(sec=k, nanosec=0)), 'rosgraph_msgs/msg/Clock'))
+print('written', flush=True)
+time.sleep(120)
+'''
+
+
+def test_sigkilled_writer_is_recovered_but_the_last_chunk(tmp_path):
+    """The recorder's situation after kill -9: rosbags' mcap writer never wrote its summary,
+    footer or metadata.yaml. recover_bag.py gets back everything but the buffered last chunk."""
+    n = 60000
+    bag = tmp_path / 'bag'
+    proc = subprocess.Popen([sys.executable, '-c', WRITER, str(bag), str(n)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == 'written'
+    finally:
+        proc.kill()
+        proc.wait()
+    assert not (bag / 'metadata.yaml').exists()
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'recover_bag.py'), str(bag), str(tmp_path / 'fixed')],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    with open_bag(tmp_path / 'fixed') as b:
+        got = [b.deserialize(m.data, m.msgtype).clock.sec for m in b.messages()]
+    assert 0.5 * n < len(got) < n
+    assert got == list(range(len(got)))        # a gap-free prefix: only the tail is lost
