@@ -29,8 +29,8 @@ large, shear components or ranges outside plausible bounds, and innovations whos
 squared innovation exceeds the χ² gate are rejected, counted per topic and reported as WARN
 diagnostics. A sensor rejected by the χ² gate `reopen_after` times in a row means the filter,
 not the sensor, has diverged: the filter resets that sensor's axes to the initial uncertainty and
-accepts the sample. The filter output is checked finite after every operation; a non-finite result
-is discarded (state kept) and reported.
+accepts the sample. The output is checked finite every tick; a non-finite result (impossible with
+validated inputs) undoes that tick's updates and is reported.
 """
 from __future__ import annotations
 
@@ -126,14 +126,28 @@ class Estimator:
         if range_ is not None:
             meas.append((range_.stamp_ns, 1, range_))
         meas.sort(key=lambda m: (m[0], m[1]))
+        saved = (self.x, self.P, self.t_ns, list(self._pending))
+        updated = False
         for _, _, m in meas:
-            self._process(t_ns, m, diags)
-        horizon = [(tb, dv, qb) for tb, dv, qb in self._pending if tb <= t_ns]
-        x, P = self._predict(self.x, self.P, self.t_ns, t_ns, horizon)
-        if P is self.P:
-            P = P.copy()
+            updated |= self._process(t_ns, m, diags)
+        if updated:
+            # Once per tick rather than per update: the update keeps P symmetric to rounding.
+            self.P = 0.5 * (self.P + self.P.T)
+        x, P = self._output(t_ns)
+        if not math.isfinite(float(x.sum()) + float(P.sum())):
+            # Cannot happen with validated inputs; if it ever did, this tick's updates are undone
+            # (the state arrays are never modified in place, so the saved references are intact).
+            self.x, self.P, self.t_ns, self._pending = saved
+            diags.append(Diagnostic(t_ns, Level.ERROR, NAME, 'non-finite estimate: tick discarded', {}))
+            x, P = self._output(t_ns)
         self._windows = [w for w in self._windows if w[1] >= t_ns - int(self.config.max_age_s * NS_PER_S)]
         return StateEstimate(t_ns, x[0:3].copy(), x[3:6].copy(), x[6:9].copy(), P), diags
+
+    def _output(self, t_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """Prediction of the filter state to the tick time, with the burns due by then."""
+        horizon = [b for b in self._pending if b[0] <= t_ns]
+        x, P = self._predict(self.x, self.P, self.t_ns, t_ns, horizon)
+        return x, (P.copy() if P is self.P else P)
 
     def _start(self, t_ns: int, tags: list[int]) -> None:
         """First step: the initial estimate describes the first tick. Samples delivered with it
@@ -168,11 +182,12 @@ class Estimator:
 
     # ------------------------------------------------------------------------- internals
 
-    def _reject(self, t_ns: int, topic: str, reason: str, diags: list[Diagnostic],
-                level: Level = Level.WARN) -> None:
+    def _reject(self, t_ns: int, topic: str, reason: str, diags: list[Diagnostic]) -> bool:
+        """Count and report a rejected input; False (the filter state was not updated)."""
         self.rejected[topic] += 1
-        diags.append(Diagnostic(t_ns, level, NAME, f'rejected {topic}: {reason}',
+        diags.append(Diagnostic(t_ns, Level.WARN, NAME, f'rejected {topic}: {reason}',
                                 {'topic': topic, 'reason': reason, 'rejected_total': str(self.rejected[topic])}))
+        return False
 
     def _register_burn(self, t_ns: int, burn: DeltaVCommand, diags: list[Diagnostic]) -> None:
         cfg = self.config
@@ -230,7 +245,8 @@ class Estimator:
         self.x, self.P = self._predict(self.x, self.P, self.t_ns, max(t_tag, self.t_ns), due)
         self.t_ns = max(t_tag, self.t_ns)
 
-    def _process(self, t_ns: int, m, diags: list[Diagnostic]) -> None:
+    def _process(self, t_ns: int, m, diags: list[Diagnostic]) -> bool:
+        """Validate, gate and use one sample; True if the filter state was updated."""
         cfg = self.config
         is_shear = isinstance(m, ShearMeasurement)
         topic = SHEAR_TOPIC if is_shear else RANGE_TOPIC
@@ -238,8 +254,8 @@ class Estimator:
         # Plain floats: this runs twice per tick and numpy scalar overhead dominates at this size.
         if is_shear:
             z = [float(m.shear[0]), float(m.shear[1])]
-            c = np.asarray(m.covariance, dtype=float).reshape(2, 2)
-            r00, r01, r11 = float(c[0, 0]), 0.5 * (float(c[0, 1]) + float(c[1, 0])), float(c[1, 1])
+            c = m.covariance
+            r00, r01, r11 = float(c[0][0]), 0.5 * (float(c[0][1]) + float(c[1][0])), float(c[1][1])
             values = (*z, r00, r01, r11)
         else:
             z = [float(m.range_m)]
@@ -274,7 +290,7 @@ class Estimator:
         self._last_tag[topic] = tag
         if any(w0 <= tag <= w1 for w0, w1 in self._windows):
             self.skipped_during_burn += 1
-            return None
+            return False
         # --- χ² gate at the tag
         self._advance_filter(tag)
         nis = self._nis(z, r00, r01, r11) if is_shear else (z[0] - self.x[2]) ** 2 / (self.P[2, 2] + r00)
@@ -286,8 +302,8 @@ class Estimator:
             diags.append(Diagnostic(t_ns, Level.WARN, NAME, f'{topic}: gate reopened, axes reset', {
                 'topic': topic, 'consecutive_rejections': str(self._consecutive_gate[topic])}))
         self._consecutive_gate[topic] = 0
-        # --- Kalman update in covariance form P − K H P, symmetrised; explicit 2×2 inverse
-        # (numpy's generic inverse costs more than the whole update at this size).
+        # --- Kalman update in covariance form P − K H P (symmetrised once per tick in step);
+        # explicit 2×2 inverse (numpy's generic inverse costs more than the whole update here).
         if is_shear:
             s00, s01, s11 = float(self.P[0, 0]) + r00, float(self.P[0, 1]) + r01, float(self.P[1, 1]) + r11
             det = s00 * s11 - s01 * s01
@@ -300,14 +316,9 @@ class Estimator:
             k = ph / (float(ph[2]) + r00)
             x = self.x + k * (z[0] - float(self.x[2]))
             P = self.P - k[:, None] * ph[None, :]
-        P = 0.5 * (P + P.T)
-        if not math.isfinite(float(x.sum() + P.sum())):
-            diags.append(Diagnostic(t_ns, Level.ERROR, NAME, f'{topic}: non-finite update discarded',
-                                    {'topic': topic}))
-            return None
         self.x, self.P = x, P
         self.updates[topic] += 1
-        return None
+        return True
 
     def _nis(self, z: list[float], r00: float, r01: float, r11: float) -> float:
         """Normalised squared innovation of a shear sample (χ² with 2 degrees of freedom)."""
@@ -323,6 +334,7 @@ class Estimator:
         of the sample `z` that is about to be used, so that the filter snaps to it."""
         init = self.config.initial_covariance
         states = [k + 3 * j for j in range(3) for k in axes]
+        self.P = self.P.copy()          # never in place: step() may need the previous P back
         self.P[states, :] = 0.0
         self.P[:, states] = 0.0
         for s in states:

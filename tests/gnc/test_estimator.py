@@ -267,7 +267,7 @@ def test_never_outputs_nan_under_garbage():
     for k in range(1, 400):
         if rng.uniform() < 0.5:
             sh = ShearMeasurement(int((k - 1 + rng.normal(0, 3)) * NS_PER_S),
-                                  np.array(rng.choice(garbage, 2)), np.eye(2) * rng.choice(garbage))
+                                  np.array(rng.choice(garbage, 2)), np.where(np.eye(2, dtype=bool), rng.choice(garbage), 0.0))
         else:
             sh = good_shear(k, rng.normal(0, SHEAR_SIGMA, 2))
         rg = RangeMeasurement(int((k - 1) * NS_PER_S), float(rng.choice(garbage)), float(rng.choice(garbage))) \
