@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from starshade_msgs_py.topics import TOPIC_BY_NAME
 
-from .bagio import BagReader, open_bag
+from .bagio import BagReader, decode_columns, open_bag
 
 NS = 1_000_000_000
 LATERAL_LIMIT_M = 1.0
@@ -42,8 +43,11 @@ REASON_NAMES = {'inner': 'nominal', 'outer': 'correction'}
 # How late after the next burn decision an executed burn may still belong to the previous one.
 EXEC_SLACK_S = 2.0
 
-NEEDED_TOPICS = ('/truth/relative', '/truth/relative_accel', '/gnc/estimate', '/gnc/accel_estimate',
-                 '/gnc/thruster_cmd', '/gnc/delta_v_cmd', '/diagnostics')
+# The topics the metrics read, with their contract types (starshade_msgs_py.topics).
+TOPIC_TYPES = {t: TOPIC_BY_NAME[t].type for t in (
+    '/truth/relative', '/truth/relative_accel', '/gnc/estimate', '/gnc/accel_estimate',
+    '/gnc/thruster_cmd', '/gnc/delta_v_cmd', '/diagnostics')}
+NEEDED_TOPICS = tuple(TOPIC_TYPES)
 
 
 def stamp_ns(header) -> int:
@@ -89,13 +93,14 @@ class RunData:
     statuses: list[Status] = field(default_factory=list)
 
 
-_DIAG3 = (0, 7, 14)     # x, y, z variances in a row-major 6×6 covariance
+_DIAG3 = [0, 7, 14]     # x, y, z variances in a row-major 6×6 covariance
 
 
-def _sorted(t: list, *cols: list):
+def _sorted(t, *cols):
+    """Stamps and columns sorted by stamp (recovered bags come in file order)."""
     t = np.asarray(t, dtype=np.int64)
     order = np.argsort(t, kind='stable')
-    return (t[order], *[np.asarray(c, dtype=float)[order] if len(c) else np.zeros((0, 3)) for c in cols])
+    return (t[order], *[np.asarray(c, dtype=float)[order] for c in cols])
 
 
 def load(bag: BagReader | str | Path) -> RunData:
@@ -104,60 +109,40 @@ def load(bag: BagReader | str | Path) -> RunData:
         with open_bag(bag) as reader:
             return load(reader)
     data = RunData(str(bag.path), bag.kind, bag.warning, dict(bag.counts), dict(bag.topics))
-    acc = {k: [] for k in ('tt', 'tp', 'tv', 'at', 'a', 'et', 'ep', 'ev', 'epv', 'evv',
-                           'xt', 'x', 'xv', 'ht', 'h', 'dt', 'd')}
-    deser = bag.deserialize
+    payloads: dict[str, list[bytes]] = {t: [] for t in NEEDED_TOPICS}
+    thr_log: list[int] = []
     for m in bag.messages(NEEDED_TOPICS):
-        msg = deser(m.data, m.msgtype)
-        topic = m.topic
-        if topic == '/truth/relative':
-            p, v = msg.pose.pose.position, msg.twist.twist.linear
-            acc['tt'].append(stamp_ns(msg.header))
-            acc['tp'].append((p.x, p.y, p.z))
-            acc['tv'].append((v.x, v.y, v.z))
-        elif topic == '/truth/relative_accel':
-            a = msg.accel.linear
-            acc['at'].append(stamp_ns(msg.header))
-            acc['a'].append((a.x, a.y, a.z))
-        elif topic == '/gnc/estimate':
-            p, v = msg.pose.pose.position, msg.twist.twist.linear
-            acc['et'].append(stamp_ns(msg.header))
-            acc['ep'].append((p.x, p.y, p.z))
-            acc['ev'].append((v.x, v.y, v.z))
-            acc['epv'].append(msg.pose.covariance[list(_DIAG3)])
-            acc['evv'].append(msg.twist.covariance[list(_DIAG3)])
-        elif topic == '/gnc/accel_estimate':
-            a = msg.accel.accel.linear
-            acc['xt'].append(stamp_ns(msg.header))
-            acc['x'].append((a.x, a.y, a.z))
-            acc['xv'].append(msg.accel.covariance[list(_DIAG3)])
-        elif topic == '/gnc/thruster_cmd':
-            # Float64MultiArray has no header: the bag log time is the only stamp; the lockstep
-            # loop publishes one per tick so order, not the exact time, is what counts.
-            acc['ht'].append(m.log_ns)
-            acc['h'].append(np.asarray(msg.data, dtype=float))
-        elif topic == '/gnc/delta_v_cmd':
-            acc['dt'].append(stamp_ns(msg.header))
-            acc['d'].append((msg.vector.x, msg.vector.y, msg.vector.z))
-        elif topic == '/diagnostics':
+        if m.msgtype != TOPIC_TYPES[m.topic]:
+            continue                    # a foreign type on our topic name: not ours to analyse
+        if m.topic == '/diagnostics':
+            msg = bag.deserialize(m.data, m.msgtype)
             t = stamp_ns(msg.header)
             for s in msg.status:
                 data.statuses.append(Status(t, int(s.level), s.name, s.message,
                                             {kv.key: kv.value for kv in s.values}))
-    data.truth_t, data.truth_pos, data.truth_vel = _sorted(acc['tt'], acc['tp'], acc['tv'])
-    data.acc_t, data.acc = _sorted(acc['at'], acc['a'])
-    data.est_t, data.est_pos, data.est_vel, data.est_pos_var, data.est_vel_var = _sorted(
-        acc['et'], acc['ep'], acc['ev'], acc['epv'], acc['evv'])
-    data.aest_t, data.aest, data.aest_var = _sorted(acc['xt'], acc['x'], acc['xv'])
-    data.dv_t, data.dv = _sorted(acc['dt'], acc['d'])
-    rows = acc['h']
-    width = max((len(r) for r in rows), default=16)
-    thr = np.zeros((len(rows), width))
-    for i, r in enumerate(rows):     # a malformed (short) command still counts as one message
-        thr[i, :len(r)] = r
-    order = np.argsort(np.asarray(acc['ht'], dtype=np.int64), kind='stable')
-    data.thr_t = np.asarray(acc['ht'], dtype=np.int64)[order]
-    data.thr = thr[order]
+            continue
+        payloads[m.topic].append(m.data)
+        if m.topic == '/gnc/thruster_cmd':
+            # Float64MultiArray has no header: the bag log time (the recorder's sim time of the
+            # latest /clock) is its only stamp.
+            thr_log.append(m.log_ns)
+
+    def cols(topic):
+        return decode_columns(TOPIC_TYPES[topic], payloads[topic]) if payloads[topic] else None
+
+    if (c := cols('/truth/relative')) is not None:
+        data.truth_t, data.truth_pos, data.truth_vel = _sorted(c['stamp_ns'], c['pos'], c['vel'])
+    if (c := cols('/truth/relative_accel')) is not None:
+        data.acc_t, data.acc = _sorted(c['stamp_ns'], c['lin'])
+    if (c := cols('/gnc/estimate')) is not None:
+        data.est_t, data.est_pos, data.est_vel, data.est_pos_var, data.est_vel_var = _sorted(
+            c['stamp_ns'], c['pos'], c['vel'], c['pos_cov'][:, _DIAG3], c['vel_cov'][:, _DIAG3])
+    if (c := cols('/gnc/accel_estimate')) is not None:
+        data.aest_t, data.aest, data.aest_var = _sorted(c['stamp_ns'], c['lin'], c['cov'][:, _DIAG3])
+    if (c := cols('/gnc/delta_v_cmd')) is not None:
+        data.dv_t, data.dv = _sorted(c['stamp_ns'], c['vec'])
+    if (c := cols('/gnc/thruster_cmd')) is not None:
+        data.thr_t, data.thr = _sorted(thr_log, c['data'])
     data.statuses.sort(key=lambda s: s.t_ns)
     return data
 
@@ -329,6 +314,9 @@ def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_
     notes = []
     if data.warning:
         notes.append(data.warning)
+    missing = [t for t in NEEDED_TOPICS if t not in data.types]
+    if missing:
+        notes.append(f'not in the bag (their metrics are empty): {", ".join(missing)}')
     if len(data.truth_t) == 0:
         raise ValueError('the bag has no /truth/relative messages: nothing to analyse')
     dt = tick_period_s(data.truth_t)

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
 
+import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 # The project only uses standard Jazzy message types; one shared typestore is enough.
@@ -248,6 +249,140 @@ def main(argv: list[str] | None = None) -> int:
         print(f'recover_bag: warning: {warning}', file=sys.stderr)
     print(f'wrote {n} messages to {args.dst}')
     return 0
+
+
+
+# ----------------------------------------------------------------------------- fast column decoding
+# Deserialising 21600 messages per topic with rosbags costs ~0.4 s per topic; analysis needs a
+# few numbers from each. Messages of one topic in this project have one fixed layout (constant
+# frame ids and array lengths), so their CDR payloads have the same length and the wanted float64
+# fields sit at the same offsets: stack the payloads into a 2-D byte array and view the columns.
+# Anything that does not fit (other lengths, big-endian data, another layout) returns None and the
+# caller falls back to full deserialisation — the fast path is an optimisation, never a guess.
+
+_CDR_LE = b'\x00\x01\x00\x00'     # encapsulation header: plain CDR, little endian
+
+
+def _align(pos: int, n: int) -> int:
+    return (pos + n - 1) // n * n
+
+
+def _u32(buf: bytes, pos: int) -> int:
+    return int.from_bytes(buf[pos:pos + 4], 'little')
+
+
+def _layout(msgtype: str, body: bytes) -> tuple[dict, list[int]] | None:
+    """Offsets (in the CDR body, after the encapsulation header) of the wanted fields of one
+    message, and the offsets of the length fields that must be equal in every message."""
+    checks = [8]                                   # header.frame_id length
+    if msgtype == 'std_msgs/msg/Float64MultiArray':
+        pos, checks = 4, [0]                       # layout.dim count
+        for _ in range(_u32(body, 0)):
+            pos = _align(pos, 4)
+            checks.append(pos)
+            pos += 4 + _u32(body, pos) + 8         # label, size, stride
+            pos = _align(pos, 4)
+        pos += 4                                   # data_offset
+        pos = _align(pos, 4)
+        checks.append(pos)
+        n = _u32(body, pos)
+        start = _align(pos + 4, 8)
+        return ({'data': (start, n)}, checks) if start + 8 * n == len(body) else None
+    pos = 12 + _u32(body, 8)                       # after header (stamp, frame_id)
+    if msgtype == 'nav_msgs/msg/Odometry':
+        pos = _align(pos, 4)
+        checks.append(pos)
+        pos = _align(pos + 4 + _u32(body, pos), 8)  # after child_frame_id
+        twist = pos + 56 + 288
+        fields = {'pos': (pos, 3), 'pos_cov': (pos + 56, 36), 'vel': (twist, 3), 'vel_cov': (twist + 48, 36)}
+        end = twist + 48 + 288
+    elif msgtype == 'geometry_msgs/msg/AccelStamped':
+        pos = _align(pos, 8)
+        fields, end = {'lin': (pos, 3)}, pos + 48
+    elif msgtype == 'geometry_msgs/msg/AccelWithCovarianceStamped':
+        pos = _align(pos, 8)
+        fields, end = {'lin': (pos, 3), 'cov': (pos + 48, 36)}, pos + 48 + 288
+    elif msgtype == 'geometry_msgs/msg/Vector3Stamped':
+        pos = _align(pos, 8)
+        fields, end = {'vec': (pos, 3)}, pos + 24
+    else:
+        return None
+    return (fields, checks) if end == len(body) else None
+
+
+def _fast_columns(msgtype: str, payloads: list[bytes]) -> dict[str, np.ndarray] | None:
+    """`decode_columns` by byte offsets, or None if the fast path does not apply."""
+    if not payloads:
+        return None
+    length = len(payloads[0])
+    if length < 16 or any(len(p) != length for p in payloads):
+        return None
+    rows = np.frombuffer(b''.join(payloads), dtype=np.uint8).reshape(len(payloads), length)
+    if not np.all(rows[:, :4] == np.frombuffer(_CDR_LE, dtype=np.uint8)):
+        return None
+    layout = _layout(msgtype, bytes(payloads[0][4:]))
+    if layout is None:
+        return None
+    fields, checks = layout
+    body = rows[:, 4:]
+    for c in checks:                              # same strings/array lengths in every message
+        if not np.all(body[:, c:c + 4] == body[0, c:c + 4]):
+            return None
+    out = {}
+    if msgtype != 'std_msgs/msg/Float64MultiArray':
+        sec = body[:, 0:4].copy().view('<i4')[:, 0].astype(np.int64)
+        nsec = body[:, 4:8].copy().view('<u4')[:, 0].astype(np.int64)
+        out['stamp_ns'] = sec * 1_000_000_000 + nsec
+    for name, (off, n) in fields.items():
+        out[name] = body[:, off:off + 8 * n].copy().view('<f8').reshape(len(payloads), n)
+    return out
+
+
+def _slow_columns(msgtype: str, payloads: list[bytes]) -> dict[str, np.ndarray]:
+    """`decode_columns` by full deserialisation (any layout)."""
+    msgs = [TYPESTORE.deserialize_cdr(p, msgtype) for p in payloads]
+    xyz = lambda v: (v.x, v.y, v.z)
+    cols: dict[str, list] = {}
+    if msgtype == 'std_msgs/msg/Float64MultiArray':
+        width = max((len(m.data) for m in msgs), default=0)
+        data = np.zeros((len(msgs), width))
+        for i, m in enumerate(msgs):     # a malformed (short) array still counts as one message
+            data[i, :len(m.data)] = m.data
+        return {'data': data}
+    for m in msgs:
+        row = {'stamp_ns': int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)}
+        if msgtype == 'nav_msgs/msg/Odometry':
+            row.update(pos=xyz(m.pose.pose.position), pos_cov=m.pose.covariance,
+                       vel=xyz(m.twist.twist.linear), vel_cov=m.twist.covariance)
+        elif msgtype == 'geometry_msgs/msg/AccelStamped':
+            row.update(lin=xyz(m.accel.linear))
+        elif msgtype == 'geometry_msgs/msg/AccelWithCovarianceStamped':
+            row.update(lin=xyz(m.accel.accel.linear), cov=m.accel.covariance)
+        elif msgtype == 'geometry_msgs/msg/Vector3Stamped':
+            row.update(vec=xyz(m.vector))
+        else:
+            raise ValueError(f'no column decoding for {msgtype}')
+        for k, v in row.items():
+            cols.setdefault(k, []).append(v)
+    return {k: np.asarray(v, dtype=np.int64 if k == 'stamp_ns' else float) for k, v in cols.items()}
+
+
+COLUMN_TYPES = ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/AccelStamped',
+                'geometry_msgs/msg/AccelWithCovarianceStamped', 'geometry_msgs/msg/Vector3Stamped',
+                'std_msgs/msg/Float64MultiArray')
+
+
+def decode_columns(msgtype: str, payloads: list[bytes], *, fast: bool = True) -> dict[str, np.ndarray]:
+    """The fields analysis needs of many messages of one of COLUMN_TYPES, as arrays:
+    'stamp_ns' (N,) int64 for stamped types; Odometry 'pos', 'vel' (N, 3), 'pos_cov', 'vel_cov'
+    (N, 36); AccelStamped 'lin'; AccelWithCovarianceStamped 'lin', 'cov'; Vector3Stamped 'vec';
+    Float64MultiArray 'data' (N, width). Byte offsets when every payload has the same layout,
+    full deserialisation otherwise (same result)."""
+    if fast:
+        cols = _fast_columns(msgtype, payloads)
+        if cols is not None:
+            return cols
+    return _slow_columns(msgtype, payloads)
 
 
 if __name__ == "__main__":     # python -m starshade_sim.bagio (the docker image has no scripts/ venv)

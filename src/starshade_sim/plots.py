@@ -100,9 +100,11 @@ def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
         ax.axvline(d.mean(), color='k', ls='-', lw=1, label=f'mean {d.mean():.0f} s')
     if dr['ideal_s']:
         ax.axvline(dr['ideal_s'], color='tab:green', ls='--', lw=1.2, label=f'ideal 4√(R/a) = {dr["ideal_s"]:.0f} s')
-    ax.set(xlabel='drift time between burns (s)', ylabel='count', title='Drift times between thruster burns')
+    ax.set(xlabel='drift time between burns (s)', ylabel='count',
+           title='Drift times between thruster burns' + ('' if len(d) else ' (fewer than two burns)'))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
     _save(fig, out, 'drift_histogram.png', paths)
 
     # 4. Longitudinal error.

@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import synthbag
@@ -148,3 +149,29 @@ def test_sigkilled_writer_is_recovered_but_the_last_chunk(tmp_path):
         got = [b.deserialize(m.data, m.msgtype).clock.sec for m in b.messages()]
     assert 0.5 * n < len(got) < n
     assert got == list(range(len(got)))        # a gap-free prefix: only the tail is lost
+
+
+def test_fast_column_decoding_equals_full_deserialisation(bag):
+    from starshade_sim.bagio import COLUMN_TYPES, decode_columns
+    with open_bag(bag) as b:
+        by_topic = {}
+        for m in b.messages():
+            if m.msgtype in COLUMN_TYPES:
+                by_topic.setdefault((m.topic, m.msgtype), []).append(m.data)
+    assert len(by_topic) == 7
+    for (topic, msgtype), payloads in by_topic.items():
+        fast = decode_columns(msgtype, payloads)
+        slow = decode_columns(msgtype, payloads, fast=False)
+        assert fast.keys() == slow.keys(), topic
+        for k in fast:
+            np.testing.assert_array_equal(fast[k], slow[k], err_msg=f'{topic} {k}')
+
+
+def test_mixed_layouts_fall_back_to_deserialisation():
+    # Two frame ids of different lengths on one topic (a rogue publisher): no fixed layout.
+    from starshade_sim.bagio import decode_columns
+    msgs = [synthbag._odom(k * 10**9, 'formation' if k % 2 else 'x', (k, 0, 0), (0, 0, k)) for k in range(4)]
+    payloads = [synthbag.TS.serialize_cdr(m, 'nav_msgs/msg/Odometry') for m in msgs]
+    cols = decode_columns('nav_msgs/msg/Odometry', payloads)
+    np.testing.assert_array_equal(cols['pos'][:, 0], [0, 1, 2, 3])
+    np.testing.assert_array_equal(cols['stamp_ns'], [0, 10**9, 2 * 10**9, 3 * 10**9])
