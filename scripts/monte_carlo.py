@@ -1,0 +1,92 @@
+#!/usr/bin/env python3
+"""Monte Carlo campaign: N runs of a scenario with per-run dispersions on Dask, then the campaign
+report (DIR/campaign.json, DIR/campaign.md, DIR/plots/). Re-running the same command resumes.
+
+Exit codes: 0 every run completed, 1 some runs failed (they are recorded and the report covers the
+rest), 2 bad flags or scenario, or DIR holds a different campaign.
+"""
+import sys
+
+import _bootstrap
+
+_bootstrap.ensure_venv()
+
+import argparse  # noqa: E402  (after the venv re-exec)
+import shlex  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from starshade_sim.campaign import (MODES, CampaignConfig, CampaignError, collect, dask_client,  # noqa: E402
+                                    load_config, parse_override, run_campaign, scenario_with)
+from starshade_sim.campaign_report import results_table, write_report  # noqa: E402
+from starshade_sim.scenario import ScenarioError  # noqa: E402
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='monte_carlo.py', description=__doc__.split('\n\n')[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument('--runs', type=int, default=60, help='number of runs')
+    p.add_argument('--duration', type=float, default=21600.0, help='sim time per run (s)')
+    p.add_argument('--seed', type=int, default=1, help='campaign seed; run i uses a seed derived from (seed, i)')
+    p.add_argument('--scenario', type=Path, default=None, help='scenario file (default: packaged worst case)')
+    p.add_argument('--set', action='append', default=[], metavar='NODE.KEY=VALUE',
+                   help='override a scenario parameter in every run (as run_formation.py --set); repeatable')
+    p.add_argument('--out', type=Path, default=None, help='campaign directory (default runs/mc-<time>)')
+    p.add_argument('--workers', type=int, default=2, help='local cluster worker processes')
+    p.add_argument('--memory-limit', default='1GB', help='per-worker memory limit of the local cluster')
+    p.add_argument('--mode', choices=MODES, default='inprocess',
+                   help='inprocess: the cores without DDS (throughput); dds: the node graph per run')
+    p.add_argument('--domain-base', type=int, default=40,
+                   help='DDS mode: worker k uses ROS_DOMAIN_ID base + k')
+    p.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                   help='existing dask.distributed scheduler (e.g. tcp://host:8786) instead of a local cluster')
+    p.add_argument('--sensitivity', action='store_true',
+                   help='also rerun the first --sensitivity-runs seeds with each dispersion factor zeroed')
+    p.add_argument('--sensitivity-runs', type=int, default=10, help='runs per one-factor-at-a-time variant')
+    p.add_argument('--report-only', action='store_true',
+                   help='rewrite the report of --out from its runs and saved config, without running')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    if args.runs < 1 or args.workers < 1 or args.sensitivity_runs < 1:
+        print('error: --runs, --workers and --sensitivity-runs must be at least 1', file=sys.stderr)
+        return 2
+    if not 1 <= args.duration <= 30 * 86400:
+        print(f'error: --duration {args.duration}: must be between 1 s and 30 days', file=sys.stderr)
+        return 2
+    out = args.out or Path('runs') / f'mc-{time.strftime("%Y%m%d-%H%M%S")}'
+    try:
+        overrides = [parse_override(s) for s in args.set]
+        scenario = str(args.scenario.resolve()) if args.scenario else None
+        scenario_with(scenario, tuple(overrides))      # fail here, not in every run
+        config = CampaignConfig(runs=args.runs, duration_s=args.duration, seed=args.seed, scenario=scenario,
+                                mode=args.mode, overrides=overrides, sensitivity=args.sensitivity,
+                                sensitivity_runs=args.sensitivity_runs, domain_base=args.domain_base)
+        timing = None
+        if args.report_only:
+            config = load_config(out)
+        else:
+            with dask_client(args.workers, args.scheduler, args.memory_limit) as client:
+                timing = run_campaign(config, out, client, progress=not args.no_progress)
+    except (CampaignError, ScenarioError) as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f'\ninterrupted: finished runs are in {out}/runs; re-run the same command to resume',
+              file=sys.stderr)
+        return 1
+    command = 'python scripts/monte_carlo.py ' + shlex.join(argv)
+    report = write_report(out, config, collect(config, out), timing, command)
+    print(results_table(report))
+    if timing:
+        print(f"{timing['runs_executed']} runs executed ({timing['runs_skipped']} already done) in "
+              f"{timing['wall_s']:.0f} s" + (f" = {timing['runs_per_min']:.1f} runs/min" if timing['runs_per_min'] else ''))
+    print(f'report: {out}/campaign.md, {out}/campaign.json, {out}/plots/')
+    return 0 if report['runs']['completed'] == report['runs']['planned'] else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,356 @@
+"""Monte Carlo campaigns: many runs of one scenario, each with its own per-run dispersions, executed
+on Dask (a local cluster of processes by default, any `dask.distributed` scheduler for a cluster)
+and collected into `DIR/runs/run_NNNN.json`; `campaign_report` turns those files into the report.
+
+Reproducibility: run i of a campaign with seed S uses the run seed `run_seed(S, i)`, derived from
+(S, i) alone, so a run's result does not depend on the number of workers, on which worker ran it or
+in which order runs finished. A sensitivity variant reruns the same run seeds with one factor's 3σ
+zeroed; because `dispersions.draw` scales fixed standard normals, every other draw stays the same.
+
+Resume: each finished run is written as soon as it arrives; re-running the same campaign into the
+same directory skips runs that completed and retries those that failed. `DIR/campaign_config.json`
+pins what defines the campaign (scenario file contents, seed, duration, mode, overrides) so that a
+resume cannot silently mix runs of two different campaigns; only the number of runs may grow.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import os
+import subprocess
+import sys
+import time
+import traceback
+import zlib
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from . import dispersions
+from .scenario import DEFAULT_SCENARIO, DISPERSIONS, Scenario, load_scenario
+
+BASELINE = 'baseline'
+NO_DISPERSIONS = 'no_dispersions'
+MODES = ('inprocess', 'dds')
+CONFIG_FILE = 'campaign_config.json'
+RUN_FORMATION = Path(__file__).resolve().parents[2] / 'scripts' / 'run_formation.py'
+# The keys of the run summary that measure the machine, not the run: they differ between two
+# executions of the same run and are left out when runs are compared.
+TIMING_KEYS = frozenset({'wall_s', 'realtime_factor', 'peak_rss_mb', 'peak_rss_total_mb', 'cpu_s_by_node',
+                         'domain_id'})
+
+Override = tuple[str, str, Any]     # (node or 'dispersions', key, value)
+
+
+class CampaignError(ValueError):
+    """A campaign cannot start (inconsistent resume, bad override)."""
+
+
+def run_seed(campaign_seed: int, index: int) -> int:
+    """The seed of run `index` of the campaign seeded `campaign_seed`: a function of the pair only,
+    and well spread even for neighbouring campaign seeds (SeedSequence hashing)."""
+    return int(np.random.SeedSequence([int(campaign_seed), int(index)]).generate_state(1)[0])
+
+
+def sensitivity_variants() -> dict[str, tuple[Override, ...]]:
+    """One-factor-at-a-time variants: each dispersion factor zeroed alone, then all of them."""
+    out = {f'no_{factor}': tuple((DISPERSIONS, key, 0.0) for key in keys)
+           for factor, keys in dispersions.FACTORS.items()}
+    out[NO_DISPERSIONS] = ((DISPERSIONS, 'enabled', False),)
+    return out
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything a worker needs to execute one run (picklable, no open resources)."""
+    index: int
+    seed: int
+    duration_s: float
+    scenario: str | None                    # scenario file; None = the packaged worst case
+    overrides: tuple[Override, ...] = ()
+    variant: str = BASELINE
+    mode: str = 'inprocess'
+    dds_dir: str | None = None              # DDS mode: run_formation.py's --out (shared filesystem)
+    domain_base: int = 40
+
+
+def scenario_with(path: str | None, overrides: tuple[Override, ...]) -> Scenario:
+    """Load a scenario and apply (node, key, value) overrides, revalidating each."""
+    scenario = load_scenario(path)
+    for node, key, value in overrides:
+        scenario = scenario.with_params(node, **{key: value})
+    return scenario
+
+
+def parse_override(text: str) -> Override:
+    """`NODE.KEY=VALUE` (VALUE as YAML), as run_formation.py's --set."""
+    import yaml
+    key, sep, value = text.partition('=')
+    node, dot, name = key.partition('.')
+    if not sep or not dot or not name:
+        raise CampaignError(f'--set {text}: expected NODE.KEY=VALUE')
+    return node, name, yaml.safe_load(value)
+
+
+# ----------------------------------------------------------------------------- one run (on a worker)
+
+def execute_run(spec: RunSpec) -> dict[str, Any]:
+    """Execute one run and return its record; never raises, so one bad run cannot stop a campaign
+    (and Dask does not retry what is a property of the run rather than of the worker)."""
+    t0 = time.perf_counter()
+    record: dict[str, Any] = {
+        'index': spec.index, 'seed': spec.seed, 'variant': spec.variant, 'mode': spec.mode,
+        'duration_s': spec.duration_s, 'overrides': [list(o) for o in spec.overrides], 'error': None,
+    }
+    try:
+        scenario = scenario_with(spec.scenario, spec.overrides)
+        # The initial-estimate error is drawn but only its sum with the true state reaches the
+        # estimator; keep the error itself for the sensitivity analysis.
+        record['estimate_error'] = dispersions.draw(scenario.dispersions(), spec.seed).estimate_error.tolist()
+        if spec.mode == 'inprocess':
+            record['run_info'], record['summary'] = _run_inprocess(scenario, spec)
+        else:
+            record['run_info'], record['summary'] = _run_dds(spec)
+    except Exception as e:   # noqa: BLE001 — any failure of a run is a result to record
+        record.update(error=f'{type(e).__name__}: {e}', traceback=traceback.format_exc())
+    record['worker'] = _worker_name()
+    record['wall_s'] = time.perf_counter() - t0
+    return record
+
+
+def _run_inprocess(scenario: Scenario, spec: RunSpec) -> tuple[dict, dict]:
+    from .run import prepare_run, run_inprocess
+    setup = prepare_run(scenario, spec.seed, spec.duration_s)
+    info = setup.run_info()
+    return info, run_inprocess(setup)
+
+
+def _run_dds(spec: RunSpec) -> tuple[dict, dict]:
+    """The real node graph, through run_formation.py, on a ROS domain of this worker's own. If the
+    domain is taken (exit 3: another campaign or an engineer's run), try two others."""
+    if spec.dds_dir is None:
+        raise CampaignError('DDS mode needs RunSpec.dds_dir')
+    out = Path(spec.dds_dir)
+    cmd = [sys.executable, str(RUN_FORMATION), '--duration', repr(spec.duration_s), '--seed', str(spec.seed),
+           '--out', str(out), '--no-progress', '--no-bag']
+    if spec.scenario is not None:
+        cmd += ['--scenario', spec.scenario]
+    for node, key, value in spec.overrides:
+        cmd += ['--set', f'{node}.{key}={json.dumps(value)}']
+    slot = _worker_slot()
+    for attempt in range(3):
+        domain = (spec.domain_base + slot + 64 * attempt) % 233
+        proc = subprocess.run([*cmd, '--domain-id', str(domain)], capture_output=True, text=True)
+        if proc.returncode != 3:
+            break
+    summary_path = out / 'summary.json'
+    if proc.returncode != 0 or not summary_path.is_file():
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
+        raise RuntimeError(f'run_formation.py exited with code {proc.returncode} (domain {domain}): '
+                           + ' | '.join(tail))
+    summary = json.loads(summary_path.read_text())
+    info_keys = ('seed', 'duration_s', 'epoch_tdb_jd', 'formation_frame_icrf', 'dispersions')
+    info = {k: summary.pop(k) for k in info_keys if k in summary}
+    return info, summary
+
+
+def _worker_name() -> str | None:
+    try:
+        from distributed import get_worker
+        return str(get_worker().name)
+    except (ImportError, ValueError):
+        return None
+
+
+def _worker_slot() -> int:
+    """A small integer distinct per worker of a LocalCluster (their names are 0..W-1); workers of
+    a remote cluster get a stable hash of their name."""
+    name = _worker_name()
+    if name is None:
+        return 0
+    return int(name) if name.isdigit() else zlib.crc32(name.encode()) % 100
+
+
+# ----------------------------------------------------------------------------- the campaign
+
+@dataclass
+class CampaignConfig:
+    """What defines a campaign. `identity()` is what a resume must match."""
+    runs: int = 60
+    duration_s: float = 21600.0
+    seed: int = 1
+    scenario: str | None = None
+    mode: str = 'inprocess'
+    overrides: list[Override] = field(default_factory=list)
+    sensitivity: bool = False
+    sensitivity_runs: int = 10
+    domain_base: int = 40
+
+    def scenario_sha256(self) -> str:
+        path = Path(self.scenario) if self.scenario is not None else DEFAULT_SCENARIO
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+
+    def identity(self) -> dict[str, Any]:
+        return {'seed': self.seed, 'duration_s': float(self.duration_s), 'mode': self.mode,
+                'scenario_sha256': self.scenario_sha256(),
+                'overrides': [list(o) for o in self.overrides]}
+
+    def to_json(self) -> dict[str, Any]:
+        return {**asdict(self), 'overrides': [list(o) for o in self.overrides],
+                'scenario_sha256': self.scenario_sha256()}
+
+
+def load_config(out: Path) -> CampaignConfig:
+    """The config a campaign directory was run with."""
+    path = out / CONFIG_FILE
+    if not path.is_file():
+        raise CampaignError(f'{out}: no {CONFIG_FILE}; not a campaign directory')
+    saved = dict(json.loads(path.read_text())['config'])
+    saved.pop('scenario_sha256', None)
+    saved['overrides'] = [tuple(o) for o in saved['overrides']]
+    return CampaignConfig(**saved)
+
+
+def plan(config: CampaignConfig, out: Path) -> list[RunSpec]:
+    """Every run of the campaign: the baseline runs, then (with `sensitivity`) each one-factor
+    variant over the first `sensitivity_runs` run seeds."""
+    variants = {BASELINE: (range(config.runs), ())}
+    if config.sensitivity:
+        subset = range(min(config.sensitivity_runs, config.runs))
+        variants.update({name: (subset, ov) for name, ov in sensitivity_variants().items()})
+    specs = []
+    for variant, (indices, extra) in variants.items():
+        for i in indices:
+            spec = RunSpec(index=i, seed=run_seed(config.seed, i), duration_s=float(config.duration_s),
+                           scenario=config.scenario, overrides=(*map(tuple, config.overrides), *extra),
+                           variant=variant, mode=config.mode, domain_base=config.domain_base)
+            if config.mode == 'dds':
+                spec = replace(spec, dds_dir=str(run_path(out, spec).with_suffix('.dds').resolve()))
+            specs.append(spec)
+    return specs
+
+
+def run_path(out: Path, spec_or_record: RunSpec | dict) -> Path:
+    """DIR/runs/run_0007.json for the baseline, DIR/sensitivity/<variant>/run_0007.json otherwise."""
+    if isinstance(spec_or_record, RunSpec):
+        variant, index = spec_or_record.variant, spec_or_record.index
+    else:
+        variant, index = spec_or_record['variant'], spec_or_record['index']
+    folder = out / 'runs' if variant == BASELINE else out / 'sensitivity' / variant
+    return folder / f'run_{index:04d}.json'
+
+
+def load_record(path: Path) -> dict[str, Any] | None:
+    """A run file, or None if it is missing or unreadable (a run interrupted while being written
+    is simply run again)."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def is_complete(record: dict[str, Any] | None) -> bool:
+    return bool(record) and record.get('error') is None and 'summary' in record
+
+
+def write_record(out: Path, record: dict[str, Any]) -> Path:
+    """Write atomically, so that a crash leaves either the old file or the new one."""
+    path = run_path(out, record)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(record, indent=1, default=json_default) + '\n')
+    os.replace(tmp, path)
+    return path
+
+
+def json_default(x: Any) -> Any:
+    """numpy scalars and arrays as plain JSON."""
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(type(x))
+
+
+def check_resume(config: CampaignConfig, out: Path) -> None:
+    """Refuse to add runs of a different campaign to `out`; record the config otherwise."""
+    path = out / CONFIG_FILE
+    if path.is_file():
+        previous = json.loads(path.read_text())
+        mine = config.identity()
+        diff = [k for k in mine if previous.get('identity', {}).get(k) != mine[k]]
+        if diff:
+            raise CampaignError(f'{out} holds a different campaign (differs in: {", ".join(diff)}); '
+                                f'choose another --out')
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({'identity': config.identity(), 'config': config.to_json()}, indent=1) + '\n')
+
+
+@contextlib.contextmanager
+def dask_client(workers: int = 2, scheduler: str | None = None, memory_limit: str = '1GB') -> Iterator[Any]:
+    """A Client of an existing scheduler, or of a LocalCluster of single-threaded processes (the
+    cores are single-threaded Python: processes, not threads, give parallelism). The dashboard
+    takes a random free port, so that several campaigns on one machine do not fight over 8787."""
+    from distributed import Client, LocalCluster
+    if scheduler is not None:
+        with Client(scheduler) as client:
+            yield client
+        return
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, memory_limit=memory_limit,
+                      dashboard_address=':0', silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        yield client
+
+
+def run_campaign(config: CampaignConfig, out: Path, client: Any,
+                 run_fn: Callable[[RunSpec], dict[str, Any]] = execute_run,
+                 progress: bool = True) -> dict[str, Any]:
+    """Execute every run of `config` not yet completed in `out` on `client`; return timing of this
+    session. `run_fn` is the per-run function shipped to the workers (tests substitute one)."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    check_resume(config, out)
+    specs = plan(config, out)
+    todo = [s for s in specs if not is_complete(load_record(run_path(out, s)))]
+    t0 = time.perf_counter()
+    futures = {client.submit(run_fn, spec, pure=False, key=f'run-{spec.variant}-{spec.index}-{spec.seed}-'
+                             f'{time.time_ns()}'): spec for spec in todo}
+    failed = 0
+    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), unit='run', desc='campaign',
+               dynamic_ncols=True, file=sys.stderr, disable=not progress)
+    try:
+        for future in as_completed(futures):
+            spec = futures[future]
+            try:
+                record = future.result()
+            except Exception as e:   # noqa: BLE001 — e.g. the worker died (KilledWorker)
+                record = {'index': spec.index, 'seed': spec.seed, 'variant': spec.variant, 'mode': spec.mode,
+                          'duration_s': spec.duration_s, 'error': f'{type(e).__name__}: {e}',
+                          'traceback': traceback.format_exc()}
+            write_record(out, record)
+            failed += record.get('error') is not None
+            bar.set_postfix_str(f'failed {failed}', refresh=False)
+            bar.update(1)
+    finally:
+        bar.close()
+        for future in futures:
+            future.cancel()
+    wall = time.perf_counter() - t0
+    return {'runs_executed': len(todo), 'runs_skipped': len(specs) - len(todo), 'runs_failed': failed,
+            'wall_s': wall, 'runs_per_min': 60.0 * len(todo) / wall if todo and wall > 0 else None,
+            'workers': len(client.scheduler_info().get('workers', {}))}
+
+
+def collect(config: CampaignConfig, out: Path) -> dict[str, list[dict[str, Any]]]:
+    """The records of the campaign's planned runs, by variant, in run-index order (missing runs,
+    e.g. of an interrupted session, are left out)."""
+    by_variant: dict[str, list[dict[str, Any]]] = {}
+    for spec in plan(config, out):
+        record = load_record(run_path(out, spec))
+        if record is not None:
+            by_variant.setdefault(spec.variant, []).append(record)
+    return by_variant
