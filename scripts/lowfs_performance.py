@@ -31,46 +31,11 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from starshade_sensing.config import resolve_cache_dir  # noqa: E402
-from starshade_sensing.lowfs import optics, photometry  # noqa: E402
-from starshade_sensing.lowfs.sensor import MIN_PEAK_E, LowfsCamera  # noqa: E402
+from starshade_sensing.lowfs.performance import analytic_sigma_3_m, error_vs_radius  # noqa: E402
+from starshade_sensing.lowfs.sensor import LowfsCamera  # noqa: E402
 
 CASES = (('red', 10.0, 1.6), ('green', 8.0, 3.6), ('blue', 8.0, 9.7))   # band, mag, milestone cm
 CONTROL_RADIUS_M = 1.0
-
-
-def analytic_sigma_3_m(cam: LowfsCamera) -> float:
-    fwhm = cam.renderer.fwhm_m
-    rho = np.linspace(0.0, 0.5 * fwhm, 2001)
-    prof = optics.intensity_profile(cam.renderer.band, rho)
-    area = float(np.trapezoid(prof / prof[0] * 2.0 * np.pi * rho, rho))
-    return 3.0 * photometry.analytic_sigma_m(cam.peak_e, fwhm, area, cam.library.spec.pupil.pixel_m,
-                                             cam.exposure_s)
-
-
-def error_vs_radius(cam: LowfsCamera, radii: np.ndarray, trials: int, rng: np.random.Generator,
-                    reject_sigma_3_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Per radius: RMS and robust 3σ per axis of delivered measurements, refused fraction; and
-    the mean time per simulated sample (render + noise + match), s."""
-    sigma3, robust3, refused = np.empty(radii.size), np.empty(radii.size), np.empty(radii.size)
-    t0, n_match = time.perf_counter(), 0
-    for i, r in enumerate(radii):
-        errors, n_refused = [], 0
-        for _ in range(trials):
-            phi = rng.uniform(0.0, 2.0 * np.pi)
-            xy = r * np.array([np.cos(phi), np.sin(phi)])
-            m = cam.observe(xy, rng)
-            n_match += 1
-            # the same acceptance rule as ImageShearModel.measure
-            if (m is None or m.peak_e < MIN_PEAK_E
-                    or 3.0 * np.sqrt(np.linalg.eigvalsh(m.covariance)[-1]) > reject_sigma_3_m):
-                n_refused += 1
-                continue
-            errors.append(m.xy - xy)
-        e = np.asarray(errors)
-        sigma3[i] = 3.0 * np.sqrt(np.mean(e ** 2)) if e.size else np.nan
-        robust3[i] = 3.0 * 1.4826 * np.median(np.abs(e)) if e.size else np.nan
-        refused[i] = n_refused / trials
-    return sigma3, robust3, refused, (time.perf_counter() - t0) / n_match
 
 
 def main() -> None:

@@ -30,6 +30,10 @@ _TIMING_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('sample_time_noise_3sigma_s', 0.003,
               'per-sample jitter of the true sample instant around the sensor schedule, 3σ, s',
               minimum=0.0, maximum=0.5),
+    ParamSpec('sample_phase_s', 0.5,
+              'first sample instant after the first tick, s: the phase of the sensor schedule '
+              'against the 1 s ticks (0.5 = mid-way, where the jitter never straddles a tick)',
+              minimum=0.0, maximum=60.0),
     ParamSpec('systematic_delay_s', 1.0,
               'delay from the true sample instant to delivery to the flight software, s',
               minimum=0.0, maximum=30.0),
@@ -91,6 +95,7 @@ ATTITUDE_PARAMS: tuple[ParamSpec, ...] = (
 class TimingConfig:
     """Sample timing of one sensor (see `starshade_sensing.timing`). All in seconds."""
     sample_period_s: float
+    sample_phase_s: float
     sample_time_noise_sigma_s: float    # 1σ
     systematic_delay_s: float
     clock_period_error_s: float
@@ -101,7 +106,10 @@ class TimingConfig:
         if p['sample_period_s'] + p['dispersion.clock_period_error_s'] <= 0.05:
             raise ParameterError('dispersion.clock_period_error_s',
                                  'true sample period sample_period_s + this must exceed 0.05 s')
+        if p['sample_phase_s'] >= p['sample_period_s']:
+            raise ParameterError('sample_phase_s', 'must be below sample_period_s')
         return cls(sample_period_s=p['sample_period_s'],
+                   sample_phase_s=p['sample_phase_s'],
                    sample_time_noise_sigma_s=p['sample_time_noise_3sigma_s'] / 3.0,
                    systematic_delay_s=p['systematic_delay_s'],
                    clock_period_error_s=p['dispersion.clock_period_error_s'],

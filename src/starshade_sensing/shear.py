@@ -52,13 +52,11 @@ class ConservativeShearModel:
         self.curve = load_conservative_curve(config.best_sigma_3_m)
 
     def measure(self, true_xy: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
-        """Noisy (x, y), m, and the covariance the sensor reports, m². The noise σ is the curve at
-        the true offset; the reported σ is the curve at the measured offset, the only position the
-        flight sensor knows (the two differ by far less than the curve's own uncertainty)."""
+        """Noisy (x, y), m, and the reported covariance σ²·I, m², σ being the curve at the true
+        offset. (Evaluating it at the measured offset instead, as a flight sensor would have to,
+        under-reports near the centre, where the curve has its local maximum: by 12 % at 0 m.)"""
         sigma = self.curve.sigma_3_at(float(np.hypot(*true_xy))) / 3.0
-        measured = true_xy + rng.normal(0.0, sigma, 2)
-        reported = self.curve.sigma_3_at(float(np.hypot(*measured))) / 3.0
-        return measured, np.eye(2) * reported ** 2
+        return true_xy + rng.normal(0.0, sigma, 2), np.eye(2) * sigma ** 2
 
 
 class ShearSensor:

@@ -3,10 +3,15 @@
 Timing model (DESIGN.md section 5, seeds' parameter table; everything here is unknown to the
 flight software). All times are sim time, seconds unless suffixed `_ns`.
 
-- The sensor runs on its own clock, started at the first tick it sees, t_first. Its schedule is
-  s_n = t_first + n·(P + δ), n = 0, 1, ..., where P = `sample_period_s` (nominal, 1 s) and
-  δ = `dispersion.clock_period_error_s` (per run; the seeds' "average sample time uncertainty,
-  10 ms 3σ": the clock's mean period is off, so over a run the samples drift against the 1 s ticks).
+- The sensor runs on its own clock. Its schedule is s_n = t_first + n·(P + δ), n = 0, 1, ...,
+  with t_first = the first tick it sees + φ, φ = `sample_phase_s` (0.5 s), P = `sample_period_s`
+  (nominal, 1 s) and δ = `dispersion.clock_period_error_s` (per run; the seeds' "average sample
+  time uncertainty, 10 ms 3σ": the clock's mean period is off, so over a run the samples drift
+  against the 1 s ticks). Why φ: with samples exactly on the ticks (φ = 0) and D = 1 s, the 3 ms
+  jitter alone would put about half the samples just after a tick, delivered one tick late,
+  colliding with the next: ~20 % dropped samples at δ = 0, an artefact of the lockstep, not of
+  the sensor. With φ = 0.5 s a sample is delivered 1.5 s after it was taken (the mean age over
+  a run with any δ ≠ 0, whose drift sweeps the phase through all values).
 - True sample instant: t_n = s_n + ε_n, ε_n ~ N(0, σ_ε²) drawn per sample from the sensor's rng,
   σ_ε = `sample_time_noise_3sigma_s` / 3 (seeds: 3 ms 3σ).
 - Time tag the flight software receives: τ_n = s_n + b = t_n − ε_n + b, b =
@@ -67,7 +72,7 @@ class SampleTimer:
     def poll(self, t_k_s: float) -> Sample | None:
         """The newest not-yet-delivered sample with t_n + D ≤ t_k, or None."""
         if self._t_first is None:
-            self._t_first = t_k_s
+            self._t_first = t_k_s + self._cfg.sample_phase_s
         ready: list[Sample] = []
         while True:
             if self._pending is None:

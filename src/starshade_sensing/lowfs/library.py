@@ -26,9 +26,10 @@ import numpy as np
 from . import optics
 from .pupil import PupilGeometry, PupilSampling, sample_pupil
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _PROFILE_STEP_M = 1e-3      # tabulation step of the Hankel integral, m
 _Q_TABLE_SIZE = 1 << 20
+COARSE_STRIDE = 2           # matcher's global search uses every 2nd grid point per axis
 
 
 @dataclass(frozen=True)
@@ -100,22 +101,27 @@ class Library:
 
     `images` (n_side², n_kept) float32: noiseless images divided by their mean, row-major over
     (y index, x index) of `grid`; `half_norm2` (n_side²,) float32: ½|image|²; `mean` (n_side²,)
-    float32: mean pixel value before equalisation (spot-peak units); `peak` likewise, brightest
-    pixel."""
+    float32: mean pixel value before equalisation (spot-peak units)."""
     spec: LibrarySpec
     grid: np.ndarray
     images: np.ndarray
     half_norm2: np.ndarray
     mean: np.ndarray
-    peak: np.ndarray
 
     def __post_init__(self):
-        # grid indices (x, y) of every library entry, for neighbourhood masks in matching
-        self.grid_iy, self.grid_ix = np.divmod(np.arange(self.grid.size ** 2), self.grid.size)
+        # the coarse sub-grid of the matcher's global search (every COARSE_STRIDE-th point per
+        # axis, centre included) as a contiguous copy: +1/COARSE_STRIDE² memory
+        n = self.grid.size
+        centre = (n - 1) // 2
+        axis = np.concatenate([np.arange(centre, -1, -COARSE_STRIDE)[::-1],
+                               np.arange(centre + COARSE_STRIDE, n, COARSE_STRIDE)])
+        self.coarse_iy, self.coarse_ix = (a.ravel() for a in np.meshgrid(axis, axis, indexing='ij'))
+        self.coarse_rows = self.coarse_iy * n + self.coarse_ix
+        self.coarse_images = np.ascontiguousarray(self.images[self.coarse_rows])
 
     @property
     def nbytes(self) -> int:
-        return sum(a.nbytes for a in (self.images, self.half_norm2, self.mean, self.peak))
+        return sum(a.nbytes for a in (self.images, self.coarse_images, self.half_norm2, self.mean))
 
 
 def build_library(spec: LibrarySpec, renderer: Renderer) -> Library:
@@ -126,11 +132,9 @@ def build_library(spec: LibrarySpec, renderer: Renderer) -> Library:
         offsets = np.stack([grid, np.full(n, y)], axis=1)
         images[row * n:(row + 1) * n] = renderer.render(offsets)
     mean = images.mean(axis=1)
-    peak = images.max(axis=1)
     images /= mean[:, None]
     half_norm2 = 0.5 * np.einsum('ij,ij->i', images, images)
-    return Library(spec, grid, images, half_norm2.astype(np.float32), mean.astype(np.float32),
-                   peak.astype(np.float32))
+    return Library(spec, grid, images, half_norm2.astype(np.float32), mean.astype(np.float32))
 
 
 def load_or_build(spec: LibrarySpec, renderer: Renderer, cache_dir: Path) -> tuple[Library, bool]:
@@ -141,12 +145,10 @@ def load_or_build(spec: LibrarySpec, renderer: Renderer, cache_dir: Path) -> tup
     if path.is_file():
         with np.load(path) as data:
             if str(data['key']) == key:
-                return Library(spec, data['grid'], data['images'], data['half_norm2'], data['mean'],
-                               data['peak']), False
+                return Library(spec, data['grid'], data['images'], data['half_norm2'], data['mean']), False
     lib = build_library(spec, renderer)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f'{path.stem}.{os.getpid()}.tmp.npz')   # atomic: parallel runs share the cache
-    np.savez(tmp, key=key, grid=lib.grid, images=lib.images, half_norm2=lib.half_norm2, mean=lib.mean,
-             peak=lib.peak)
+    np.savez(tmp, key=key, grid=lib.grid, images=lib.images, half_norm2=lib.half_norm2, mean=lib.mean)
     os.replace(tmp, path)
     return lib, True

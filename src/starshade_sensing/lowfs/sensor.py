@@ -4,7 +4,7 @@ Per sample: render the noiseless pupil image at the TRUE offset (exactly, not fr
 grid), scale to electrons (star magnitude or spot SNR, `photometry`), add EMCCD noise, match
 against the cached library (`matcher`). The reported covariance is the matcher's own estimate.
 No measurement (None) is reported when the sensor cannot trust the match: no match (border of the
-library, no minimum), the spot's brightest pixel estimated below `MIN_PEAK_E`, or the estimated
+library, no minimum), the spot-peak level estimated below `MIN_PEAK_E`, or the estimated
 3σ error above `reject_sigma_3_m`.
 """
 from __future__ import annotations
@@ -19,9 +19,11 @@ from .library import Library, LibrarySpec, Renderer, load_or_build
 from .matcher import Match, match
 from .pupil import PupilGeometry
 
-#: Below ~3 e⁻ at the spot peak the matcher breaks down (DESIGN.md section 5); the estimate of the
-#: peak comes from the image itself, so the threshold is applied with some margin below that.
-MIN_PEAK_E = 2.0
+#: Below ~3 e⁻ at the spot peak the matcher breaks down (DESIGN.md section 5; our Monte Carlo at
+#: 2.6 e⁻ gave occasional gross mismatches with a small covariance). The peak is estimated from
+#: the image itself (its mean signal over the matched library image's mean, in spot-peak units),
+#: so it measures the star's brightness even when the obscuration hides the spot.
+MIN_PEAK_E = 3.0
 #: Offsets rendered beyond the library edge (the shadow profile is tabulated that far), m.
 RENDER_MARGIN_M = 1.0
 
@@ -56,7 +58,14 @@ class LowfsCamera:
     def observe(self, xy: np.ndarray, rng: np.random.Generator) -> Match | None:
         """Noisy frame at offset xy, matched; None when the matcher refuses."""
         frame = photometry.emccd_read(self.expected_image_e(xy), self.exposure_s, rng)
-        return match(self.library, frame, photometry.background_mean_e(self.exposure_s))
+        return match(self.library, frame, photometry.background_mean_e(self.exposure_s),
+                     photometry.background_variance_e2(self.exposure_s))
+
+
+def trustworthy(m: Match | None, reject_sigma_3_m: float) -> bool:
+    """The sensor's acceptance rule: a match, a spot bright enough, an error estimate small enough."""
+    return (m is not None and m.peak_e >= MIN_PEAK_E
+            and 3.0 * np.sqrt(np.linalg.eigvalsh(m.covariance)[-1]) <= reject_sigma_3_m)
 
 
 class ImageShearModel:
@@ -72,8 +81,6 @@ class ImageShearModel:
         if not self.camera.in_render_range(true_xy):
             return None
         m = self.camera.observe(true_xy, rng)
-        if m is None or m.peak_e < MIN_PEAK_E:
-            return None
-        if 3.0 * np.sqrt(np.linalg.eigvalsh(m.covariance)[-1]) > self._reject_sigma_3_m:
+        if not trustworthy(m, self._reject_sigma_3_m):
             return None
         return m.xy, m.covariance
