@@ -190,8 +190,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
               'lateral acceleration estimates below this (m/s²) are raised to it for planning, so the '
               'nondimensionalisation stays finite', minimum=1e-12, maximum=1.0),
     ParamSpec('min_burn_interval_s', 10.0,
-              'no burn within this time (s) after the previous one: the estimator first needs the '
-              'burn and a few measurements', minimum=0.0, maximum=1e4),
+              'no burn within this time (s) after the previous one; must exceed command_delay_s (the '
+              'estimate at the thrust start is still pre-burn)', minimum=0.0, maximum=1e4),
     ParamSpec('rate_deadzone_mps', 0.1,
               'longitudinal rate damping only when |v_z| exceeds this (m/s)', minimum=0.0, maximum=100.0),
     ParamSpec('longitudinal_cap_fraction', 0.5,
@@ -222,6 +222,9 @@ class ControllerConfig:
             raise ParameterError('outer_threshold_m', 'must not exceed control_radius_m')
         if not p['targeting_radius_m'] <= p['outer_threshold_m']:
             raise ParameterError('targeting_radius_m', 'must not exceed outer_threshold_m')
+        if not p['min_burn_interval_s'] > p['command_delay_s']:
+            # The estimate of the tick at which a burn starts is still the pre-burn state.
+            raise ParameterError('min_burn_interval_s', 'must exceed command_delay_s')
         return cls(**{k: p[k] for k in cls.__dataclass_fields__})
 
 

@@ -17,7 +17,10 @@ time"), and each `step` returns a prediction of it to the tick time. A measureme
 Measurements of one tick are processed in tag order.
 
 Burns. The controller's command of the previous tick is given to `step`; it acts at its stamp +
-the nominal command delay (thrust start t_b). It is applied to the velocity as an impulse at t_b,
+the nominal command delay (thrust start t_b). It is applied to the velocity as an impulse just
+after t_b: the estimate at t_b itself (the tick after the command) is still the pre-burn state,
+like the truth at that instant, and includes the burn from the next tick on (the controller's
+minimum burn interval, > the command delay, keeps it from commanding again meanwhile),
 with an added velocity covariance (the seeds' "different Q matrix") from the known execution
 errors and the on-board mass-knowledge error: along the Δv, (σ_mass² + σ_magnitude²)|Δv|²;
 across, σ_angle²|Δv|²; plus a floor. Measurements tagged within [t_b − margin, t_b + window +
@@ -145,7 +148,7 @@ class Estimator:
 
     def _output(self, t_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """Prediction of the filter state to the tick time, with the burns due by then."""
-        horizon = [b for b in self._pending if b[0] <= t_ns]
+        horizon = [b for b in self._pending if b[0] < t_ns]
         x, P = self._predict(self.x, self.P, self.t_ns, t_ns, horizon)
         return x, (P.copy() if P is self.P else P)
 
@@ -215,7 +218,7 @@ class Estimator:
 
     def _predict(self, x: np.ndarray, P: np.ndarray, t0_ns: int, t1_ns: int,
                  burns: list[tuple[int, np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-        """Propagate (x, P) from t0 to t1 (t1 ≥ t0) applying the burns in the list (sorted, t_b ≤
+        """Propagate (x, P) from t0 to t1 (t1 ≥ t0) applying the burns in the list (sorted, t_b <
         t1). A burn with t_b ≤ t0 (known only after the filter passed it) is applied at t0 with
         the position shift it would have caused since t_b."""
         t = t0_ns
@@ -238,10 +241,10 @@ class Estimator:
 
     def _advance_filter(self, t_tag: int) -> None:
         """Move the filter state to t_tag (≥ filter time), committing the burns on the way."""
-        due = [b for b in self._pending if b[0] <= t_tag]
+        due = [b for b in self._pending if b[0] < t_tag]
         if not due and t_tag <= self.t_ns:
             return
-        self._pending = [b for b in self._pending if b[0] > t_tag]
+        self._pending = [b for b in self._pending if b[0] >= t_tag]
         self.x, self.P = self._predict(self.x, self.P, self.t_ns, max(t_tag, self.t_ns), due)
         self.t_ns = max(t_tag, self.t_ns)
 

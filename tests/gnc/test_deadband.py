@@ -199,7 +199,7 @@ def test_repeated_drifts_converge_to_vertical():
     exactly one delay later: the drift times between burns converge to 4√(R/a) within 2 %, and
     the trajectory to the vertical one through the well."""
     a_mag, R = 15.2e-6, 0.7
-    ctl = controller(min_burn_interval_s=0.0)
+    ctl = controller(min_burn_interval_s=1.5)
     rng = np.random.default_rng(11)
     ang = rng.uniform(0, 2 * np.pi)
     a = a_mag * np.array([math.cos(ang), math.sin(ang)])
@@ -333,6 +333,7 @@ def test_controller_longitudinal_only_with_lateral_burn():
     ({'inner_threshold_m': 0.9, 'outer_threshold_m': 0.9}, 'inner_threshold_m'),
     ({'outer_threshold_m': 1.1}, 'outer_threshold_m'),
     ({'targeting_radius_m': 0.95}, 'targeting_radius_m'),
+    ({'min_burn_interval_s': 1.0}, 'min_burn_interval_s'),
 ])
 def test_cross_field_checks(overrides, key):
     with pytest.raises(ParameterError) as e:

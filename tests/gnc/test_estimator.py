@@ -306,18 +306,19 @@ def test_burn_applied_and_measurements_inside_window_skipped():
     for k in range(1, 101):
         est.step(k * NS_PER_S, good_shear(k), good_range(k), None)
     dv = np.array([5e-3, -2e-3, 1e-3])
-    cmd = DeltaVCommand(100 * NS_PER_S, dv)        # commanded at tick 100, thrust at t = 101 s
-    before, _ = est.step(100 * NS_PER_S + 0, None, None, None)
+    cmd = DeltaVCommand(100 * NS_PER_S, dv)        # commanded at tick 100, thrust from t = 101 s
+    before, _ = est.step(100 * NS_PER_S, None, None, None)
     e101, _ = est.step(101 * NS_PER_S, good_shear(101), good_range(101), cmd)
-    # The estimate at the thrust time includes the commanded Δv and its extra velocity variance.
-    assert np.allclose(e101.velocity - before.velocity, dv, atol=2e-5)
-    assert e101.covariance[3, 3] > before.covariance[3, 3] + (0.01 * 5e-3) ** 2
+    # At the thrust start the estimate is still the pre-burn state, like the truth.
+    assert np.allclose(e101.velocity, before.velocity, atol=2e-5)
     # The next samples are tagged 101 s: inside the burn window. Even a wild (but plausible) one
-    # is not used.
+    # is not used. The estimate now includes the commanded Δv and its extra velocity variance.
     n_upd = dict(est.updates)
     skipped = est.skipped_during_burn
     e102, diags = est.step(102 * NS_PER_S, good_shear(102, (0.5, 0.5)), good_range(102), None)
     assert diags == [] and est.updates == n_upd and est.skipped_during_burn == skipped + 2
+    assert np.allclose(e102.velocity - e101.velocity, dv, atol=2e-5)
+    assert e102.covariance[3, 3] > e101.covariance[3, 3] + (0.01 * 5e-3) ** 2
     # The ones tagged 102 s are after the window and are used.
     est.step(103 * NS_PER_S, good_shear(103), good_range(103), None)
     assert est.updates['/sensors/shear'] == n_upd['/sensors/shear'] + 1
@@ -328,15 +329,17 @@ def test_burn_given_once_applied_once_and_implausible_rejected():
     for k in range(1, 11):
         est.step(k * NS_PER_S, None, None, None)
     cmd = DeltaVCommand(10 * NS_PER_S, np.array([1e-3, 0.0, 0.0]))
-    e1, _ = est.step(11 * NS_PER_S, None, None, cmd)
-    e2, _ = est.step(12 * NS_PER_S, None, None, cmd)       # the same command again
+    est.step(11 * NS_PER_S, None, None, cmd)
+    e1, _ = est.step(12 * NS_PER_S, None, None, cmd)       # the same command again
+    e2, _ = est.step(13 * NS_PER_S, None, None, None)
+    assert e1.velocity[0] == pytest.approx(1e-3, abs=1e-12)
     assert e2.velocity[0] == pytest.approx(e1.velocity[0], abs=1e-12)
     huge = DeltaVCommand(12 * NS_PER_S, np.array([5.0, 0.0, 0.0]))
-    e3, diags = est.step(13 * NS_PER_S, None, None, huge)
+    e3, diags = est.step(14 * NS_PER_S, None, None, huge)
     assert diags[0].message.startswith('rejected /gnc/delta_v_cmd: implausible')
     assert e3.velocity[0] == pytest.approx(e2.velocity[0], abs=1e-12)
     nan = DeltaVCommand(13 * NS_PER_S, np.array([np.nan, 0.0, 0.0]))
-    e4, diags = est.step(14 * NS_PER_S, None, None, nan)
+    e4, diags = est.step(15 * NS_PER_S, None, None, nan)
     assert diags[0].values['reason'] == 'non-finite'
     assert_finite(e4)
 
@@ -357,7 +360,12 @@ def test_restore_continues_seamlessly():
         if k == 200:
             saved = e
     fresh = Estimator(est.config)
-    fresh.restore(saved)
+    # What a restarted node can read back from /gnc/estimate + /gnc/accel_estimate: the diagonal
+    # blocks of the covariance only (no position-velocity-acceleration cross terms).
+    blocks = np.zeros((9, 9))
+    for i in range(3):
+        blocks[3 * i:3 * i + 3, 3 * i:3 * i + 3] = saved.covariance[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+    fresh.restore(StateEstimate(saved.stamp_ns, saved.position, saved.velocity, saved.acceleration, blocks))
     for k in range(201, 301):
         x = truth.state(k - 1.0)
         r, diags = fresh.step(k * NS_PER_S, ShearMeasurement((k - 1) * NS_PER_S, x[:2] + rng.normal(0, 0.1, 2),
