@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import ros_node
+from conftest import ros_node, domain_for
 from starshade_sim.echo import get_field, import_message, to_yaml
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -83,7 +83,7 @@ def test_field_selection_and_type_import():
 
 
 def test_live_echo_and_list():
-    domain = 55
+    domain = domain_for(0)
     from geometry_msgs.msg import Vector3Stamped
     with ros_node('echo_test_pub', domain) as (node, executor):
         pub = node.create_publisher(Vector3Stamped, '/gnc/delta_v_cmd', 10)

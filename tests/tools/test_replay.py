@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 import synthbag
-from conftest import ros_node
+from conftest import ros_node, domain_for
 from starshade_sim.bagio import open_bag
 from starshade_sim.echo import import_message
 
@@ -42,7 +42,7 @@ def test_replay_every_message_with_its_type(tmp_path):
     with open_bag(bag) as b:
         counts = dict(b.counts)
         first_truth = next(b.deserialize(m.data, m.msgtype) for m in b.messages(['/truth/relative']))
-    got, out = _replay_and_count(bag, 56, synthbag.TOPIC_TYPES, [])
+    got, out = _replay_and_count(bag, domain_for(1), synthbag.TOPIC_TYPES, [])
     assert {t: len(v) for t, v in got.items()} == counts
     for topic, type_name in synthbag.TOPIC_TYPES.items():
         assert all(type(m) is import_message(type_name) for m in got[topic])
@@ -56,7 +56,7 @@ def test_replay_every_message_with_its_type(tmp_path):
 def test_replay_synthesises_clock(tmp_path):
     bag = synthbag.write_bag(synthbag.simulate(60), tmp_path / 'bag')
     listen = {'/truth/relative': 'nav_msgs/msg/Odometry', '/clock': 'rosgraph_msgs/msg/Clock'}
-    got, out = _replay_and_count(bag, 57, listen, ['--topics', '/truth/relative'])
+    got, out = _replay_and_count(bag, domain_for(2), listen, ['--topics', '/truth/relative'])
     assert len(got['/truth/relative']) == 60
     # One /clock per distinct bag timestamp, from the bag's own log times.
     assert [m.clock.sec for m in got['/clock']] == list(range(60))
