@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 from collections import Counter
 from dataclasses import dataclass, field
@@ -253,8 +254,10 @@ def drift_times(burns: list[dict]) -> dict:
     }
 
 
-def estimation_errors(data: RunData) -> dict:
-    """Estimate − truth at identical stamps, per axis, with the filter's own 3σ."""
+def estimation_errors(data: RunData) -> tuple[dict, dict]:
+    """Estimate − truth at identical stamps, per axis, with the filter's own 3σ. Returns the
+    statistics per quantity (None without data) and, for plotting, per quantity the common
+    stamps, errors and 3σ arrays."""
     out = {}
 
     def block(t_est, est, var, t_true, true):
@@ -283,6 +286,11 @@ def estimation_errors(data: RunData) -> dict:
     return out, series
 
 
+# Numbers in diagnostic texts ("innovation gate (NIS 12.3)") would make every status its own
+# kind: counts group by the text with each number replaced by '#'.
+_NUMBER = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?')
+
+
 def diagnostics_summary(data: RunData) -> dict:
     """Rejected measurements per topic and reason, and WARN/ERROR/STALE statuses per kind."""
     rejected, faults, levels = Counter(), Counter(), Counter()
@@ -292,9 +300,9 @@ def diagnostics_summary(data: RunData) -> dict:
         if s.message.startswith('rejected '):
             topic = s.values.get('topic') or s.message[len('rejected '):].split(':')[0]
             reason = s.values.get('reason') or s.message.partition(': ')[2]
-            rejected[f'{topic}: {reason}'] += 1
+            rejected[f'{topic}: {_NUMBER.sub("#", reason)}'] += 1
         elif s.level >= 1:
-            key = f'{LEVEL_NAMES.get(s.level, s.level)} {s.name}: {s.message}'
+            key = f'{LEVEL_NAMES.get(s.level, s.level)} {s.name}: {_NUMBER.sub("#", s.message)}'
             faults[key] += 1
             first_seen.setdefault(key, s.t_ns / NS)
     return {

@@ -13,6 +13,7 @@ from starshade_sim import analysis
 
 ROOT = Path(__file__).resolve().parents[2]
 N_TICKS = 4000
+NS = 1_000_000_000
 
 
 @pytest.fixture(scope='module')
@@ -169,3 +170,16 @@ def test_cli(good, tmp_path):
                           '--out', str(tmp_path / 'o2')], capture_output=True, text=True)
     assert bad.returncode == 1
     assert 'Traceback' not in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_diagnostics_group_statuses_that_differ_only_in_numbers():
+    st = [analysis.Status(k * NS, 1, 'estimator', f'rejected /sensors/shear: innovation gate (NIS {k * 3.7:.3g})',
+                          {'topic': '/sensors/shear', 'reason': f'innovation gate (NIS {k * 3.7:.3g})'})
+          for k in range(1, 6)]
+    st += [analysis.Status(9 * NS, 1, 'estimator', 'no /sensors/range message this tick',
+                           {'topic': '/sensors/range', 'reason': 'input timeout'})]
+    data = analysis.RunData('x', 'rosbag2', None, {}, {}, statuses=st)
+    d = analysis.diagnostics_summary(data)
+    assert d['rejected'] == {'/sensors/shear: innovation gate (NIS #)': 5}
+    assert d['faults'] == [{'status': 'WARN estimator: no /sensors/range message this tick', 'count': 1, 'first_t_s': 9.0}]
+    assert d['status_levels'] == {'WARN': 6}
