@@ -70,7 +70,8 @@ def main(argv: list[str]) -> int:
             config = load_config(out)
         else:
             with dask_client(args.workers, args.scheduler, args.memory_limit) as client:
-                timing = run_campaign(config, out, client, progress=not args.no_progress)
+                timing = run_campaign(config, out, client, progress=not args.no_progress,
+                                      command='python scripts/monte_carlo.py ' + shlex.join(argv))
     except (CampaignError, ScenarioError) as e:
         print(f'error: {e}', file=sys.stderr)
         return 2
@@ -78,8 +79,7 @@ def main(argv: list[str]) -> int:
         print(f'\ninterrupted: finished runs are in {out}/runs; re-run the same command to resume',
               file=sys.stderr)
         return 1
-    command = 'python scripts/monte_carlo.py ' + shlex.join(argv)
-    report = write_report(out, config, collect(config, out), timing, command)
+    report = write_report(out, config, collect(config, out))
     print(results_table(report))
     if timing:
         print(f"{timing['runs_executed']} runs executed ({timing['runs_skipped']} already done) in "

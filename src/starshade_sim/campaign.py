@@ -37,6 +37,7 @@ BASELINE = 'baseline'
 NO_DISPERSIONS = 'no_dispersions'
 MODES = ('inprocess', 'dds')
 CONFIG_FILE = 'campaign_config.json'
+SESSIONS_FILE = 'sessions.jsonl'     # one line per run_campaign call: command and timing
 RUN_FORMATION = Path(__file__).resolve().parents[2] / 'scripts' / 'run_formation.py'
 # The keys of the run summary that measure the machine, not the run: they differ between two
 # executions of the same run and are left out when runs are compared.
@@ -307,9 +308,10 @@ def dask_client(workers: int = 2, scheduler: str | None = None, memory_limit: st
 
 def run_campaign(config: CampaignConfig, out: Path, client: Any,
                  run_fn: Callable[[RunSpec], dict[str, Any]] = execute_run,
-                 progress: bool = True) -> dict[str, Any]:
-    """Execute every run of `config` not yet completed in `out` on `client`; return timing of this
-    session. `run_fn` is the per-run function shipped to the workers (tests substitute one)."""
+                 progress: bool = True, command: str | None = None) -> dict[str, Any]:
+    """Execute every run of `config` not yet completed in `out` on `client`; return the timing of
+    this session, also appended (with `command`) to DIR/sessions.jsonl for the report. `run_fn` is
+    the per-run function shipped to the workers (tests substitute one)."""
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -340,9 +342,19 @@ def run_campaign(config: CampaignConfig, out: Path, client: Any,
         for future in futures:
             future.cancel()
     wall = time.perf_counter() - t0
-    return {'runs_executed': len(todo), 'runs_skipped': len(specs) - len(todo), 'runs_failed': failed,
-            'wall_s': wall, 'runs_per_min': 60.0 * len(todo) / wall if todo and wall > 0 else None,
-            'workers': len(client.scheduler_info().get('workers', {}))}
+    timing = {'command': command, 'finished_utc': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
+              'runs_executed': len(todo), 'runs_skipped': len(specs) - len(todo), 'runs_failed': failed,
+              'wall_s': wall, 'runs_per_min': 60.0 * len(todo) / wall if todo and wall > 0 else None,
+              'workers': len(client.scheduler_info().get('workers', {}))}
+    with open(out / SESSIONS_FILE, 'a') as f:
+        f.write(json.dumps(timing) + '\n')
+    return timing
+
+
+def load_sessions(out: Path) -> list[dict[str, Any]]:
+    """Every session that executed runs into `out`, oldest first."""
+    path = out / SESSIONS_FILE
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
 
 
 def collect(config: CampaignConfig, out: Path) -> dict[str, list[dict[str, Any]]]:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .campaign import BASELINE, NO_DISPERSIONS, CampaignConfig, is_complete, json_default
+from .campaign import BASELINE, NO_DISPERSIONS, CampaignConfig, is_complete, json_default, load_sessions
 from .summary import LATERAL_REQUIREMENT_M, LONGITUDINAL_REQUIREMENT_M
 
 PLOTS = {
@@ -52,8 +52,8 @@ def run_features(record: dict[str, Any]) -> list[tuple[str, str, float]]:
     tilt = np.array(env['dispersion.thrust_angle_bias_unknown_rad'])
     e = np.array(record['estimate_error'])
     return [
-        ('initial_state', 'true lateral position offset |xy| (m)', float(np.hypot(*pos[:2]))),
-        ('initial_state', 'true lateral velocity offset |xy| (m/s)', float(np.hypot(*vel[:2]))),
+        ('initial_state', 'true lateral position offset ‖xy‖ (m)', float(np.hypot(*pos[:2]))),
+        ('initial_state', 'true lateral velocity offset ‖xy‖ (m/s)', float(np.hypot(*vel[:2]))),
         ('initial_state', 'true longitudinal position offset (m)', float(pos[2])),
         ('initial_state', 'true longitudinal velocity offset (m/s)', float(vel[2])),
         ('mass_knowledge', 'propellant mass error, true − known (kg)', float(env['dispersion.propellant_mass_error_kg'])),
@@ -63,9 +63,9 @@ def run_features(record: dict[str, Any]) -> list[tuple[str, str, float]]:
         ('sensor_timing', 'shear sample period error (s)', float(shear['dispersion.clock_period_error_s'])),
         ('sensor_timing', 'shear time-tag bias (s)', float(shear['dispersion.time_tag_bias_s'])),
         ('sensor_timing', 'range time-tag bias (s)', float(range_['dispersion.time_tag_bias_s'])),
-        ('initial_estimate', 'lateral position error |xy| (m)', float(np.hypot(*e[0:2]))),
-        ('initial_estimate', 'lateral velocity error |xy| (m/s)', float(np.hypot(*e[3:5]))),
-        ('initial_estimate', 'lateral acceleration error |xy| (m/s²)', float(np.hypot(*e[6:8]))),
+        ('initial_estimate', 'lateral position error ‖xy‖ (m)', float(np.hypot(*e[0:2]))),
+        ('initial_estimate', 'lateral velocity error ‖xy‖ (m/s)', float(np.hypot(*e[3:5]))),
+        ('initial_estimate', 'lateral acceleration error ‖xy‖ (m/s²)', float(np.hypot(*e[6:8]))),
     ]
 
 
@@ -161,7 +161,7 @@ def convergence(records: list[dict[str, Any]]) -> dict[str, list[float]]:
 
 
 def summarize(config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]],
-              timing: dict[str, Any] | None = None) -> dict[str, Any]:
+              sessions: list[dict[str, Any]] = ()) -> dict[str, Any]:
     """Every number of the report (campaign.json)."""
     records = by_variant.get(BASELINE, [])
     ok = [r for r in records if is_complete(r)]
@@ -210,16 +210,14 @@ def summarize(config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]
                    'total': int(sum(len(x['faults']) for x in s))},
         'sensitivity': {'correlation': correlation_sensitivity(ok), 'ofat': ofat_sensitivity(by_variant)},
         'convergence': convergence(records),
-        'timing': {'session': timing, 'run_wall_s': _stats([x['wall_s'] for x in s]),
+        'timing': {'sessions': list(sessions), 'run_wall_s': _stats([x['wall_s'] for x in s]),
                    'peak_rss_mb_max': max(rss) if rss else None},
     }
 
 
-def write_report(out: Path, config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]],
-                 timing: dict[str, Any] | None = None, command: str | None = None) -> dict[str, Any]:
+def write_report(out: Path, config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """Write campaign.json, plots/*.png and campaign.md; return the numbers."""
-    report = summarize(config, by_variant, timing)
-    report['command'] = command
+    report = summarize(config, by_variant, load_sessions(out))
     (out / 'campaign.json').write_text(json.dumps(report, indent=1, default=json_default) + '\n')
     plots = out / 'plots'
     plots.mkdir(exist_ok=True)
@@ -269,14 +267,18 @@ def markdown(report: dict[str, Any]) -> str:
     lines = [f"# Monte Carlo campaign: {c['runs']} × {c['duration_s']:.0f} s, seed {c['seed']}", '',
              f"Scenario: `{c['scenario'] or 'worst_case.yaml (packaged)'}`, mode {c['mode']}"
              + (f", overrides {c['overrides']}" if c['overrides'] else '') + '.', '']
-    if report.get('command'):
-        lines += [f"Command: `{report['command']}`", '']
     lines += [results_table(report), '']
     t = report['timing']
-    if t['session'] and t['session'].get('runs_per_min'):
-        ts = t['session']
-        lines += [f"Last session: {ts['runs_executed']} runs in {ts['wall_s']:.0f} s on {ts['workers']} workers "
-                  f"({ts['runs_per_min']:.1f} runs/min); per run {t['run_wall_s']['mean']:.1f} s wall; "
+    if t['sessions']:
+        lines += ['Sessions (runs of sensitivity variants included):', '']
+        for ts in t['sessions']:
+            rate = f", {ts['runs_per_min']:.1f} runs/min" if ts['runs_per_min'] else ''
+            lines.append(f"- {ts['finished_utc']}: {ts['runs_executed']} runs executed, {ts['runs_skipped']} "
+                         f"skipped, {ts['runs_failed']} failed, in {ts['wall_s']:.0f} s on {ts['workers']} "
+                         f"workers{rate}" + (f"; `{ts['command']}`" if ts['command'] else ''))
+        lines.append('')
+    if t['run_wall_s']['n']:
+        lines += [f"Per baseline run: {t['run_wall_s']['mean']:.1f} s wall (max {t['run_wall_s']['max']:.1f} s); "
                   f"peak worker RSS {t['peak_rss_mb_max']:.0f} MB.", '']
     if report['runs']['failed']:
         lines += ['## Failed runs', ''] + [f"- run {f['index']} (seed {f['seed']}): {f['error']}"

@@ -106,8 +106,8 @@ def test_a_run_that_raises_inside_returns_its_error():
 
 
 def test_report_matches_an_independent_computation_from_the_run_files(campaigns):
-    config, folder, timing = campaigns[1]
-    report = write_report(folder, config, mc.collect(config, folder), timing)
+    config, folder, _ = campaigns[1]
+    report = write_report(folder, config, mc.collect(config, folder))
     assert json.loads((folder / 'campaign.json').read_text())['runs']['completed'] == RUNS
     assert (folder / 'campaign.md').read_text().count('plots/') == 7
     assert all((folder / 'plots' / f'{n}.png').stat().st_size > 1000 for n in
