@@ -2,6 +2,7 @@
 resume, failed runs, and the report against an independent computation from the run files."""
 import json
 import math
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -155,3 +156,19 @@ def test_sensitivity_variants_zero_one_factor_and_keep_the_seeds(tmp_path):
     assert drawn['dispersion.propellant_mass_error_kg'] == 0.0
     assert drawn['dispersion.thrust_magnitude_bias_unknown'][0] != 0.0
     assert mc.run_path(tmp_path, mass[0]) == tmp_path / 'sensitivity' / 'no_mass_knowledge' / 'run_0000.json'
+
+
+@pytest.mark.slow
+def test_dds_mode_runs_the_node_graph_on_its_own_domain_and_matches_inprocess(tmp_path):
+    base = 150 + os.getpid() % 40      # away from the other suites' domains (tests/sim/conftest.py)
+    config = mc.CampaignConfig(runs=1, duration_s=60.0, seed=11, mode='dds', domain_base=base)
+    with mc.dask_client(workers=1) as client:
+        timing = mc.run_campaign(config, tmp_path, client, progress=False)
+    assert timing['runs_failed'] == 0
+    dds = json.loads((tmp_path / 'runs' / 'run_0000.json').read_text())
+    assert dds['summary']['mode'] == 'dds' and dds['summary']['domain_id'] == base
+    assert (tmp_path / 'runs' / 'run_0000.dds' / 'summary.json').is_file()
+    inprocess = mc.execute_run(replace(mc.plan(config, tmp_path)[0], mode='inprocess'))
+    assert dds['run_info'] == json.loads(json.dumps(inprocess['run_info']))
+    for key in ('max_lateral_m', 'max_abs_longitudinal_m', 'burn_times_s', 'delta_v_total_mps', 'propellant_used_kg'):
+        assert dds['summary'][key] == pytest.approx(inprocess['summary'][key], rel=1e-12), key
