@@ -32,14 +32,10 @@ class ErrorCurve:
         return float(np.interp(radius_m, self.radius_m, self.sigma_3_m))
 
 
-def load_conservative_curve(best_sigma_3_m: float, path=None) -> ErrorCurve:
-    """The shipped image-sensor curve (or the JSON file at `path`) scaled so its minimum is
-    `best_sigma_3_m`. The file stores the unscaled median 3σ of the image sensor."""
-    if path is None:
-        text = resources.files('starshade_sensing.data').joinpath(CURVE_RESOURCE).read_text()
-    else:
-        text = open(path, encoding='utf-8').read()
-    data = json.loads(text)
+def load_conservative_curve(best_sigma_3_m: float) -> ErrorCurve:
+    """The shipped image-sensor curve scaled so that its minimum is `best_sigma_3_m`. The file
+    stores the unscaled (robust) 3σ per axis of the image sensor."""
+    data = json.loads(resources.files('starshade_sensing.data').joinpath(CURVE_RESOURCE).read_text())
     radius = np.asarray(data['radius_m'], float)
     raw = np.asarray(data['sigma_3_m'], float)
     return ErrorCurve(radius, raw * (best_sigma_3_m / raw.min()))

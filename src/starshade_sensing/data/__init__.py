@@ -1,0 +1,1 @@
+"""Shipped data files of starshade_sensing (conservative_curve.json: see shear.py)."""
