@@ -192,6 +192,18 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('min_burn_interval_s', 10.0,
               'no burn within this time (s) after the previous one; must exceed command_delay_s (the '
               'estimate at the thrust start is still pre-burn)', minimum=0.0, maximum=1e4),
+    ParamSpec('calibration.enabled', True,
+              'learn the ratio realised/commanded lateral Δv (mainly the on-board mass error, the '
+              'driving error source) from the estimated velocity after each burn, and divide later '
+              'commands by it'),
+    ParamSpec('calibration.delay_s', 300.0,
+              'time after a burn\'s thrust start at which its realised Δv is measured (s): long enough '
+              'for the estimator to re-learn the velocity, shorter than a drift', minimum=10.0, maximum=1e4),
+    ParamSpec('calibration.gain', 0.3,
+              'weight of each new ratio measurement in the running Δv scale estimate', minimum=0.0, maximum=1.0),
+    ParamSpec('calibration.max_error', 0.15,
+              'ratio measurements (and the scale) further than this from 1 are implausible and ignored '
+              '(clamped)', minimum=0.0, maximum=0.5),
     ParamSpec('rate_deadzone_mps', 0.1,
               'longitudinal rate damping only when |v_z| exceeds this (m/s)', minimum=0.0, maximum=100.0),
     ParamSpec('longitudinal_cap_fraction', 0.5,
@@ -213,6 +225,10 @@ class ControllerConfig:
     min_burn_interval_s: float
     rate_deadzone_mps: float
     longitudinal_cap_fraction: float
+    calibration_enabled: bool
+    calibration_delay_s: float
+    calibration_gain: float
+    calibration_max_error: float
 
     @classmethod
     def from_params(cls, p: dict[str, Any]) -> 'ControllerConfig':
@@ -225,7 +241,7 @@ class ControllerConfig:
         if not p['min_burn_interval_s'] > p['command_delay_s']:
             # The estimate of the tick at which a burn starts is still the pre-burn state.
             raise ParameterError('min_burn_interval_s', 'must exceed command_delay_s')
-        return cls(**{k: p[k] for k in cls.__dataclass_fields__})
+        return cls(**{k: p[k.replace('calibration_', 'calibration.')] for k in cls.__dataclass_fields__})
 
 
 # ----------------------------------------------------------------------------- allocator

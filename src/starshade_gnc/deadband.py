@@ -153,11 +153,21 @@ def trajectory_nd(p0_nd, v0_nd, t_nd) -> np.ndarray:
 
 
 class DeadbandController:
-    """Lateral disk deadband + longitudinal rate damping. One `step` per 1 s tick."""
+    """Lateral disk deadband + longitudinal rate damping. One `step` per 1 s tick.
+
+    Δv calibration: the realised Δv differs from the command mostly by a per-run factor (on-board
+    mass knowledge 50 kg 3σ ≈ 4 %, plus thrust magnitude biases), which makes every drift too
+    long or too short by the same amount. `calibration.delay_s` after a burn's thrust start the
+    realised lateral Δv is measured from the estimate, v(t) − a·(t − t_b) − v_before, and the
+    running scale `dv_scale` (realised / sent) updated; commands are sent as planned / dv_scale.
+    A burn before the measurement is due cancels it."""
 
     def __init__(self, config: ControllerConfig):
         self.config = config
         self._last_burn_s = -math.inf
+        self.dv_scale = 1.0
+        # (thrust start s, lateral velocity before the burn at thrust start, lateral Δv sent)
+        self._calibrating: tuple[float, np.ndarray, np.ndarray] | None = None
 
     def step(self, estimate: StateEstimate) -> tuple[DeltaVCommand, BurnReason, list[Diagnostic]]:
         """Decide on a burn from the estimate at tick time `estimate.stamp_ns` (frame F).
@@ -176,6 +186,10 @@ class DeadbandController:
             return zero, BurnReason.NONE, [Diagnostic(
                 stamp, Level.ERROR, NAME, 'rejected /gnc/estimate: non-finite',
                 {'topic': '/gnc/estimate', 'reason': 'non-finite', 'rejected_total': '1'})]
+        t_s = ns_to_s(stamp)
+        cal = self._calibrating
+        if cal is not None and t_s >= cal[0] + cfg.calibration_delay_s:
+            self._calibrate(t_s, vx, vy, ax, ay)
         # State at thrust time (constant acceleration over the command delay).
         d = cfg.command_delay_s
         px += vx * d + 0.5 * ax * d * d
@@ -191,15 +205,16 @@ class DeadbandController:
             reason = BurnReason.INNER
         else:
             return zero, BurnReason.NONE, []
-        t_s = ns_to_s(stamp)
         if not cfg.enabled or t_s - self._last_burn_s < cfg.min_burn_interval_s:
             return zero, BurnReason.NONE, []
 
+        v_before = np.array([vx, vy])
         v0, drift_s = self.plan_lateral(np.array([px, py]), np.array([ax, ay]))
-        dv_lat = v0 - np.array([vx, vy])
+        dv_lat = (v0 - v_before) / self.dv_scale
         lat = float(np.hypot(dv_lat[0], dv_lat[1]))
         dv_z = rate_damping_dv(vz, lat, cfg.rate_deadzone_mps, cfg.longitudinal_cap_fraction)
         self._last_burn_s = t_s
+        self._calibrating = (t_s + d, v_before, dv_lat) if cfg.calibration_enabled else None
         cmd = DeltaVCommand(stamp, np.array([dv_lat[0], dv_lat[1], dv_z]))
         diag = Diagnostic(stamp, Level.OK, NAME, 'burn', {
             'reason': 'inner' if reason == BurnReason.INNER else 'outer',
@@ -207,8 +222,23 @@ class DeadbandController:
             'longitudinal_dv_mps': f'{dv_z:.9g}',
             'radius_m': f'{r:.6g}',
             'planned_drift_s': f'{drift_s:.6g}',
+            'dv_scale': f'{self.dv_scale:.6g}',
         })
         return cmd, reason, [diag]
+
+    def _calibrate(self, t_s: float, vx: float, vy: float, ax: float, ay: float) -> None:
+        """Measure the realised/sent ratio of the pending burn along its direction and update
+        the running scale (implausible ratios are ignored, the scale stays within bounds)."""
+        cfg = self.config
+        t_b, v_before, sent = self._calibrating
+        self._calibrating = None
+        dt = t_s - t_b
+        realised = np.array([vx - ax * dt, vy - ay * dt]) - v_before
+        ratio = float(realised @ sent / (sent @ sent))
+        lim = cfg.calibration_max_error
+        if abs(ratio - 1.0) <= lim:
+            scale = self.dv_scale + cfg.calibration_gain * (ratio - self.dv_scale)
+            self.dv_scale = min(max(scale, 1.0 - lim), 1.0 + lim)
 
     def plan_lateral(self, p_lat: np.ndarray, a_lat: np.ndarray) -> tuple[np.ndarray, float]:
         """Lateral velocity (m/s, F x/y) to give at lateral position p_lat (m) under lateral

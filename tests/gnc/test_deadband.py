@@ -194,37 +194,60 @@ def test_starts_outside_the_circle():
 
 # ----------------------------------------------------------------------------- convergence
 
-def test_repeated_drifts_converge_to_vertical():
-    """Ideal constant-acceleration dynamics, perfect knowledge, 1 s ticks, the command executed
-    exactly one delay later: the drift times between burns converge to 4√(R/a) within 2 %, and
-    the trajectory to the vertical one through the well."""
-    a_mag, R = 15.2e-6, 0.7
-    ctl = controller(min_burn_interval_s=1.5)
-    rng = np.random.default_rng(11)
+def simulate_ideal(ctl, hours=6.0, dv_factor=1.0, seed=11):
+    """Constant lateral acceleration, perfect knowledge, 1 s ticks; a command is executed one
+    delay later, scaled by `dv_factor` (the realised/commanded ratio, e.g. a mass error).
+    Returns the burn ticks and reasons."""
+    a_mag = 15.2e-6
+    rng = np.random.default_rng(seed)
     ang = rng.uniform(0, 2 * np.pi)
     a = a_mag * np.array([math.cos(ang), math.sin(ang)])
     p = np.array([0.3, -0.2])
     v = np.array([2e-3, -1e-3])
     pending = None
     burns = []
-    ideal = 4.0 * math.sqrt(R / a_mag)
-    for k in range(int(6 * 3600)):
+    for k in range(int(hours * 3600)):
         if pending is not None:
-            v = v + pending
+            v = v + dv_factor * pending
             pending = None
         cmd, reason, diags = ctl.step(estimate(p, v, a, t_s=float(k)))
         if cmd.is_burn:
             pending = cmd.delta_v[:2]
-            burns.append((k, reason, np.hypot(*p)))
+            burns.append((k, reason))
             assert diags[0].message == 'burn'
         p = p + v + 0.5 * a
         v = v + a
         assert np.hypot(*p) < 1.0
-    times = np.array([b[0] for b in burns])
-    drifts = np.diff(times)
+    return burns, 4.0 * math.sqrt(0.7 / a_mag)
+
+
+def test_calibration_learns_the_delta_v_scale():
+    """Every burn realises 4 % more than commanded (a 50 kg mass error): without calibration the
+    throws overshoot, here into a cycle of correction burns at the outer threshold; with it the
+    scale is learnt and the drifts return to 4√(R/a), all nominal."""
+    burns, ideal = simulate_ideal(controller(**{'calibration.enabled': False}), dv_factor=1.04)
+    drifts = np.diff([b[0] for b in burns])
+    assert not np.all(np.abs(drifts[-5:] - ideal) / ideal < 0.02)
+    assert any(b[1] == BurnReason.OUTER for b in burns[-10:])
+    ctl = controller()
+    burns, ideal = simulate_ideal(ctl, dv_factor=1.04)
+    drifts = np.diff([b[0] for b in burns])
+    assert ctl.dv_scale == pytest.approx(1.04, abs=0.002)
+    assert np.all(np.abs(drifts[-5:] - ideal) / ideal < 0.01), drifts
+    assert all(b[1] == BurnReason.INNER for b in burns[-10:])
+
+
+def test_repeated_drifts_converge_to_vertical():
+    """Ideal constant-acceleration dynamics, perfect knowledge, 1 s ticks, the command executed
+    exactly one delay later: the drift times between burns converge to 4√(R/a) within 2 %, all
+    nominal (inner-threshold) burns."""
+    ctl = controller()
+    burns, ideal = simulate_ideal(ctl)
+    drifts = np.diff([b[0] for b in burns])
     assert len(drifts) >= 15
     assert np.all(np.abs(drifts[-10:] - ideal) / ideal < 0.02), (drifts, ideal)
     assert all(b[1] == BurnReason.INNER for b in burns[3:])
+    assert ctl.dv_scale == pytest.approx(1.0, abs=1e-9)
 
 
 # ----------------------------------------------------------------------------- thresholds
