@@ -31,6 +31,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from starshade_sensing.config import resolve_cache_dir  # noqa: E402
+from starshade_sensing.lowfs import photometry  # noqa: E402
 from starshade_sensing.lowfs.performance import analytic_sigma_3_m, error_vs_radius  # noqa: E402
 from starshade_sensing.lowfs.sensor import LowfsCamera  # noqa: E402
 
@@ -76,6 +77,8 @@ def main() -> None:
                    median_robust_3sigma_cm=100.0 * float(np.nanmedian(robust3[inside])),
                    analytic_3sigma_cm=100.0 * analytic_sigma_3_m(cam), milestone_3sigma_cm=milestone_cm,
                    spot_peak_e=cam.peak_e, spot_fwhm_m=cam.renderer.fwhm_m,
+                   hypergaussian_spot_intensity=cam.renderer.peak_intensity,
+                   assumed_spot_contrast=photometry.SPOT_PEAK_CONTRAST[band],
                    refused_fraction=float(refused[inside].mean()),
                    library_s=t_lib, library_built=cam.library_built, library_mb=cam.library.nbytes / 1e6,
                    match_ms=1e3 * t_match)

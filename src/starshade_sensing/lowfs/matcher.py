@@ -57,7 +57,6 @@ MAX_REDUCED_CHI2 = 2.0
 class Match:
     xy: np.ndarray              # (2,) m
     covariance: np.ndarray      # (2, 2) m², the matcher's own estimate
-    signal_mean_e: float        # mean background-subtracted signal per kept pixel, e⁻
     peak_e: float               # electrons of a fully open pixel at the spot peak, estimated, e⁻
     reduced_chi2: float         # of the residual at the match (≈ 1 when only noise remains)
 
@@ -126,4 +125,4 @@ def match(library: Library, pixels_e: np.ndarray, background_e: float,
     if 2.0 * (block_scores[4] - coarse[k]) < AMBIGUITY_CHI2 * sigma_n2:
         sep = np.array([library.grid[cx[k]], library.grid[cy[k]]]) - xy
         cov = cov + np.outer(sep, sep)
-    return Match(xy, cov, level, level / float(library.mean[block[4]]), chi2)
+    return Match(xy, cov, level / float(library.mean[block[4]]), chi2)

@@ -54,13 +54,6 @@ class PupilSampling:
         n2 = self.geometry.subsample ** 2
         return np.add.reduceat(sub_values, self.starts, axis=-1) / n2
 
-    def to_image(self, pixel_values: np.ndarray) -> np.ndarray:
-        """Full 32×32 image (row = y, column = x) with zeros outside the kept pixels."""
-        n = self.geometry.n_pixels
-        img = np.zeros(n * n)
-        img[self.pixel_index] = pixel_values
-        return img.reshape(n, n)
-
 
 def open_mask(geometry: PupilGeometry, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """True where (x, y) (m) is inside the clear aperture."""
