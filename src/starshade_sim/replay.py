@@ -83,8 +83,12 @@ def replay(bag_path: str, *, rate: float = 1.0, topics: list[str] | None = None,
             _wait_for_subscribers(node, rclpy, pubs, wait_subscribers, wait_s)
         sent = 0
         while True:
-            sent += _play_once(bag, pubs, set(pubs) - ({CLOCK_TOPIC} if synth_clock else set()),
-                               rate, synth_clock)
+            n = _play_once(bag, pubs, set(pubs) - ({CLOCK_TOPIC} if synth_clock else set()),
+                           rate, synth_clock, rclpy.ok)
+            if n is None:
+                print('replay_bag: interrupted', file=sys.stderr)
+                return 0
+            sent += n
             if not loop:
                 break
         if not quiet:
@@ -127,8 +131,9 @@ def _wait_for_subscribers(node, rclpy, pubs, n: int, wait_s: float) -> None:
           file=sys.stderr)
 
 
-def _play_once(bag, pubs, topics: set[str], rate: float, synth_clock: bool) -> int:
-    """One pass over the bag; returns the number of messages published."""
+def _play_once(bag, pubs, topics: set[str], rate: float, synth_clock: bool, ok) -> int | None:
+    """One pass over the bag; the number of messages published, or None when `ok()` turned
+    false (rclpy shut the context down on SIGINT/SIGTERM: publishing would raise)."""
     msgs = bag.messages(topics)
     if bag.kind != 'rosbag2':          # recovered storage comes in file order, not time order
         msgs = iter(sorted(msgs, key=lambda m: m.log_ns))
@@ -139,9 +144,11 @@ def _play_once(bag, pubs, topics: set[str], rate: float, synth_clock: bool) -> i
         if first_ns is None:
             first_ns = m.log_ns
         if rate > 0:
-            delay = wall0 + (m.log_ns - first_ns) / 1e9 / rate - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+            due = wall0 + (m.log_ns - first_ns) / 1e9 / rate
+            while (delay := due - time.monotonic()) > 0 and ok():
+                time.sleep(min(delay, 0.1))      # short naps: a signal is noticed at once
+        if not ok():
+            return None
         if synth_clock and m.log_ns != last_clock:
             pubs[CLOCK_TOPIC].publish(_clock_bytes(m.log_ns))
             last_clock = m.log_ns
