@@ -32,7 +32,6 @@ class EnvironmentNode(GraphNode):
         self.ready: set[str] = set()
         self.commands: deque = deque()
         self.k = -1                 # tick being waited on; -1 = not started
-        self.late_to_discard = 0    # commands of ticks that timed out and were coasted through
         self.t_published = 0.0
         self.t_start_wait = wall_time()
         self.t_run_start = 0.0
@@ -77,8 +76,11 @@ class EnvironmentNode(GraphNode):
             self._publish_tick(k)
             return
         if self._awaiting_command and now - self.t_published > self.timeout_s:
+            # Float64MultiArray carries no stamp, so a command arriving after its tick timed out
+            # would be taken for the next tick's. The timeout is therefore long (seconds against
+            # milliseconds per tick): it fires when a node is dead or restarting, whose lost
+            # command never arrives, not when one is merely slow.
             self.timeouts += 1
-            self.late_to_discard += 1
             diags = [Diagnostic(self.core.t_ns, Level.ERROR, NODE_ENV, 'lockstep timeout: coasting without a burn',
                                 {'tick': str(self.k), 'timeouts_total': str(self.timeouts)})]
             diags += self.core.step(None)
@@ -105,11 +107,6 @@ class EnvironmentNode(GraphNode):
         while self._awaiting_command and self.commands:
             msg = self.commands.popleft()
             t = self.core.t_ns
-            if self.late_to_discard:
-                self.late_to_discard -= 1
-                self.publish_diagnostics([Diagnostic(t, Level.WARN, NODE_ENV, 'rejected /gnc/thruster_cmd: late',
-                                                     {'topic': '/gnc/thruster_cmd', 'reason': 'late'})], t)
-                continue
             diags = self.core.step(ros.thruster_from_msg(msg, t))
             self.publish_diagnostics(diags, t)
             self._advance()

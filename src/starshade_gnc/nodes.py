@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from collections import deque
 
+import numpy as np
+
 from starshade_msgs_py import ros
 from starshade_msgs_py.rosnode import STEADY, GraphNode, run_node, wall_time
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import NODE_ALLOCATOR, NODE_CONTROLLER, NODE_ESTIMATOR
-from starshade_msgs_py.types import NS_PER_S, Diagnostic, Level
+from starshade_msgs_py.types import NS_PER_S, Diagnostic, Level, StateEstimate
 
 from .allocator import ThrustAllocator
 from .config import (ALLOCATOR_PARAMS, CONTROLLER_PARAMS, ESTIMATOR_PARAMS, AllocatorConfig, ControllerConfig,
@@ -38,6 +40,12 @@ class EstimatorNode(GraphNode):
     def __init__(self):
         super().__init__(NODE_ESTIMATOR, (*ESTIMATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ESTIMATOR]))
         self.core = Estimator(EstimatorConfig.from_params(self.params))
+        p = self.params
+        if p['restore.stamp_ns'] >= 0:      # restarted after a crash: resume from the last estimate
+            self.core.restore(StateEstimate(p['restore.stamp_ns'], np.array(p['restore.position_m']),
+                                            np.array(p['restore.velocity_mps']),
+                                            np.array(p['restore.acceleration_mps2']),
+                                            np.array(p['restore.covariance']).reshape(9, 9)))
         self.pub('/gnc/estimate')
         self.pub('/gnc/accel_estimate')
         self.clocks: deque = deque()

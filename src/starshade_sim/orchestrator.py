@@ -20,7 +20,7 @@ from typing import Any
 
 import yaml
 
-from starshade_msgs_py.topics import GRAPH_NODES, NODE_CONTROLLER, NODE_ENV, NODE_RECORDER
+from starshade_msgs_py.topics import GRAPH_NODES, NODE_CONTROLLER, NODE_ENV, NODE_ESTIMATOR, NODE_RECORDER
 
 from .run import RunSetup, prepare_run, run_inprocess, write_summary
 from .scenario import ScenarioError, load_scenario, write_params_file
@@ -37,6 +37,7 @@ ENTRY_POINTS = {
     NODE_RECORDER: ('starshade_sim.recorder', 'main'),
 }
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_DOMAIN_BUSY = 0, 1, 2, 3
+MAX_RESTARTS = 3        # per node and run
 
 
 class Interrupted(Exception):
@@ -96,21 +97,29 @@ def main(argv: list[str] | None = None) -> int:
     setup = prepare_run(scenario, args.seed, args.duration)
     write_params_file(out / 'params.yaml', setup.node_params)
     progress = None if args.no_progress else _Progress(args.duration)
-    completed = False
+    completed = interrupted = False
+
+    def on_signal(signum, frame):
+        raise Interrupted()
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         if args.in_process:
-            stats = run_inprocess(setup, bag_path, args.storage, progress.update if progress else None)
-            completed = True
+            try:
+                stats = run_inprocess(setup, bag_path, args.storage, progress.update if progress else None)
+                completed = True
+            except Interrupted:     # run_inprocess closed the bag on the way out
+                stats, interrupted = {}, True
         else:
-            stats, completed = run_dds(setup, out, bag_path, args, progress)
-    except Interrupted:
-        stats = {}
-        print('\ninterrupted: nodes stopped, bag closed', file=sys.stderr)
+            stats, completed, interrupted = run_dds(setup, out, bag_path, args, progress)
     finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         if progress:
             progress.close()
-    summary = {**setup.run_info(), **stats, 'completed': completed, 'scenario': scenario.source,
-               'bag': str(bag_path) if bag_path is not None else None}
+    if interrupted:
+        print('\ninterrupted: nodes stopped, bag closed', file=sys.stderr)
+    summary = {**setup.run_info(), **stats, 'completed': completed, 'interrupted': interrupted,
+               'scenario': scenario.source, 'bag': str(bag_path) if bag_path is not None else None}
     write_summary(out / 'summary.json', summary)
     _print_summary(summary, out)
     return EXIT_OK if completed else EXIT_FAILED
@@ -121,7 +130,8 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
         print(f'run did not produce statistics; see {out}')
         return
     verdict = 'MET' if s['requirement_met'] else 'NOT MET'
-    print(f"\n{s.get('mode', '?')} run, {s['duration_s']:.0f} s sim in {s['wall_s']:.1f} s wall "
+    startup = f" + {s['startup_s']:.1f} s start-up" if 'startup_s' in s else ''
+    print(f"\n{s.get('mode', '?')} run, {s['ticks']:.0f} s sim in {s['wall_s']:.1f} s wall{startup} "
           f"({s['realtime_factor']:.0f}x real time)")
     print(f"  max lateral {s['max_lateral_m']:.3f} m, max |z-d| {s['max_abs_longitudinal_m'] / 1e3:.1f} km "
           f"-> requirement {verdict}")
@@ -175,12 +185,16 @@ def graph_params(setup: RunSetup, bag_path: Path | None, storage: str, stats_pat
     return params
 
 
-def run_dds(setup: RunSetup, out: Path, bag_path: Path | None, args, progress) -> tuple[dict, bool]:
+def run_dds(setup: RunSetup, out: Path, bag_path: Path | None, args, progress) -> tuple[dict, bool, bool]:
+    """Start every node as a process, follow the run, stop everything. Returns the recorder's
+    statistics (also of an interrupted run: the recorder closes its bag and writes them on
+    SIGINT), whether the run completed, and whether it was interrupted."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
     from starshade_msgs_py import ros
     from starshade_msgs_py.rosnode import RELIABLE
+    from geometry_msgs.msg import AccelWithCovarianceStamped
     from nav_msgs.msg import Odometry
 
     domain = args.domain_id if args.domain_id is not None else int(os.environ.get('ROS_DOMAIN_ID', '0'))
@@ -195,30 +209,45 @@ def run_dds(setup: RunSetup, out: Path, bag_path: Path | None, args, progress) -
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     monitor = rclpy.create_node('run_formation_monitor')
-    latest = {'t': 0.0, 'r': 0.0}
+    latest = {'t': 0.0, 'r': 0.0, 'first_wall': None}
 
     def on_truth(msg):
+        if latest['first_wall'] is None:
+            latest['first_wall'] = time.perf_counter()
         s = ros.relative_from_msg(msg)
         latest['t'], latest['r'] = s.stamp_ns / 1e9, float((s.position[0] ** 2 + s.position[1] ** 2) ** 0.5)
     monitor.create_subscription(Odometry, '/truth/relative', on_truth, RELIABLE)
+    latest_estimate = {'odom': None, 'value': None}
 
-    def interrupted(signum, frame):
-        raise Interrupted()
-    previous = {s: signal.signal(s, interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
+    def on_odom(msg):
+        latest_estimate['odom'] = msg
+
+    def on_accel(msg):
+        odom = latest_estimate['odom']
+        if odom is not None and odom.header.stamp == msg.header.stamp:
+            latest_estimate['value'] = ros.estimate_from_msgs(odom, msg)
+    monitor.create_subscription(Odometry, '/gnc/estimate', on_odom, RELIABLE)
+    monitor.create_subscription(AccelWithCovarianceStamped, '/gnc/accel_estimate', on_accel, RELIABLE)
+    restarts: dict[str, list[dict]] = {n: [] for n in ENTRY_POINTS}
+
     procs: dict[str, subprocess.Popen] = {}
+    cpu: dict[str, float] = {}
     peak_rss = 0.0
     wall0 = time.perf_counter()
-    completed = False
+    completed = interrupted = False
+    wall = 0.0
     try:
         busy = _our_nodes_in_domain(monitor)
         if busy:
             print(f'error: ROS_DOMAIN_ID {domain} already has nodes of a formation run ({", ".join(busy)}); '
                   f'use another --domain-id', file=sys.stderr)
             raise SystemExit(EXIT_DOMAIN_BUSY)
-        for node in (*GRAPH_NODES, NODE_RECORDER):
-            log = open(logs / f'{node}.log', 'wb')
-            procs[node] = subprocess.Popen(node_command(node, params_file), env=child_env, stdout=log,
+        def start(node: str, params_path: Path) -> None:
+            log = open(logs / f'{node}.log', 'ab')
+            procs[node] = subprocess.Popen(node_command(node, params_path), env=child_env, stdout=log,
                                            stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
+        for node in (*GRAPH_NODES, NODE_RECORDER):
+            start(node, params_file)
         wall0 = time.perf_counter()
         next_sample = 0.0
         while True:
@@ -235,27 +264,52 @@ def run_dds(setup: RunSetup, out: Path, bag_path: Path | None, args, progress) -
             # The recorder ends by itself (code 0) once it has every tick of a finished run.
             dead = [n for n, p in procs.items() if p.poll() is not None
                     and not (n == NODE_RECORDER and p.returncode == 0)]
-            if dead:
-                print(f'\nerror: node {dead[0]} exited with code {procs[dead[0]].returncode}; '
-                      f'see {logs / (dead[0] + ".log")}', file=sys.stderr)
+            fatal = [n for n in dead if n == NODE_RECORDER or len(restarts[n]) >= MAX_RESTARTS]
+            if fatal:
+                print(f'\nerror: node {fatal[0]} exited with code {procs[fatal[0]].returncode}; '
+                      f'see {logs / (fatal[0] + ".log")}', file=sys.stderr)
                 break
+            for node in dead:
+                # A crashed node comes back with its parameters (the estimator also with its last
+                # published estimate); the ticks it misses time out in the environment's lockstep.
+                restarts[node].append({'sim_time_s': latest['t'], 'exit_code': procs[node].returncode})
+                node_params = {node: dict(params[node])}
+                if node == NODE_ESTIMATOR and latest_estimate['value'] is not None:
+                    node_params[node].update(_restore_params(latest_estimate['value']))
+                restart_file = out / f'params.restart-{node}-{len(restarts[node])}.yaml'
+                write_params_file(restart_file, node_params)
+                print(f'\nwarning: node {node} died (code {procs[node].returncode}) at sim time '
+                      f'{latest["t"]:.0f} s; restarting it', file=sys.stderr)
+                start(node, restart_file)
         if completed:
             _wait(procs[NODE_RECORDER], 30.0)
-        wall = time.perf_counter() - wall0
+    except Interrupted:
+        interrupted = True
     finally:
+        wall = time.perf_counter() - wall0
+        cpu = {n: _cpu_s(p.pid) for n, p in procs.items()}
         _stop_all(procs)
         monitor.destroy_node()
         rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     if not completed and procs.get(NODE_ENV) is not None and procs[NODE_ENV].returncode not in (0, None):
         print(f'error: the environment exited with code {procs[NODE_ENV].returncode}; '
               f'see {logs / "starshade_env.log"}', file=sys.stderr)
     stats = json.loads(stats_path.read_text()) if stats_path.is_file() else {}
     if stats:
-        stats.update(wall_s=wall, realtime_factor=setup.duration_s / wall, mode='dds', domain_id=domain,
-                     peak_rss_total_mb=peak_rss)
-    return stats, completed and bool(stats)
+        startup = (latest['first_wall'] or wall0) - wall0
+        loop = wall - startup
+        stats.update(wall_s=loop, startup_s=startup, realtime_factor=stats['ticks'] / loop if loop > 0 else 0.0,
+                     mode='dds', domain_id=domain,
+                     peak_rss_total_mb=peak_rss, cpu_s_by_node=cpu,
+                     restarts={n: r for n, r in restarts.items() if r})
+    return stats, completed and bool(stats), interrupted
+
+
+def _restore_params(estimate) -> dict[str, Any]:
+    return {'restore.stamp_ns': int(estimate.stamp_ns), 'restore.position_m': estimate.position.tolist(),
+            'restore.velocity_mps': estimate.velocity.tolist(),
+            'restore.acceleration_mps2': estimate.acceleration.tolist(),
+            'restore.covariance': estimate.covariance.ravel().tolist()}
 
 
 def _rss_mb(pid: int) -> float:
@@ -267,6 +321,15 @@ def _rss_mb(pid: int) -> float:
     except OSError:
         pass
     return 0.0
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a live process (0 once it has been reaped)."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return 0.0
 
 
 def _our_nodes_in_domain(node, wait_s: float = 1.0) -> list[str]:
