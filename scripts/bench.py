@@ -73,6 +73,29 @@ def _core_timings(n: int = 3000) -> dict[str, float]:
     return {k: v / n * 1e6 for k, v in t.items()}
 
 
+def _lowfs_timings(n: int = 200) -> dict[str, float]:
+    """Image sensor: library build (±1.5 m at 2 cm, empty cache), its memory, one match."""
+    import tempfile
+
+    import numpy as np
+
+    from starshade_sensing.lowfs.matcher import match
+    from starshade_sensing.lowfs.sensor import LowfsCamera
+    with tempfile.TemporaryDirectory() as cache:
+        t0 = time.perf_counter()
+        cam = LowfsCamera.create('blue', 1.5, 0.02, Path(cache), 1.0, 8.0, 0.0)
+        build = time.perf_counter() - t0
+        rng = np.random.default_rng(0)
+        frames = [cam.expected_image_e(rng.uniform(-1, 1, 2)) + rng.normal(0, 2, cam.library.images.shape[1])
+                  for _ in range(n)]
+        t0 = time.perf_counter()
+        for f in frames:
+            match(cam.library, f, 0.0, 4.0)
+        per_match = (time.perf_counter() - t0) / n
+    return {'library build (s)': build, 'library memory (MB)': cam.library.nbytes / 1e6,
+            'one match (ms)': per_match * 1e3}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--duration', type=float, default=21600.0, help='sim time per run (s)')
@@ -101,6 +124,9 @@ def main() -> int:
     for k, v in timings.items():
         if not k.startswith('_'):
             print(f'  {k:<26}{v:8.1f}')
+    print('\nLOWFS image sensor (blue band, ±1.5 m at 2 cm):')
+    for k, v in _lowfs_timings().items():
+        print(f'  {k:<26}{v:8.2f}')
     return 0
 
 
