@@ -54,6 +54,9 @@ def main(argv: list[str]) -> int:
     if args.runs < 1 or args.workers < 1 or args.sensitivity_runs < 1:
         print('error: --runs, --workers and --sensitivity-runs must be at least 1', file=sys.stderr)
         return 2
+    if args.seed < 0:
+        print(f'error: --seed {args.seed}: must be non-negative', file=sys.stderr)
+        return 2
     if not 1 <= args.duration <= 30 * 86400:
         print(f'error: --duration {args.duration}: must be between 1 s and 30 days', file=sys.stderr)
         return 2

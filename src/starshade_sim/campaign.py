@@ -39,10 +39,6 @@ MODES = ('inprocess', 'dds')
 CONFIG_FILE = 'campaign_config.json'
 SESSIONS_FILE = 'sessions.jsonl'     # one line per run_campaign call: command and timing
 RUN_FORMATION = Path(__file__).resolve().parents[2] / 'scripts' / 'run_formation.py'
-# The keys of the run summary that measure the machine, not the run: they differ between two
-# executions of the same run and are left out when runs are compared.
-TIMING_KEYS = frozenset({'wall_s', 'realtime_factor', 'peak_rss_mb', 'peak_rss_total_mb', 'cpu_s_by_node',
-                         'domain_id'})
 
 Override = tuple[str, str, Any]     # (node or 'dispersions', key, value)
 

@@ -279,7 +279,8 @@ def markdown(report: dict[str, Any]) -> str:
         lines.append('')
     if t['run_wall_s']['n']:
         lines += [f"Per baseline run: {t['run_wall_s']['mean']:.1f} s wall (max {t['run_wall_s']['max']:.1f} s); "
-                  f"peak worker RSS {t['peak_rss_mb_max']:.0f} MB.", '']
+                  f"peak RSS {t['peak_rss_mb_max']:.0f} MB (in-process: of the worker process; DDS: of all "
+                  f"node processes of one run).", '']
     if report['runs']['failed']:
         lines += ['## Failed runs', ''] + [f"- run {f['index']} (seed {f['seed']}): {f['error']}"
                                            for f in report['runs']['failed']] + ['']

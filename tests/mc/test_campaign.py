@@ -13,11 +13,13 @@ from starshade_sim.campaign_report import write_report
 
 DURATION_S = 1800.0     # long enough for a few burns per run, so that drifts exist
 RUNS = 4
+# Summary keys that measure the machine, not the run (they differ between two executions of a run).
+TIMING_KEYS = frozenset({'wall_s', 'realtime_factor', 'peak_rss_mb'})
 
 
 def _comparable(record):
     """A record without what measures the machine (timings, which worker ran it)."""
-    summary = {k: v for k, v in record['summary'].items() if k not in mc.TIMING_KEYS}
+    summary = {k: v for k, v in record['summary'].items() if k not in TIMING_KEYS}
     return {**{k: v for k, v in record.items() if k not in ('summary', 'worker', 'wall_s')}, 'summary': summary}
 
 
