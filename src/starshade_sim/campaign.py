@@ -338,13 +338,27 @@ def run_campaign(config: CampaignConfig, out: Path, client: Any,
         for future in futures:
             future.cancel()
     wall = time.perf_counter() - t0
-    timing = {'command': command, 'finished_utc': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
+    timing = {'command': command, 'code': code_version(), 'finished_utc': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
               'runs_executed': len(todo), 'runs_skipped': len(specs) - len(todo), 'runs_failed': failed,
               'wall_s': wall, 'runs_per_min': 60.0 * len(todo) / wall if todo and wall > 0 else None,
               'workers': len(client.scheduler_info().get('workers', {}))}
     with open(out / SESSIONS_FILE, 'a') as f:
         f.write(json.dumps(timing) + '\n')
     return timing
+
+
+def code_version() -> dict[str, Any]:
+    """The commit the runs were made with and the source files that differed from it (results
+    depend on the working tree the workers import, not only on the commit)."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        commit = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=root, capture_output=True, text=True,
+                                check=True).stdout.strip()
+        status = subprocess.run(['git', 'status', '--porcelain', '--', 'src'], cwd=root, capture_output=True,
+                                text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return {'commit': None, 'modified_src': []}
+    return {'commit': commit, 'modified_src': sorted(line[3:] for line in status.splitlines())}
 
 
 def load_sessions(out: Path) -> list[dict[str, Any]]:

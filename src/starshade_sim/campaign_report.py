@@ -275,7 +275,8 @@ def markdown(report: dict[str, Any]) -> str:
             rate = f", {ts['runs_per_min']:.1f} runs/min" if ts['runs_per_min'] else ''
             lines.append(f"- {ts['finished_utc']}: {ts['runs_executed']} runs executed, {ts['runs_skipped']} "
                          f"skipped, {ts['runs_failed']} failed, in {ts['wall_s']:.0f} s on {ts['workers']} "
-                         f"workers{rate}" + (f"; `{ts['command']}`" if ts['command'] else ''))
+                         f"workers{rate}" + (f"; `{ts['command']}`" if ts['command'] else '')
+                         + _code_note(ts.get('code')))
         lines.append('')
     if t['run_wall_s']['n']:
         lines += [f"Per baseline run: {t['run_wall_s']['mean']:.1f} s wall (max {t['run_wall_s']['max']:.1f} s); "
@@ -310,6 +311,13 @@ def markdown(report: dict[str, Any]) -> str:
                          f" ± {conv['run_means_95ci_s'][k - 1]:.0f} s | {conv['max_lateral_m'][k - 1]:.3f} m |")
     lines += ['', '## Plots', ''] + [f'- {title}: ![{name}](plots/{name}.png)' for name, title in PLOTS.items()]
     return '\n'.join(lines) + '\n'
+
+
+def _code_note(code: dict[str, Any] | None) -> str:
+    if not code or not code.get('commit'):
+        return ''
+    modified = code['modified_src']
+    return f"; code {code['commit'][:10]}" + (f" + uncommitted changes to {', '.join(modified)}" if modified else '')
 
 
 # ----------------------------------------------------------------------------- plots
