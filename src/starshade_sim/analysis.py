@@ -112,11 +112,18 @@ def load(bag: BagReader | str | Path) -> RunData:
     data = RunData(str(bag.path), bag.kind, bag.warning, dict(bag.counts), dict(bag.topics))
     payloads: dict[str, list[bytes]] = {t: [] for t in NEEDED_TOPICS}
     thr_log: list[int] = []
+    undecodable: dict[str, int] = {}
+    diag_messages = 0
     for m in bag.messages(NEEDED_TOPICS):
         if m.msgtype != TOPIC_TYPES[m.topic]:
             continue                    # a foreign type on our topic name: not ours to analyse
         if m.topic == '/diagnostics':
-            msg = bag.deserialize(m.data, m.msgtype)
+            diag_messages += 1
+            try:
+                msg = bag.deserialize(m.data, m.msgtype)
+            except Exception:      # damaged payload (see decode_columns)
+                undecodable['/diagnostics'] = undecodable.get('/diagnostics', 0) + 1
+                continue
             t = stamp_ns(msg.header)
             for s in msg.status:
                 data.statuses.append(Status(t, int(s.level), s.name, s.message,
@@ -129,7 +136,12 @@ def load(bag: BagReader | str | Path) -> RunData:
             thr_log.append(m.log_ns)
 
     def cols(topic):
-        return decode_columns(TOPIC_TYPES[topic], payloads[topic]) if payloads[topic] else None
+        if not payloads[topic]:
+            return None
+        c, bad = decode_columns(TOPIC_TYPES[topic], payloads[topic])
+        if bad:
+            undecodable[topic] = bad
+        return c or None
 
     if (c := cols('/truth/relative')) is not None:
         data.truth_t, data.truth_pos, data.truth_vel = _sorted(c['stamp_ns'], c['pos'], c['vel'])
@@ -145,6 +157,11 @@ def load(bag: BagReader | str | Path) -> RunData:
     if (c := cols('/gnc/thruster_cmd')) is not None:
         data.thr_t, data.thr = _sorted(thr_log, c['data'])
     data.statuses.sort(key=lambda s: s.t_ns)
+    bag.check_counts({**{t: len(p) for t, p in payloads.items()}, '/diagnostics': diag_messages})
+    if undecodable:
+        bag.add_warning('undecodable (damaged) messages left out: '
+                         + ', '.join(f'{t} {n}' for t, n in sorted(undecodable.items())))
+    data.warning = bag.warning       # reading may have added to it
     return data
 
 
@@ -386,8 +403,9 @@ def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_
     diags = diagnostics_summary(data)
     lat_ok = lateral['max_m'] is not None and lateral['max_m'] <= LATERAL_LIMIT_M
     lon_ok = longitudinal['max_abs_error_m'] is not None and longitudinal['max_abs_error_m'] <= LONGITUDINAL_LIMIT_M
+    # Verdicts over what could be read; `data_complete` says whether that is the whole run.
     verdicts = {'lateral_within_1m': bool(lat_ok), 'longitudinal_within_250km': bool(lon_ok),
-                'requirement_met': bool(lat_ok and lon_ok)}
+                'requirement_met': bool(lat_ok and lon_ok), 'data_complete': data.warning is None}
 
     report = {
         'bag': {'path': data.bag, 'kind': data.bag_kind, 'warning': data.warning,
@@ -447,6 +465,7 @@ def render_markdown(report: dict, plots: list[str]) -> str:
               f'| \\|z − d\\| ≤ 250 km | max {_fmt(lon["max_abs_error_m"] / 1e3 if lon["max_abs_error_m"] is not None else None)} km '
               f'at t = {lon["max_at_s"]:.0f} s | {ok(v["longitudinal_within_250km"])} |',
               f'| overall | | {ok(v["requirement_met"])} |', '',
+              *([] if v['data_complete'] else ['**Damaged bag: the verdicts cover only the readable part (see the notes).**', '']),
               f'Nominal distance d = {lon["nominal_distance_m"]:.0f} m ({lon["distance_source"]}).', '',
               '## Lateral radius', '', '| threshold | time above (s) |', '|---|---|']
     lines += [f'| {k} m | {t:.0f} |' for k, t in lat['time_above_s'].items()]
@@ -559,7 +578,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'{report["bag"]["ticks"]} ticks; max lateral {lat["max_m"]:.4f} m; max |z−d| '
           f'{lon["max_abs_error_m"] / 1e3:.3f} km; burns {report["burns_summary"]["burns"]} '
           f'({report["burns_summary"]["correction"]} correction); mean drift {_fmt(dr["all"]["mean"], ".0f")} s '
-          f'vs ideal {_fmt(dr["ideal_s"], ".0f")} s; requirement {"met" if v["requirement_met"] else "NOT met"}')
+          f'vs ideal {_fmt(dr["ideal_s"], ".0f")} s; requirement {"met" if v["requirement_met"] else "NOT met"}'
+          f'{"" if v["data_complete"] else " (on the readable part of a damaged bag)"}')
     for note in report['notes']:
         if note != report['bag']['warning']:
             print(f'note: {note}')

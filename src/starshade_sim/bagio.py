@@ -79,12 +79,38 @@ class BagReader:
             conns = [c for c in self._any.connections if wanted is None or c.topic in wanted]
             if not conns:
                 return
-            for conn, t_ns, raw in self._any.messages(connections=conns):
+            n = 0
+            it = self._any.messages(connections=conns)
+            while True:
+                try:
+                    conn, t_ns, raw = next(it)
+                except StopIteration:
+                    return
+                except Exception as exc:  # a damaged chunk (checksum, decompression, record)
+                    # Keep what was read: the storage cannot be read past a damaged chunk.
+                    self.add_warning(f'read stopped after {n} messages: {_one_line(exc)}')
+                    return
+                n += 1
                 yield RawMessage(conn.topic, conn.msgtype, t_ns, raw)
         elif self._mcap_files:
             yield from _iter_mcap(self._mcap_files, wanted)
         else:
             yield from _iter_db3(self._db3_files, wanted)
+
+    def check_counts(self, read: dict[str, int]) -> None:
+        """Compare messages read per topic with the storage's own counts (metadata / index) and
+        warn when short: damage inside a chunk can make the reader skip records silently."""
+        if self.kind != 'rosbag2':
+            return                      # recovered counts come from the same reading
+        short = {t: (self.counts[t], n) for t, n in read.items() if t in self.counts and n < self.counts[t]}
+        if short:
+            self.add_warning('fewer messages read than the bag lists: '
+                             + ', '.join(f'{t} {n} of {c}' for t, (c, n) in sorted(short.items())))
+
+    def add_warning(self, text: str) -> None:
+        """Append to `warning` (read problems found while iterating)."""
+        if self.warning is None or text not in self.warning:
+            self.warning = text if self.warning is None else f'{self.warning}; {text}'
 
     @staticmethod
     def deserialize(data: bytes, msgtype: str):
@@ -164,7 +190,7 @@ def _open_fallback(path: Path, mcaps: list[Path], db3s: list[Path], why: str) ->
 def _iter_mcap(files: list[Path], wanted: set[str] | None, stats: dict | None = None) -> Iterator[RawMessage]:
     """Messages of mcap files read front to back; a truncated tail ends the file quietly (the
     reason goes into stats['stop'])."""
-    from mcap.exceptions import EndOfFile, McapError
+    from mcap.exceptions import EndOfFile
     from mcap.reader import NonSeekingReader
     for f in files:
         with open(f, 'rb') as stream:
@@ -176,8 +202,9 @@ def _iter_mcap(files: list[Path], wanted: set[str] | None, stats: dict | None = 
                     schema, channel, message = next(it)
                 except StopIteration:
                     break
-                except (struct.error, EOFError, McapError) as exc:
-                    # A killed writer leaves a partial last record (short read) and no footer.
+                except Exception as exc:
+                    # A killed writer leaves a partial last record (short read) and no footer;
+                    # damage elsewhere shows as any decoding error. Either way: stop here.
                     if stats is not None:
                         what = 'truncated record' if isinstance(exc, (struct.error, EOFError, EndOfFile)) else _one_line(exc)
                         stats['stop'] = f'{f.name}: {what} after {f.stat().st_size} bytes'
@@ -338,9 +365,17 @@ def _fast_columns(msgtype: str, payloads: list[bytes]) -> dict[str, np.ndarray] 
     return out
 
 
-def _slow_columns(msgtype: str, payloads: list[bytes]) -> dict[str, np.ndarray]:
+def _slow_columns(msgtype: str, payloads: list[bytes]) -> tuple[dict[str, np.ndarray], int]:
     """`decode_columns` by full deserialisation (any layout)."""
-    msgs = [TYPESTORE.deserialize_cdr(p, msgtype) for p in payloads]
+    msgs = []
+    for p in payloads:
+        try:
+            msgs.append(TYPESTORE.deserialize_cdr(p, msgtype))
+        except Exception:      # damaged payload: rosbags raises whatever the garbage provokes
+            pass
+    bad = len(payloads) - len(msgs)
+    if not msgs:
+        return {}, bad
     xyz = lambda v: (v.x, v.y, v.z)
     cols: dict[str, list] = {}
     if msgtype == 'std_msgs/msg/Float64MultiArray':
@@ -348,7 +383,7 @@ def _slow_columns(msgtype: str, payloads: list[bytes]) -> dict[str, np.ndarray]:
         data = np.zeros((len(msgs), width))
         for i, m in enumerate(msgs):     # a malformed (short) array still counts as one message
             data[i, :len(m.data)] = m.data
-        return {'data': data}
+        return {'data': data}, bad
     for m in msgs:
         row = {'stamp_ns': int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)}
         if msgtype == 'nav_msgs/msg/Odometry':
@@ -364,7 +399,7 @@ def _slow_columns(msgtype: str, payloads: list[bytes]) -> dict[str, np.ndarray]:
             raise ValueError(f'no column decoding for {msgtype}')
         for k, v in row.items():
             cols.setdefault(k, []).append(v)
-    return {k: np.asarray(v, dtype=np.int64 if k == 'stamp_ns' else float) for k, v in cols.items()}
+    return {k: np.asarray(v, dtype=np.int64 if k == 'stamp_ns' else float) for k, v in cols.items()}, bad
 
 
 COLUMN_TYPES = ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/AccelStamped',
@@ -372,16 +407,17 @@ COLUMN_TYPES = ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/AccelStamped',
                 'std_msgs/msg/Float64MultiArray')
 
 
-def decode_columns(msgtype: str, payloads: list[bytes], *, fast: bool = True) -> dict[str, np.ndarray]:
+def decode_columns(msgtype: str, payloads: list[bytes], *, fast: bool = True) -> tuple[dict[str, np.ndarray], int]:
     """The fields analysis needs of many messages of one of COLUMN_TYPES, as arrays:
     'stamp_ns' (N,) int64 for stamped types; Odometry 'pos', 'vel' (N, 3), 'pos_cov', 'vel_cov'
     (N, 36); AccelStamped 'lin'; AccelWithCovarianceStamped 'lin', 'cov'; Vector3Stamped 'vec';
     Float64MultiArray 'data' (N, width). Byte offsets when every payload has the same layout,
-    full deserialisation otherwise (same result)."""
+    full deserialisation otherwise (same result). Also returns the number of payloads that
+    could not be decoded (damaged storage) and were left out."""
     if fast:
         cols = _fast_columns(msgtype, payloads)
         if cols is not None:
-            return cols
+            return cols, 0
     return _slow_columns(msgtype, payloads)
 
 

@@ -140,11 +140,16 @@ class Recorded:
 def load_recorded(bag_path) -> Recorded:
     """Deserialise what the re-run needs; raises BagError (unreadable) or ValueError (no estimates)."""
     shear, rng, cmds, odoms, accels = {}, {}, {}, {}, {}
-    skipped = 0
+    skipped = undecodable = 0
     with open_bag(bag_path) as bag:
-        warning = bag.warning
+        read = {t: 0 for t in TOPICS}
         for m in bag.messages(TOPICS):
-            msg = bag.deserialize(m.data, m.msgtype)
+            read[m.topic] = read.get(m.topic, 0) + 1
+            try:
+                msg = bag.deserialize(m.data, m.msgtype)
+            except Exception:      # damaged payload: leave it out, as analysis does
+                undecodable += 1
+                continue
             if m.topic in ('/sensors/shear', '/sensors/range'):
                 if msg.header.frame_id != FRAME_FORMATION:
                     skipped += 1
@@ -159,6 +164,10 @@ def load_recorded(bag_path) -> Recorded:
                 odoms[_stamp(msg.header)] = msg
             else:
                 accels[_stamp(msg.header)] = msg
+        bag.check_counts(read)
+        if undecodable:
+            bag.add_warning(f'{undecodable} undecodable (damaged) messages left out')
+        warning = bag.warning
     if not odoms:
         raise ValueError('the bag has no /gnc/estimate messages: nothing to compare with')
     ticks = sorted(odoms)

@@ -36,7 +36,7 @@ def test_lateral_and_longitudinal_metrics(good):
     assert rep['longitudinal']['max_abs_error_m'] == pytest.approx(dz.max(), rel=1e-12)
     assert rep['longitudinal']['distance_source'].startswith('summary.json')
     assert rep['verdicts'] == {'lateral_within_1m': True, 'longitudinal_within_250km': True,
-                               'requirement_met': True}
+                               'requirement_met': True, 'data_complete': True}
 
 
 def test_burns_and_delta_v(good):
@@ -129,7 +129,7 @@ def test_violating_run_verdicts(tmp_path):
     r = np.hypot(run.pos[:, 0], run.pos[:, 1])
     assert r.max() > 1.0
     assert rep['verdicts'] == {'lateral_within_1m': False, 'longitudinal_within_250km': False,
-                               'requirement_met': False}
+                               'requirement_met': False, 'data_complete': True}
     assert rep['burn_count_check']['burns'] == 0 == rep['burn_count_check']['nonzero_thruster_cmds']
     assert rep['lateral_radius']['time_above_s']['1'] == pytest.approx(float(np.sum(r > 1.0)))
     assert rep['longitudinal']['distance_source'] == '--distance'

@@ -160,8 +160,9 @@ def test_fast_column_decoding_equals_full_deserialisation(bag):
                 by_topic.setdefault((m.topic, m.msgtype), []).append(m.data)
     assert len(by_topic) == 7
     for (topic, msgtype), payloads in by_topic.items():
-        fast = decode_columns(msgtype, payloads)
-        slow = decode_columns(msgtype, payloads, fast=False)
+        fast, bad_fast = decode_columns(msgtype, payloads)
+        slow, bad_slow = decode_columns(msgtype, payloads, fast=False)
+        assert bad_fast == bad_slow == 0
         assert fast.keys() == slow.keys(), topic
         for k in fast:
             np.testing.assert_array_equal(fast[k], slow[k], err_msg=f'{topic} {k}')
@@ -172,6 +173,28 @@ def test_mixed_layouts_fall_back_to_deserialisation():
     from starshade_sim.bagio import decode_columns
     msgs = [synthbag._odom(k * 10**9, 'formation' if k % 2 else 'x', (k, 0, 0), (0, 0, k)) for k in range(4)]
     payloads = [synthbag.TS.serialize_cdr(m, 'nav_msgs/msg/Odometry') for m in msgs]
-    cols = decode_columns('nav_msgs/msg/Odometry', payloads)
+    cols, bad = decode_columns("nav_msgs/msg/Odometry", payloads)
+    assert bad == 0
     np.testing.assert_array_equal(cols['pos'][:, 0], [0, 1, 2, 3])
     np.testing.assert_array_equal(cols['stamp_ns'], [0, 10**9, 2 * 10**9, 3 * 10**9])
+
+
+def test_damaged_chunk_keeps_what_is_readable(bag, tmp_path):
+    """Random bytes over the middle of an intact bag (bit rot, a bad copy): the analysis keeps
+    what can be read, says so, and marks its verdicts as covering only that part."""
+    import random
+    from starshade_sim import analysis
+    d = tmp_path / 'damaged'
+    shutil.copytree(bag, d)
+    f = next(d.glob('*.mcap'))
+    data = bytearray(f.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 100000] = random.Random(3).randbytes(100000)
+    f.write_bytes(bytes(data))
+    rep = analysis.run(d, tmp_path / 'out', distance_m=synthbag.DISTANCE_M, plots=False)
+    assert 0 < rep['bag']['ticks'] < 2000
+    assert rep['verdicts']['data_complete'] is False
+    assert rep['bag']['warning'] and 'fewer messages read' in rep['bag']['warning']
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'rerun_gnc.py'), str(d)],
+                         capture_output=True, text=True)
+    assert res.returncode == 0 and 'Traceback' not in res.stderr and 'warning' in res.stderr
