@@ -189,8 +189,10 @@ def tick_period_s(t_ns: np.ndarray) -> float:
 
 
 def _fval(values: dict, key: str) -> float | None:
+    """A diagnostic value as a finite float, None when absent, not a number, NaN or inf (the
+    report must stay valid JSON)."""
     try:
-        return float(values[key])
+        return _f(float(values[key]))
     except (KeyError, ValueError):
         return None
 
@@ -374,8 +376,10 @@ def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_
     burns = burns_from(data)
     n_nonzero = int(np.sum(np.any(data.thr > 0, axis=1))) if len(data.thr) else 0
     n_dv = int(np.sum(np.any(data.dv != 0, axis=1))) if len(data.dv) else 0
+    n_bad = int(np.sum(~np.all(np.isfinite(data.thr), axis=1))) if len(data.thr) else 0
     burn_check = {'burns': len(burns), 'nonzero_thruster_cmds': n_nonzero, 'nonzero_delta_v_cmds': n_dv,
-                  'thruster_cmd_messages': int(len(data.thr)), 'consistent': len(burns) == n_nonzero}
+                  'thruster_cmd_messages': int(len(data.thr)), 'nonfinite_thruster_cmds': n_bad,
+                  'consistent': len(burns) == n_nonzero}
     if not burn_check['consistent']:
         notes.append(f'burn count mismatch: {len(burns)} burn decisions on /diagnostics but '
                      f'{n_nonzero} non-zero /gnc/thruster_cmd messages')
@@ -516,6 +520,17 @@ def render_markdown(report: dict, plots: list[str]) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def _json_safe(obj):
+    """NaN/inf → None everywhere (JSON has no NaN; a rogue NaN thruster command may be recorded)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
 def find_summary(bag_path: str | Path) -> dict | None:
     """The run's summary.json: next to the bag directory (RUN_DIR/summary.json) or inside it."""
     p = Path(bag_path)
@@ -543,7 +558,7 @@ def run(bag_path: str | Path, out_dir: str | Path, *, distance_m: float | None =
         from .plots import make_plots    # matplotlib only when plotting
         pngs = make_plots(data, report, out)
     report['plots'] = [Path(p).name for p in pngs]
-    (out / 'report.json').write_text(json.dumps(report, indent=1))
+    (out / 'report.json').write_text(json.dumps(_json_safe(report), indent=1, allow_nan=False))
     (out / 'report.md').write_text(render_markdown(report, pngs))
     return report
 
