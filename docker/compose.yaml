@@ -31,7 +31,6 @@ x-node: &node
 services:
   env:
     <<: *node
-    container_name: starshade_env
     command: ["starshade-env-node", "--ros-args", "--params-file", "/scenario.yaml"]
 
   shear_sensor:
