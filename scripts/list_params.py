@@ -1,0 +1,11 @@
+#!/usr/bin/env python3
+"""Print the parameter reference of every node as Markdown (docs/parameters.md is its output)."""
+import sys
+
+import _bootstrap
+
+_bootstrap.ensure_venv()
+
+from starshade_sim.paramdoc import markdown  # noqa: E402
+
+sys.stdout.write(markdown())
