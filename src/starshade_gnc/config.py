@@ -56,12 +56,14 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
               'commanded Δv above this norm (m/s) is implausible: not applied, reported', minimum=1e-6,
               maximum=100.0),
     ParamSpec('burn.mass_knowledge_3sigma_kg', 50.0,
-              'on-board mass knowledge error, 3σ (kg): scales the Δv magnitude error', minimum=0.0, maximum=1e4),
+              'on-board mass knowledge error, 3σ (kg): prior uncertainty of the estimated Δv scale '
+              '(realised / commanded), a per-run bias', minimum=0.0, maximum=1e4),
     ParamSpec('burn.nominal_mass_kg', 1300.0,
               'spacecraft mass used to turn the mass error into a Δv fraction (kg)', minimum=1.0, maximum=1e6),
     ParamSpec('burn.magnitude_3sigma_fraction', 0.0224,
-              'Δv magnitude execution error, 3σ fraction: RSS of the unknown 2 % bias and 1 % per-burn '
-              'variation (conservative: no averaging over thrusters)', minimum=0.0, maximum=1.0),
+              'Δv magnitude execution error per burn, 3σ fraction: RSS of the unknown 2 % thruster bias '
+              '(which thrusters fire changes with the spin phase) and the 1 % per-burn variation, '
+              'conservatively without averaging over thrusters', minimum=0.0, maximum=1.0),
     ParamSpec('burn.angle_3sigma_rad', 0.75 * DEG_TO_RAD + 0.1 * DEG_TO_RAD,
               'Δv direction execution error, 3σ (rad): unknown 0.75° bias + 0.1° variation', minimum=0.0,
               maximum=1.0),
@@ -115,7 +117,7 @@ class EstimatorConfig:
     jerk_psd: float
     velocity_psd: float
     max_delta_v_mps: float
-    mass_fraction_sigma: float          # 1σ Δv magnitude fraction from mass knowledge
+    mass_fraction_sigma: float          # 1σ prior of the Δv scale (mass knowledge, fraction)
     magnitude_sigma: float              # 1σ Δv magnitude execution fraction
     angle_sigma_rad: float              # 1σ Δv direction error
     velocity_floor_sigma: float         # 1σ per axis, m/s

@@ -18,10 +18,12 @@ longest drift T = σ + τ wins. The vertical start x0 = 0 is the root t = 0 (tan
 a start on the circle near the top is the root with σ = 0 (it starts at its own tangent point).
 
 Starts outside the circle (the burn fires beyond the targeting radius) enter it once and then
-behave as above. Where no admissible root exists (outside and above, e.g. an outer-threshold burn
-near the top), the problem is solved on the circle through p0 (radius |p0|), which always has a
-solution: the trajectory stays within |p0| ≤ the outer threshold and ends at the bottom, where the
-next burn re-targets the real circle.
+behave as above. Where no admissible root exists (outside and above the well's level, e.g. an
+outer-threshold burn on the far side), the fallback is the horizontal throw: v0 = (−x0/T, 0),
+T = √(2(1 + y0)), which falls straight into the well. Its radius decreases from the start (the
+longest trajectory staying within |p0| would start tangentially, and with estimation errors the
+outer threshold would fire again and again) and it stays inside |p0|. The next burn, at the
+well, re-targets the circle normally.
 """
 from __future__ import annotations
 
@@ -131,19 +133,17 @@ def _solve_unit(x0: float, y0: float) -> DriftPlan | None:
 def plan_drift(p0_nd) -> DriftPlan:
     """Solve the nondimensional targeting problem from start p0_nd = (x0, y0) (acceleration (0, −1),
     well (0, −1), unit targeting circle). Returns the initial velocity, drift time to the well and
-    tangent point. Starts with no admissible solution (outside and above the circle) are planned on
-    the circle through the start (see the module docstring): then the trajectory ends at (0, −|p0|).
-    The origin always has the vertical solution, so r0 > 0 there."""
+    tangent point. Starts with no admissible solution (outside the circle, above the well's level)
+    get the horizontal throw into the well (module docstring); their "tangent point" is the start,
+    the trajectory's outermost point."""
     x0, y0 = float(p0_nd[0]), float(p0_nd[1])
     plan = _solve_unit(x0, y0)
     if plan is not None:
         return plan
-    # Every start inside the circle has an admissible root (dense sweep in the tests); if rounding
-    # ever defeated that, the circle through p0 is a safe plan there too (it stays within |p0|).
-    r0 = math.hypot(x0, y0)
-    unit = _solve_unit(x0 / r0, y0 / r0)
-    k = math.sqrt(r0)
-    return DriftPlan(unit.v0 * k, unit.drift_time * k, unit.tangent_point * r0)
+    # Every start inside the circle or below the well's level has an admissible root (dense
+    # sweeps in the tests), so here 1 + y0 > 0.
+    T = math.sqrt(2.0 * max(1.0 + y0, 1e-12))
+    return DriftPlan(np.array([-x0 / T, 0.0]), T, np.array([x0, y0]))
 
 
 def trajectory_nd(p0_nd, v0_nd, t_nd) -> np.ndarray:

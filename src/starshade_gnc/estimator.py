@@ -1,5 +1,7 @@
-"""9-state Kalman filter on the starshade's relative position, velocity and non-thrust acceleration
-in frame F, with a constant-acceleration model (DESIGN.md section 6). State order [p, v, a].
+"""Kalman filter on the starshade's relative position, velocity and non-thrust acceleration in
+frame F, with a constant-acceleration model (DESIGN.md section 6), augmented internally with one
+more state: the Δv scale k = realised / commanded Δv. State order [p, v, a, k]; the published
+estimate is the 9-state [p, v, a] with its 9×9 covariance.
 
 Time handling. Measurements describe the state ~1 s before they are delivered (systematic delay,
 unknown to the flight software) and carry the sensor's time tag; they are processed at their
@@ -17,15 +19,18 @@ time"), and each `step` returns a prediction of it to the tick time. A measureme
 Measurements of one tick are processed in tag order.
 
 Burns. The controller's command of the previous tick is given to `step`; it acts at its stamp +
-the nominal command delay (thrust start t_b). It is applied to the velocity as an impulse just
-after t_b: the estimate at t_b itself (the tick after the command) is still the pre-burn state,
-like the truth at that instant, and includes the burn from the next tick on (the controller's
-minimum burn interval, > the command delay, keeps it from commanding again meanwhile),
-with an added velocity covariance (the seeds' "different Q matrix") from the known execution
-errors and the on-board mass-knowledge error: along the Δv, (σ_mass² + σ_magnitude²)|Δv|²;
-across, σ_angle²|Δv|²; plus a floor. Measurements tagged within [t_b − margin, t_b + window +
-margin] are not used (the burn is < 1 s; the margin covers the unknown delay variation and
-time-tag errors); they are counted in `skipped_during_burn`, not reported as faults.
+the nominal command delay (thrust start t_b). It is applied to the velocity as an impulse k·Δv
+just after t_b: the estimate at t_b itself (the tick after the command) is still the pre-burn
+state, like the truth at that instant, and includes the burn from the next tick on (the
+controller's minimum burn interval, > the command delay, keeps it from commanding again
+meanwhile). The on-board mass-knowledge error (50 kg 3σ, the seeds' driving error source) is a
+per-run bias, the same for every burn, so it is not burn noise but the prior of k (1 ± σ_mass);
+the filter learns k from the velocity change each burn really caused. The per-burn execution
+errors enter as an added velocity covariance (the seeds' "different Q matrix"): along the Δv,
+σ_magnitude²|Δv|²; across, σ_angle²|Δv|²; plus a floor. Measurements tagged within
+[t_b − margin, t_b + window + margin] are not used (the burn is < 1 s; the margin covers the
+unknown delay variation and time-tag errors); they are counted in `skipped_during_burn`, not
+reported as faults.
 
 Gating. Non-finite values or covariances, covariances that are not positive definite or absurdly
 large, shear components or ranges outside plausible bounds, and innovations whose normalised
@@ -52,20 +57,27 @@ RANGE_TOPIC = '/sensors/range'
 COMMAND_TOPIC = '/gnc/delta_v_cmd'
 
 _I3 = np.eye(3)
-_I9 = np.eye(9)
+_N = 10          # filter states: p, v, a (F) and the Δv scale k (realised / commanded)
+_K = 9           # index of k
 
 
 def _transition_stack() -> np.ndarray:
-    """(11, 162) basis B such that c @ B = [F(dt).ravel(), Q(dt).ravel()] with
+    """(11, 200) basis B such that c @ B = [F(dt).ravel(), Q(dt).ravel()] with
     c = [1, dt, ½dt², J·dt, J·dt², J·dt³, J·dt⁴, J·dt⁵, W·dt, W·dt², W·dt³]: one small product
     instead of building F and Q element by element (numpy call overhead dominates the
-    estimator's 50 µs budget). F is the constant-acceleration transition; Q the discrete noise
-    of white jerk (psd J) and white acceleration (psd W), per axis
+    estimator's 50 µs budget). F is the constant-acceleration transition (k constant); Q the
+    discrete noise of white jerk (psd J) and white acceleration (psd W), per axis
     Q = J[dt⁵/20, dt⁴/8, dt³/6; ·, dt³/3, dt²/2; ·, ·, dt] + W[dt³/3, dt²/2, 0; ·, dt, 0; ·, ·, 0]."""
-    stack = np.zeros((11, 162))
-    stack[0, :81] = _I9.ravel()
-    stack[1, :81] = np.kron(np.eye(3, k=1), _I3).ravel()
-    stack[2, :81] = np.kron(np.eye(3, k=2), _I3).ravel()
+    def embed(m9: np.ndarray) -> np.ndarray:
+        m = np.zeros((_N, _N))
+        m[:9, :9] = m9
+        return m.ravel()
+
+    n2 = _N * _N
+    stack = np.zeros((11, 2 * n2))
+    stack[0, :n2] = np.eye(_N).ravel()
+    stack[1, :n2] = embed(np.kron(np.eye(3, k=1), _I3))
+    stack[2, :n2] = embed(np.kron(np.eye(3, k=2), _I3))
     # (row of c, block entry (i, j) of the per-axis 3×3, coefficient)
     terms = [(3, (2, 2), 1.0), (4, (1, 2), 0.5), (5, (0, 2), 1 / 6), (5, (1, 1), 1 / 3),
              (6, (0, 1), 1 / 8), (7, (0, 0), 1 / 20),
@@ -73,7 +85,7 @@ def _transition_stack() -> np.ndarray:
     for row, (i, j), coef in terms:
         block = np.zeros((3, 3))
         block[i, j] = block[j, i] = coef
-        stack[row, 81:] += np.kron(block, _I3).ravel()
+        stack[row, n2:] += embed(np.kron(block, _I3))
     return stack
 
 
@@ -81,14 +93,15 @@ _STACK = _transition_stack()
 
 
 def transition(dt: float, jerk_psd: float, vel_psd: float) -> tuple[np.ndarray, np.ndarray]:
-    """(F, Q) of the constant-acceleration model over dt (s), each (9, 9)."""
+    """(F, Q) of the filter model over dt (s), each (10, 10): states [p, v, a, k]."""
     dt2 = dt * dt
     dt3 = dt2 * dt
     j, w = jerk_psd, vel_psd
     c = np.array([1.0, dt, 0.5 * dt2, j * dt, j * dt2, j * dt3, j * dt2 * dt2, j * dt2 * dt3,
                   w * dt, w * dt2, w * dt3])
     fq = c @ _STACK
-    return fq[:81].reshape(9, 9), fq[81:].reshape(9, 9)
+    n2 = _N * _N
+    return fq[:n2].reshape(_N, _N), fq[n2:].reshape(_N, _N)
 
 
 class Estimator:
@@ -96,9 +109,9 @@ class Estimator:
 
     def __init__(self, config: EstimatorConfig):
         self.config = config
-        self.x = np.concatenate([config.initial_position, config.initial_velocity,
-                                 config.initial_acceleration])
-        self.P = config.initial_covariance.copy()
+        self.x, self.P = self._augment(np.concatenate([config.initial_position, config.initial_velocity,
+                                                       config.initial_acceleration]),
+                                       config.initial_covariance)
         self.t_ns: int | None = None        # filter time; None until the first step
         self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # (t_b ns, Δv, cov), sorted
         self._windows: list[tuple[int, int]] = []                     # no-measurement intervals, ns
@@ -144,13 +157,26 @@ class Estimator:
             diags.append(Diagnostic(t_ns, Level.ERROR, NAME, 'non-finite estimate: tick discarded', {}))
             x, P = self._output(t_ns)
         self._windows = [w for w in self._windows if w[1] >= t_ns - int(self.config.max_age_s * NS_PER_S)]
-        return StateEstimate(t_ns, x[0:3].copy(), x[3:6].copy(), x[6:9].copy(), P), diags
+        return StateEstimate(t_ns, x[0:3].copy(), x[3:6].copy(), x[6:9].copy(), P[:9, :9].copy()), diags
+
+    @property
+    def dv_scale(self) -> tuple[float, float]:
+        """Estimated ratio realised / commanded Δv (mainly the on-board mass error) and its 1σ."""
+        return float(self.x[_K]), math.sqrt(float(self.P[_K, _K]))
+
+    def _augment(self, x9: np.ndarray, P9: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """[p, v, a] and their covariance with the Δv scale k appended at its prior: 1 ± the
+        on-board mass-knowledge error (fraction)."""
+        P = np.zeros((_N, _N))
+        P[:9, :9] = P9
+        P[_K, _K] = self.config.mass_fraction_sigma ** 2
+        return np.append(np.asarray(x9, dtype=float), 1.0), P
 
     def _output(self, t_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """Prediction of the filter state to the tick time, with the burns due by then."""
         horizon = [b for b in self._pending if b[0] < t_ns]
         x, P = self._predict(self.x, self.P, self.t_ns, t_ns, horizon)
-        return x, (P.copy() if P is self.P else P)
+        return x, P
 
     def _start(self, t_ns: int, tags: list[int]) -> None:
         """First step: the initial estimate describes the first tick. Samples delivered with it
@@ -166,16 +192,15 @@ class Estimator:
             self.t_ns = t0
 
     def restore(self, estimate: StateEstimate) -> None:
-        """Restart from a published estimate (after a node crash): its state and full covariance
-        at its stamp become the filter state. Pending burns, burn windows and per-sensor tag
-        history are forgotten (the burn of the tick before the crash is given again by the caller
-        if it has not acted yet)."""
+        """Restart from a published estimate (after a node crash): its state and covariance at
+        its stamp become the filter state; the Δv scale (not published) restarts at its prior.
+        Pending burns, burn windows and per-sensor tag history are forgotten (the burn of the tick
+        before the crash is given again by the caller if it has not acted yet)."""
         x = np.concatenate([estimate.position, estimate.velocity, estimate.acceleration]).astype(float)
         P = np.asarray(estimate.covariance, dtype=float).reshape(9, 9)
         if not (np.isfinite(x).all() and np.isfinite(P).all()):
             raise ValueError('cannot restore from a non-finite estimate')
-        self.x = x
-        self.P = 0.5 * (P + P.T)
+        self.x, self.P = self._augment(x, 0.5 * (P + P.T))
         self.t_ns = int(estimate.stamp_ns)
         self._pending.clear()
         self._windows.clear()
@@ -208,7 +233,8 @@ class Estimator:
         t_b = burn.stamp_ns + int(round(cfg.command_delay_s * NS_PER_S))
         u = dv / mag
         uu = np.outer(u, u)
-        along = (cfg.mass_fraction_sigma ** 2 + cfg.magnitude_sigma ** 2) * mag * mag
+        # The mass part of the magnitude error is the estimated scale k, not burn noise.
+        along = cfg.magnitude_sigma ** 2 * mag * mag
         across = (cfg.angle_sigma_rad * mag) ** 2
         qb = along * uu + across * (_I3 - uu) + cfg.velocity_floor_sigma ** 2 * _I3
         self._pending.append((t_b, dv.copy(), qb))
@@ -226,10 +252,13 @@ class Estimator:
             if t_b > t:
                 x, P = self._propagate(x, P, (t_b - t) / NS_PER_S)
                 t = t_b
-            x = x.copy()
-            x[0:3] += dv * ((t - t_b) / NS_PER_S)
-            x[3:6] += dv
-            P = P.copy()
+            # Realised Δv = k·dv: linear in the state, Jacobian G = ∂[p, v]/∂k.
+            g = np.zeros(_N)
+            g[0:3] = dv * ((t - t_b) / NS_PER_S)
+            g[3:6] = dv
+            x = x + g * float(x[_K])
+            Pk = P[:, _K]
+            P = P + np.outer(g, Pk) + np.outer(Pk, g) + float(P[_K, _K]) * np.outer(g, g)
             P[3:6, 3:6] += qb
         if t1_ns > t:
             x, P = self._propagate(x, P, (t1_ns - t) / NS_PER_S)

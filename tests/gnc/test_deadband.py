@@ -163,6 +163,7 @@ def test_every_planned_trajectory_stays_inside():
         p0 = (ri * math.cos(ti), ri * math.sin(ti))
         plan = plan_drift(p0)
         _, rad = check_plan(p0, plan)
+        assert abs(np.hypot(*plan.tangent_point) - 1.0) < 1e-9      # a tangent solution, no fallback
         worst = max(worst, rad.max())
         # The drift can never beat the global optimum from the well.
         assert 0.0 < plan.drift_time <= 4.0 + 1e-9
@@ -171,10 +172,12 @@ def test_every_planned_trajectory_stays_inside():
 
 def test_starts_outside_the_circle():
     """Burns fire beyond the targeting radius (inner threshold = targeting radius; outer threshold
-    at 0.9/0.7 ≈ 1.29). The plan enters once and then stays inside the circle if it can reach the
-    well; otherwise (outside and above) it stays within |p0| and ends at (0, −|p0|)."""
+    at 0.9/0.7 ≈ 1.29). Every plan ends at the well and never goes beyond |p0|. Where the tangent
+    solution exists the trajectory enters once and stays inside the circle; elsewhere (outside,
+    above the well's level) the horizontal throw moves inward from the start."""
     rng = np.random.default_rng(3)
-    for _ in range(1000):
+    fallbacks = 0
+    for _ in range(2000):
         r0 = rng.uniform(1.0, 0.9 / 0.7)
         th = rng.uniform(0.0, 2.0 * np.pi)
         p0 = np.array([r0 * math.cos(th), r0 * math.sin(th)])
@@ -182,14 +185,16 @@ def test_starts_outside_the_circle():
         t = np.linspace(0.0, plan.drift_time, 4001)
         traj = trajectory_nd(p0, plan.v0, t)
         rad = np.hypot(traj[:, 0], traj[:, 1])
-        end = traj[-1]
+        assert np.allclose(traj[-1], WELL, atol=END_TOL)
         assert rad.max() <= r0 + INSIDE_TOL
-        if np.allclose(end, WELL, atol=END_TOL):
+        if np.allclose(plan.tangent_point, p0):
+            fallbacks += 1
+            assert p0[1] > -1.0
+            assert plan.v0 @ p0 <= 0.0 and np.all(np.diff(rad[:100]) < 0.0)
+        else:
             entered = np.argmax(rad <= 1.0 + 1e-12)
             assert rad[entered:].max() <= 1.0 + INSIDE_TOL
-        else:
-            assert np.allclose(end, [0.0, -r0], atol=END_TOL)
-            assert p0[1] > -1.0            # only starts not below the well need the fallback
+    assert 100 < fallbacks < 1900
 
 
 # ----------------------------------------------------------------------------- convergence

@@ -65,13 +65,17 @@ def nees(est: StateEstimate, x_true: np.ndarray) -> float:
     return float(es @ np.linalg.solve(C, es))
 
 
-def run(rng, n_ticks, burn_ticks=(), range_offset_s=-0.37, record=()):
+def run(rng, n_ticks, burn_ticks=(), range_offset_s=-0.37, record=(), dv_scale=None, params=None):
     """One simulated run; returns {tick: (estimate, true state)} for the ticks in `record`, and
     the estimator. Shear samples are taken at k − 1 + jitter and delivered at tick k tagged k − 1
-    (1 ms σ sample-time noise unknown to the filter); range samples likewise, offset in time."""
+    (1 ms σ sample-time noise unknown to the filter); range samples likewise, offset in time.
+    Burns realise dv_scale × the command (drawn per run from the mass-knowledge error unless
+    given) plus per-burn execution errors."""
     truth = Truth(rng)
-    est = initial_estimate(truth, rng)
+    est = initial_estimate(truth, rng, params)
     cfg = est.config
+    if dv_scale is None:
+        dv_scale = 1.0 + rng.normal(0, cfg.mass_fraction_sigma)
     out = {}
     previous_cmd = None
     burn_set = set(burn_ticks)
@@ -94,10 +98,9 @@ def run(rng, n_ticks, burn_ticks=(), range_offset_s=-0.37, record=()):
             previous_cmd = cmd
             # Execution errors drawn from the filter's own burn error model (1σ values).
             u = dv / np.linalg.norm(dv)
-            along = math.hypot(cfg.mass_fraction_sigma, cfg.magnitude_sigma)
             perp = rng.normal(0, cfg.angle_sigma_rad, 3)
             perp -= (perp @ u) * u
-            real = dv * (1.0 + rng.normal(0, along)) + np.linalg.norm(dv) * perp
+            real = dv * (dv_scale + rng.normal(0, cfg.magnitude_sigma)) + np.linalg.norm(dv) * perp
             truth.burns.append((k + cfg.command_delay_s + rng.normal(0, 0.05 / 3), real))
         if k in record:
             out[k] = (e, truth.state(float(k)))
@@ -141,6 +144,18 @@ def test_nees_with_burns():
     for c in checks:
         m = float(np.mean(values[c]))
         assert lo <= m <= hi, (c, m, lo, hi)
+
+
+def test_delta_v_scale_is_learnt():
+    """Burns that realise 3 % more than commanded (a ~40 kg mass error): the filter's Δv scale
+    converges to it, within its own uncertainty, which shrinks with every burn."""
+    rng = np.random.default_rng(31)
+    burns = tuple(range(100, 3000, 300))
+    # No controller here: the starshade drifts tens of metres, so the plausibility bound is opened.
+    _, est = run(rng, 3000, burn_ticks=burns, dv_scale=1.03, params={'gate.max_shear_m': 1e4})
+    k, sig = est.dv_scale
+    assert sig < 0.5 * est.config.mass_fraction_sigma
+    assert abs(k - 1.03) < 3.0 * sig, (k, sig)
 
 
 def test_lateral_acceleration_converges_within_10_minutes():
