@@ -6,6 +6,7 @@ from PyPI). Output is kept identical to the CLI's so that people can switch betw
   formatting such as `1.0e-05`, `.nan`, `.inf`), followed by a `---` line. Like the CLI, arrays,
   byte strings and strings longer than `--truncate-length` (default 128) are cut and end with a
   `'...'` item; `--full-length` prints everything. None of this project's messages is that long.
+  `--no-arr` / `--no-str` replace array and string fields by the CLI's placeholders.
 - `--field a.b` prints one field: a sub-message as YAML, a primitive as its YAML scalar.
 - The message class is imported at run time from the type name the graph advertises
   ('geometry_msgs/msg/Vector3Stamped' → geometry_msgs.msg.Vector3Stamped), so any installed
@@ -22,6 +23,7 @@ import os
 import sys
 import time
 from collections import OrderedDict
+from dataclasses import dataclass
 
 import numpy as np
 import yaml
@@ -44,37 +46,81 @@ def is_message(obj) -> bool:
     return hasattr(obj, 'get_fields_and_field_types')
 
 
-def _convert(value, truncate: int | None):
-    """A field value → plain Python data, as rosidl_runtime_py's `_convert_value`."""
+@dataclass(frozen=True)
+class Format:
+    """The CLI's output options: truncate_length (None = --full-length), --no-arr, --no-str."""
+    truncate: int | None = DEFAULT_TRUNCATE_LENGTH
+    no_arr: bool = False
+    no_str: bool = False
+
+
+DEFAULT_FORMAT = Format()
+
+
+def _type_name(t) -> str:
+    from rosidl_parser import definition as d
+    if isinstance(t, d.BasicType):
+        return t.typename
+    if isinstance(t, d.AbstractString):
+        return 'string'
+    if isinstance(t, d.AbstractWString):
+        return 'wstring'
+    if isinstance(t, d.NamedType):
+        return t.name
+    if isinstance(t, d.NamespacedType):
+        return '/'.join(t.namespaced_name())
+    return 'unknown'
+
+
+def _array_info(value, field_type) -> str:
+    """--no-arr placeholder, worded as the CLI's."""
+    from rosidl_parser import definition as d
+    name = _type_name(field_type.value_type)
+    if isinstance(field_type, d.Array):
+        return f'<array type: {name}[{field_type.size}]>'
+    if isinstance(field_type, d.BoundedSequence):
+        return f'<sequence type: {name}[{field_type.maximum_size}], length: {len(value)}>'
+    if isinstance(field_type, d.UnboundedSequence):
+        return f'<sequence type: {name}, length: {len(value)}>'
+    return 'unknown'
+
+
+def _convert(value, fmt: Format, field_type=None):
+    """A field value → plain Python data, as rosidl_runtime_py's `_convert_value` does it."""
+    truncate = fmt.truncate
     if isinstance(value, bytes):
         if truncate is not None and len(value) > truncate:
             return ''.join(chr(c) for c in value[:truncate]) + '...'
         return ''.join(chr(c) for c in value)
     if isinstance(value, str):
+        if fmt.no_str:
+            return f'<string length: <{len(value)}>>'
         return value[:truncate] + '...' if truncate is not None and len(value) > truncate else value
     if isinstance(value, (array.array, list, tuple, np.ndarray)):
+        if fmt.no_arr and field_type is not None:
+            return _array_info(value, field_type)
         # numpy arrays (fixed-size fields) and array.array (sequences) become lists of Python
         # scalars: numpy scalars would be dumped as python/object tags.
         items = value.tolist() if isinstance(value, (np.ndarray, array.array)) else list(value)
         cut = truncate is not None and len(items) > truncate
-        out = [_convert(v, truncate) for v in (items[:truncate] if cut else items)]
+        out = [_convert(v, fmt) for v in (items[:truncate] if cut else items)]
         return out + ['...'] if cut else out
     if is_message(value):
-        return message_to_ordereddict(value, truncate)
+        return message_to_ordereddict(value, fmt)
     if isinstance(value, np.generic):
         return value.item()
     return value
 
 
-def message_to_ordereddict(msg, truncate: int | None = DEFAULT_TRUNCATE_LENGTH) -> OrderedDict:
+def message_to_ordereddict(msg, fmt: Format = DEFAULT_FORMAT) -> OrderedDict:
     """Fields of an rclpy message in declaration order, recursively converted."""
-    return OrderedDict((name, _convert(getattr(msg, name), truncate))
-                       for name in msg.get_fields_and_field_types())
+    return OrderedDict((name, _convert(getattr(msg, name), fmt, field_type))
+                       for name, field_type in zip(msg.get_fields_and_field_types(), msg.SLOT_TYPES))
 
 
-def to_yaml(value, truncate: int | None = DEFAULT_TRUNCATE_LENGTH) -> str:
+def to_yaml(value, fmt: Format = DEFAULT_FORMAT) -> str:
     """A message (or a field value) as the YAML text `ros2 topic echo` prints before `---`."""
-    data = _convert(value, truncate)
+    data = _convert(value, fmt)
     if isinstance(data, (dict, list)):
         return yaml.dump(data, Dumper=_Dumper, allow_unicode=True, width=sys.maxsize, default_flow_style=False)
     # A scalar: the YAML representation without the explicit document end marker ("...").
@@ -148,7 +194,7 @@ def wait_for_type(node, rclpy, topic: str, timeout_s: float) -> str | None:
 
 
 def echo(topic: str, *, msg_type: str | None = None, field: str | None = None, count: int | None = None,
-         truncate: int | None = DEFAULT_TRUNCATE_LENGTH, domain_id: int | None = None,
+         fmt: Format = DEFAULT_FORMAT, domain_id: int | None = None,
          wait_s: float = 10.0, out=sys.stdout) -> int:
     """Print messages of `topic` until `count` were printed (forever when None). Exit code."""
     set_domain(domain_id)
@@ -169,7 +215,7 @@ def echo(topic: str, *, msg_type: str | None = None, field: str | None = None, c
 
         def on_message(msg):
             nonlocal printed
-            out.write(to_yaml(get_field(msg, field), truncate) + '---\n')
+            out.write(to_yaml(get_field(msg, field), fmt) + '---\n')
             out.flush()
             printed += 1
 
@@ -271,12 +317,15 @@ def echo_main(argv: list[str] | None = None) -> int:
     ap.add_argument('--truncate-length', '-l', type=int, default=DEFAULT_TRUNCATE_LENGTH,
                     help=f'cut arrays, bytes and strings to this length (default {DEFAULT_TRUNCATE_LENGTH})')
     ap.add_argument('--full-length', '-f', action='store_true', help='never cut arrays or strings')
+    ap.add_argument('--no-arr', action='store_true', help="don't print array fields of messages")
+    ap.add_argument('--no-str', action='store_true', help="don't print string fields of messages")
     ap.add_argument('--wait', type=float, default=10.0, help='seconds to wait for the topic to appear (default 10)')
     _domain_arg(ap)
     a = ap.parse_args(argv)
     count = 1 if a.once else a.count
     return echo(a.topic, msg_type=a.message_type, field=a.field, count=count,
-                truncate=None if a.full_length else a.truncate_length, domain_id=a.domain_id, wait_s=a.wait)
+                fmt=Format(None if a.full_length else a.truncate_length, a.no_arr, a.no_str),
+                domain_id=a.domain_id, wait_s=a.wait)
 
 
 def list_main(argv: list[str] | None = None) -> int:

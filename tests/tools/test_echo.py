@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from conftest import ros_node, domain_for
-from starshade_sim.echo import get_field, import_message, to_yaml
+from starshade_sim.echo import Format, get_field, import_message, to_yaml
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -68,7 +68,7 @@ def test_truncation_like_the_cli():
     m = Float64MultiArray(data=[float(i) for i in range(200)])
     cut = yaml.safe_load(to_yaml(m))['data']
     assert cut[:128] == [float(i) for i in range(128)] and cut[128] == '...' and len(cut) == 129
-    assert yaml.safe_load(to_yaml(m, truncate=None))['data'] == [float(i) for i in range(200)]
+    assert yaml.safe_load(to_yaml(m, Format(truncate=None)))["data"] == [float(i) for i in range(200)]
 
 
 def test_field_selection_and_type_import():
@@ -106,3 +106,14 @@ def test_live_echo_and_list():
         listed = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'topic_list.py'), '-t',
                                  '--domain-id', str(domain)], capture_output=True, text=True, timeout=30)
         assert '/gnc/delta_v_cmd [geometry_msgs/msg/Vector3Stamped]' in listed.stdout.splitlines()
+
+
+def test_no_arr_and_no_str_placeholders_like_the_cli():
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Float64MultiArray
+    back = yaml.safe_load(to_yaml(Odometry(child_frame_id='starshade'), Format(no_arr=True, no_str=True)))
+    assert back['pose']['covariance'] == '<array type: double[36]>'
+    assert back['child_frame_id'] == '<string length: <9>>'
+    assert back['header']['frame_id'] == '<string length: <0>>'
+    seq = yaml.safe_load(to_yaml(Float64MultiArray(data=[1.0, 2.0]), Format(no_arr=True)))
+    assert seq['data'] == '<sequence type: double, length: 2>'
