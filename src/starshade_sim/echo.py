@@ -182,10 +182,14 @@ def _adapted_qos(node, topic: str):
 
 
 def wait_for_type(node, rclpy, topic: str, timeout_s: float) -> str | None:
-    """Spin until the graph advertises `topic`; its (first) type name, or None on timeout."""
+    """Spin until the graph advertises `topic`; its type name, or None on timeout. A topic with
+    several types is an error, as in the CLI (which one would be meant?)."""
     deadline = time.monotonic() + timeout_s
     while True:
         for name, types in node.get_topic_names_and_types():
+            if name == topic and len(types) > 1:
+                raise ValueError(f"cannot echo topic '{topic}': it has more than one type "
+                                 f"({', '.join(types)}); give the type as the second argument")
             if name == topic and types:
                 return types[0]
         if time.monotonic() >= deadline:
@@ -230,8 +234,9 @@ def echo(topic: str, *, msg_type: str | None = None, field: str | None = None, c
         return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
-    except BrokenPipeError:              # `topic_echo.py ... | head`
-        sys.stderr.close()
+    except BrokenPipeError:              # `topic_echo.py ... | head`: the reader left
+        # Point stdout at /dev/null so that the interpreter's final flush does not fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     finally:
         rclpy.try_shutdown()
