@@ -1,0 +1,247 @@
+"""Rogue messages for fault injection (scripts/inject_fault.py and tests/reliability share them).
+
+Measurement faults (`/sensors/shear`, `/sensors/range`) start from a real message of the topic
+(`template`, e.g. the last one seen) so that only the injected defect differs; command faults
+(`/gnc/delta_v_cmd`, `/gnc/thruster_cmd`) are built from scratch. `tick_ns` is the sim time the
+rogue message claims to belong to (the latest `/clock`).
+
+`RoguePublisher` is a small rclpy node in a private context on one ROS domain: it follows
+`/clock`, keeps the last real message of the target topic, and publishes one rogue message per
+`every` ticks from `start_tick` on, cycling through the requested kinds.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass, field
+
+from starshade_msgs_py.topics import FRAME_FORMATION
+
+MEASUREMENT_TOPICS = ('/sensors/shear', '/sensors/range')
+DELTA_V_TOPIC = '/gnc/delta_v_cmd'
+THRUSTER_TOPIC = '/gnc/thruster_cmd'
+
+MEASUREMENT_KINDS = ('nan', 'inf', 'neg_inf', 'huge', 'wrong_frame', 'future', 'past', 'duplicate')
+DELTA_V_KINDS = ('nan', 'inf', 'huge', 'future')
+THRUSTER_KINDS = ('nan', 'inf', 'negative', 'huge', 'wrong_length')
+KINDS = {**{t: MEASUREMENT_KINDS for t in MEASUREMENT_TOPICS}, DELTA_V_TOPIC: DELTA_V_KINDS,
+         THRUSTER_TOPIC: THRUSTER_KINDS}
+
+HUGE = 1e30
+FAR_FUTURE_S = 1e6          # 'future': tag this far after the tick
+FAR_PAST_S = 1e4            # 'past': tag this far before the tick (clipped at sim time 0)
+WRONG_FRAME = 'icrf'
+
+# What the estimator's diagnostics say for each measurement fault (the 'reason' value).
+MEASUREMENT_REASON = {'nan': 'non-finite', 'inf': 'non-finite', 'neg_inf': 'non-finite', 'huge': 'absurd value',
+                      'wrong_frame': 'wrong frame', 'future': 'time tag in the future', 'past': 'stale time tag',
+                      'duplicate': 'duplicate time tag'}
+
+
+class FaultError(ValueError):
+    pass
+
+
+def _time(t_ns: int):
+    from builtin_interfaces.msg import Time
+    t_ns = max(int(t_ns), 0)
+    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+
+
+def _stamp_ns(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def default_measurement(topic: str, tick_ns: int):
+    """A plausible sample of `topic` at `tick_ns` (used when no real message has been seen)."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    m = PoseWithCovarianceStamped()
+    m.header.stamp = _time(tick_ns)
+    m.header.frame_id = FRAME_FORMATION
+    m.pose.pose.orientation.w = 1.0
+    cov = [0.0] * 36
+    if topic == '/sensors/shear':
+        cov[0] = cov[7] = 0.01 ** 2
+    else:
+        m.pose.pose.position.z = 38.8e6
+        cov[14] = 100.0 ** 2
+    m.pose.covariance = cov
+    return m
+
+
+def measurement_fault(kind: str, topic: str, tick_ns: int, template=None):
+    """A rogue PoseWithCovarianceStamped for `topic`. `duplicate` needs `template` (a real sample):
+    it is republished unchanged; every other kind is the template re-stamped at `tick_ns` with
+    one defect."""
+    if topic not in MEASUREMENT_TOPICS:
+        raise FaultError(f'{topic}: not a measurement topic ({", ".join(MEASUREMENT_TOPICS)})')
+    if kind not in MEASUREMENT_KINDS:
+        raise FaultError(f'--kind {kind}: not a fault of {topic} ({", ".join(MEASUREMENT_KINDS)})')
+    if kind == 'duplicate':
+        if template is None:
+            raise FaultError('duplicate needs a real message of the topic to repeat')
+        return copy.deepcopy(template)
+    m = copy.deepcopy(template) if template is not None else default_measurement(topic, tick_ns)
+    m.header.stamp = _time(tick_ns)
+    shear = topic == '/sensors/shear'
+    value = {'nan': math.nan, 'inf': math.inf, 'neg_inf': -math.inf, 'huge': HUGE}.get(kind)
+    if value is not None:
+        if shear:
+            m.pose.pose.position.x = value
+            m.pose.pose.position.y = value
+        else:
+            m.pose.pose.position.z = value
+    elif kind == 'wrong_frame':
+        m.header.frame_id = WRONG_FRAME
+    elif kind == 'future':
+        m.header.stamp = _time(tick_ns + int(FAR_FUTURE_S * 1e9))
+    elif kind == 'past':
+        m.header.stamp = _time(tick_ns - int(FAR_PAST_S * 1e9))
+    return m
+
+
+def delta_v_fault(kind: str, tick_ns: int):
+    """A rogue Vector3Stamped Δv command stamped `tick_ns` ('future': 1e6 s later, finite small Δv)."""
+    from geometry_msgs.msg import Vector3Stamped
+    if kind not in DELTA_V_KINDS:
+        raise FaultError(f'--kind {kind}: not a fault of {DELTA_V_TOPIC} ({", ".join(DELTA_V_KINDS)})')
+    m = Vector3Stamped()
+    m.header.frame_id = FRAME_FORMATION
+    m.header.stamp = _time(tick_ns + (int(FAR_FUTURE_S * 1e9) if kind == 'future' else 0))
+    v = {'nan': math.nan, 'inf': math.inf, 'huge': HUGE, 'future': 0.001}[kind]
+    m.vector.x, m.vector.y, m.vector.z = v, v, v
+    return m
+
+
+def thruster_fault(kind: str, n_thrusters: int = 16):
+    """A rogue Float64MultiArray of on-times (s); only index 0 is bad, except `wrong_length`."""
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    if kind not in THRUSTER_KINDS:
+        raise FaultError(f'--kind {kind}: not a fault of {THRUSTER_TOPIC} ({", ".join(THRUSTER_KINDS)})')
+    data = [0.0] * n_thrusters
+    if kind == 'wrong_length':
+        data = [0.1] * (n_thrusters - 3)
+    else:
+        data[0] = {'nan': math.nan, 'inf': math.inf, 'negative': -0.5, 'huge': HUGE}[kind]
+    m = Float64MultiArray()
+    m.layout.dim = [MultiArrayDimension(label='thruster', size=len(data), stride=len(data))]
+    m.data = data
+    return m
+
+
+def build(topic: str, kind: str, tick_ns: int, template=None):
+    if topic in MEASUREMENT_TOPICS:
+        return measurement_fault(kind, topic, tick_ns, template)
+    if topic == DELTA_V_TOPIC:
+        return delta_v_fault(kind, tick_ns)
+    if topic == THRUSTER_TOPIC:
+        return thruster_fault(kind)
+    raise FaultError(f'--topic {topic}: cannot inject on it (one of {", ".join(KINDS)})')
+
+
+def message_type(topic: str):
+    from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
+    from std_msgs.msg import Float64MultiArray
+    return {DELTA_V_TOPIC: Vector3Stamped, THRUSTER_TOPIC: Float64MultiArray}.get(topic, PoseWithCovarianceStamped)
+
+
+def check_kinds(topic: str, kinds: list[str]) -> None:
+    if topic not in KINDS:
+        raise FaultError(f'--topic {topic}: cannot inject on it (one of {", ".join(KINDS)})')
+    bad = [k for k in kinds if k not in KINDS[topic]]
+    if bad:
+        raise FaultError(f'--kind {bad[0]}: not a fault of {topic} ({", ".join(KINDS[topic])})')
+
+
+@dataclass
+class Injection:
+    tick_ns: int
+    kind: str
+    stamp_ns: int | None = None       # stamp of the rogue message (measurements and Δv)
+
+
+@dataclass
+class RoguePublisher:
+    """Publishes rogue messages on `topic` into a running graph on `domain_id`."""
+    topic: str
+    kinds: list[str]
+    count: int = 1                  # messages per kind
+    start_tick: int = 30
+    every: int = 5                  # ticks between rogue messages
+    domain_id: int = 0
+    sent: list[Injection] = field(default_factory=list)
+
+    def run(self, wait_s: float = 120.0, min_subscribers: int = 1) -> list[Injection]:
+        """Block until every rogue message is out (or `wait_s` without a usable clock: FaultError)."""
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        check_kinds(self.topic, self.kinds)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=self.domain_id)
+        node = rclpy.create_node('fault_injector', context=ctx, enable_rosout=False, start_parameter_services=False)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        cls = message_type(self.topic)
+        pub = node.create_publisher(cls, self.topic, qos)
+        state = {'tick_ns': None, 'template': None}
+        plan = [k for _ in range(self.count) for k in self.kinds]
+
+        def on_clock(msg):
+            state['tick_ns'] = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+
+        ours: set = set()           # our own rogue messages come back on our subscription
+
+        def signature(msg):
+            p = msg.pose.pose.position
+            return (_stamp_ns(msg), msg.header.frame_id, repr(p.x), repr(p.y), repr(p.z))
+
+        def on_real(msg):
+            if signature(msg) in ours or msg.pose.covariance[0] < 0.0:      # rogue, or a no-sample marker
+                return
+            state['template'] = msg
+        node.create_subscription(Clock, '/clock', on_clock, qos)
+        if self.topic in MEASUREMENT_TOPICS:
+            node.create_subscription(cls, self.topic, on_real, qos)
+        deadline = time.monotonic() + wait_s
+        next_tick = self.start_tick
+        last_tick = None
+        try:
+            while plan:
+                executor.spin_once(timeout_sec=0.01)
+                t = state['tick_ns']
+                if t is None or pub.get_subscription_count() < min_subscribers:
+                    if time.monotonic() > deadline:
+                        raise FaultError(f'no /clock with {min_subscribers} subscriber(s) of {self.topic} '
+                                         f'on ROS domain {self.domain_id} within {wait_s:.0f} s: is a run going?')
+                    continue
+                if last_tick is not None and t < last_tick:
+                    break            # clock went backwards: a new run; stop
+                last_tick = t
+                tick = t // 1_000_000_000
+                if tick < next_tick:
+                    continue
+                kind = plan[0]
+                if kind == 'duplicate' and state['template'] is None:
+                    continue
+                msg = build(self.topic, kind, t, state['template'])
+                if self.topic in MEASUREMENT_TOPICS:
+                    ours.add(signature(msg))
+                pub.publish(msg)
+                plan.pop(0)
+                stamp = _stamp_ns(msg) if hasattr(msg, 'header') else None
+                self.sent.append(Injection(t, kind, stamp))
+                next_tick = tick + self.every
+            # let reliable delivery finish before the participant goes away
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+        return self.sent

@@ -1,0 +1,219 @@
+"""Shared by the reliability tests: start runs, follow their sim clock from outside, find and kill
+their node processes, read bags independently of the code under test (plain rosbags)."""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+PYTHON = sys.executable
+TIMEOUT_S = 300
+
+_DOMAIN_BASE, _DOMAIN_SPAN = 160, 40
+_slots = itertools.count((os.getpid() * 7) % _DOMAIN_SPAN)
+
+
+def next_domain() -> int:
+    return _DOMAIN_BASE + next(_slots) % _DOMAIN_SPAN
+
+
+def script(name: str) -> list[str]:
+    return [PYTHON, str(ROOT / 'scripts' / name)]
+
+
+def start_run(out: Path, domain: int, duration: int, *extra: str, seed: int = 3) -> subprocess.Popen:
+    return subprocess.Popen([*script('run_formation.py'), '--no-progress', '--duration', str(duration),
+                             '--seed', str(seed), '--out', str(out), '--domain-id', str(domain), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc: subprocess.Popen, timeout: float = TIMEOUT_S) -> tuple[int, str, str]:
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+        raise AssertionError(f'run did not finish in {timeout} s: {err[-2000:]}')
+    return proc.returncode, out, err
+
+
+def run(out: Path, domain: int, duration: int, *extra: str, seed: int = 3) -> tuple[int, str, str]:
+    return finish(start_run(out, domain, duration, *extra, seed=seed))
+
+
+def summary(out: Path) -> dict:
+    return json.loads((Path(out) / 'summary.json').read_text())
+
+
+# ----------------------------------------------------------------------------- processes
+
+def run_pids(out: Path) -> dict[int, str]:
+    """pid -> command line of every live process whose command line names the run's directory
+    (its nodes: params.yaml or a params.restart-*.yaml inside it)."""
+    key = str(Path(out).resolve()) + '/params'
+    found = {}
+    for d in Path('/proc').iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / 'cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
+            state = (d / 'stat').read_text().rsplit(')', 1)[1].split()[0]
+        except OSError:
+            continue
+        if key in cmd and state != 'Z':
+            found[int(d.name)] = cmd
+    return found
+
+
+def node_pid(out: Path, entry: str) -> int | None:
+    """The pid of a run's node by entry point ('estimator_main', 'main' of the env: 'starshade_env.node')."""
+    hits = [pid for pid, cmd in run_pids(out).items() if entry in cmd]
+    return hits[0] if len(hits) == 1 else None
+
+
+ENTRY = {'starshade_env': 'from starshade_env.node import main', 'shear_sensor': 'import shear_main',
+         'range_sensor': 'import range_main', 'attitude_sensor': 'import attitude_main',
+         'estimator': 'import estimator_main', 'deadband_controller': 'import controller_main',
+         'thrust_allocator': 'import allocator_main', 'recorder': 'from starshade_sim.recorder import main'}
+
+
+def wait_pid(out: Path, node: str, timeout: float = 60.0, not_pid: int | None = None) -> int:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pid = node_pid(out, ENTRY[node])
+        if pid is not None and pid != not_pid:
+            return pid
+        time.sleep(0.05)
+    raise AssertionError(f'no process of {node} for {out}')
+
+
+# ----------------------------------------------------------------------------- sim clock from outside
+
+class ClockProbe:
+    """Follows /clock of a domain in a private rclpy context on a background thread."""
+
+    def __init__(self, domain: int):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        self._rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node('reliability_probe', context=self.ctx, enable_rosout=False,
+                                      start_parameter_services=False)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.tick_s = -1.0
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(Clock, '/clock', self._on_clock, qos)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _on_clock(self, msg) -> None:
+        self.tick_s = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def _spin(self) -> None:
+        while not self._stop:
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:       # context shut down under us
+                return
+
+    def wait_tick(self, tick_s: float, timeout: float = 120.0, proc: subprocess.Popen | None = None) -> float:
+        deadline = time.monotonic() + timeout
+        while self.tick_s < tick_s:
+            if time.monotonic() > deadline or (proc is not None and proc.poll() is not None):
+                raise AssertionError(f'sim time did not reach {tick_s} s (at {self.tick_s} s)')
+            time.sleep(0.005)
+        return self.tick_s
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.ctx)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# ----------------------------------------------------------------------------- bags
+
+def _stamp(h) -> int:
+    return h.stamp.sec * 10**9 + h.stamp.nanosec
+
+
+class Bag:
+    """Everything the tests look at, read once: per-topic counts, diagnostics, truth, estimates,
+    commands."""
+
+    def __init__(self, path: Path):
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+        self.path = Path(path)
+        self.counts: Counter = Counter()
+        self.diags: list[tuple[int, str, str, dict]] = []
+        self.truth: dict[int, np.ndarray] = {}
+        self.estimates: list[tuple[int, np.ndarray]] = []
+        self.delta_v: list[tuple[int, np.ndarray]] = []
+        self.thruster: list[np.ndarray] = []
+        self.clock: list[int] = []
+        with AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+            for c, _, raw in reader.messages():
+                self.counts[c.topic] += 1
+                topic = c.topic
+                if topic not in ('/diagnostics', '/truth/relative', '/gnc/estimate', '/gnc/delta_v_cmd',
+                                 '/gnc/thruster_cmd', '/clock'):
+                    continue
+                m = reader.deserialize(raw, c.msgtype)
+                if topic == '/diagnostics':
+                    t = _stamp(m.header)
+                    self.diags += [(t, s.name, s.message, {kv.key: kv.value for kv in s.values}) for s in m.status]
+                elif topic == '/truth/relative':
+                    p = m.pose.pose.position
+                    self.truth[_stamp(m.header)] = np.array([p.x, p.y, p.z])
+                elif topic == '/gnc/estimate':
+                    p = m.pose.pose.position
+                    self.estimates.append((_stamp(m.header), np.array([p.x, p.y, p.z])))
+                elif topic == '/gnc/delta_v_cmd':
+                    v = m.vector
+                    self.delta_v.append((_stamp(m.header), np.array([v.x, v.y, v.z])))
+                elif topic == '/gnc/thruster_cmd':
+                    self.thruster.append(np.array(m.data, dtype=float))
+                elif topic == '/clock':
+                    self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec)
+        self.diags.sort(key=lambda d: d[0])
+        self.estimates.sort(key=lambda e: e[0])
+
+    def rejected(self, name: str, topic: str) -> Counter:
+        """reason -> count of 'rejected <topic>' diagnostics of node `name`."""
+        return Counter(d[3].get('reason', d[2]) for d in self.diags
+                       if d[1] == name and d[2].startswith(f'rejected {topic}'))
+
+    def messages(self, name: str, prefix: str) -> list:
+        return [d for d in self.diags if d[1] == name and d[2].startswith(prefix)]
+
+    def estimate_errors(self) -> list[tuple[int, float]]:
+        """(stamp, lateral |estimate − truth|) per estimate."""
+        return [(t, float(math.hypot(*(e[:2] - self.truth[t][:2])))) for t, e in self.estimates if t in self.truth]
+
+
+def all_finite(arrays) -> bool:
+    return all(np.isfinite(a).all() for a in arrays)
