@@ -265,16 +265,19 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='recover_bag.py',
                                  description='Rewrite the readable part of a damaged bag into a new rosbag2 mcap bag.')
     ap.add_argument('src', help='damaged bag: directory (mcap/db3 without metadata.yaml) or .mcap/.db3 file')
-    ap.add_argument('dst', help='new bag directory (must not exist)')
+    ap.add_argument('dst', nargs='?', default=None,
+                    help='new bag directory (must not exist); default: SRC_recovered next to SRC')
     args = ap.parse_args(argv)
+    src = Path(args.src)
+    dst = Path(args.dst) if args.dst else src.with_name(f'{src.stem if src.is_file() else src.name}_recovered')
     try:
-        n, warning = recover(args.src, args.dst)
+        n, warning = recover(src, dst)
     except (BagError, OSError) as exc:
         print(f'recover_bag: error: {exc}', file=sys.stderr)
         return 1
     if warning:
         print(f'recover_bag: warning: {warning}', file=sys.stderr)
-    print(f'wrote {n} messages to {args.dst}')
+    print(f'wrote {n} messages to {dst}')
     return 0
 
 
