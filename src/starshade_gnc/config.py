@@ -45,10 +45,11 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
               'initial longitudinal velocity uncertainty, 3σ (m/s)', minimum=1e-9, maximum=1e3),
     ParamSpec('initial.acceleration_3sigma_mps2', 3e-6,
               'initial acceleration uncertainty, 3σ per axis (m/s²)', minimum=1e-12, maximum=1.0),
-    ParamSpec('process.jerk_psd', 1e-19,
+    ParamSpec('process.jerk_psd', 1e-18,
               'power spectral density of the white jerk driving the constant-acceleration model, '
-              'per axis (m²/s⁵); 1e-19 lets the acceleration wander ~0.01 µm/s² per 1000 s, above the '
-              'true slow change of the differential gravity (~0.1 µm/s² over 6 h)', minimum=0.0, maximum=1e-6),
+              'per axis (m²/s⁵). 1e-18 lets the acceleration wander ~0.03 µm/s² per 1000 s: the '
+              'differential gravity turns by ~0.35° (~0.1 µm/s²) over 6 h, and with 1e-19 the filter '
+              'lagged that ramp by ~1σ in closed-loop runs', minimum=0.0, maximum=1e-6),
     ParamSpec('process.velocity_psd', 1e-14,
               'power spectral density of a small white acceleration noise, per axis (m²/s³), covering '
               'unmodelled small forces', minimum=0.0, maximum=1e-3),
