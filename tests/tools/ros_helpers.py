@@ -1,4 +1,5 @@
-"""Shared helpers of the bag-tool tests: a private rclpy context on a test's own DDS domain."""
+"""Helpers of the bag-tool tests: a private rclpy context on a test's own DDS domain. (A plain
+module, not conftest.py: `from conftest import` would find another suite's conftest first.)"""
 import contextlib
 import os
 

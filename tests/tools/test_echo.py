@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import ros_node, domain_for
+from ros_helpers import domain_for, ros_node
 from starshade_sim.echo import Format, get_field, import_message, to_yaml
 
 ROOT = Path(__file__).resolve().parents[2]

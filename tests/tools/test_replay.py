@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 import synthbag
-from conftest import ros_node, domain_for
+from ros_helpers import domain_for, ros_node
 from starshade_sim.bagio import open_bag
 from starshade_sim.echo import import_message
 
