@@ -435,17 +435,29 @@ def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_
 
 
 def _summary_check(summary: dict, report: dict) -> dict:
-    """Compare the run's own summary.json with what the bag says (flags disagreements)."""
+    """Compare the run's own summary.json with what the bag says (flags disagreements). Floats
+    agree within 1e-3 relative (1e-3 absolute near zero); missing/NaN on both sides agrees."""
     pairs = {'max_lateral_m': report['lateral_radius']['max_m'],
+             'max_abs_longitudinal_m': report['longitudinal']['max_abs_error_m'],
              'burns': report['burns_summary']['burns'],
              'correction_burns': report['burns_summary']['correction'],
+             'mean_drift_s': report['drift_times']['all']['mean'],
+             'ideal_drift_s': report['drift_times']['ideal_s'],
              'requirement_met': report['verdicts']['requirement_met']}
     out = {}
     for key, ours in pairs.items():
-        if key in summary:
-            theirs = summary[key]
-            same = (abs(float(theirs) - float(ours)) <= 1e-3 if isinstance(ours, float) else theirs == ours)
-            out[key] = {'summary': theirs, 'bag': ours, 'agree': bool(same)}
+        if key not in summary:
+            continue
+        theirs = summary[key]
+        if isinstance(theirs, float) and not math.isfinite(theirs):
+            theirs = None
+        if ours is None or theirs is None:
+            same = ours is None and theirs is None
+        elif isinstance(ours, float):
+            same = abs(float(theirs) - ours) <= 1e-3 * max(1.0, abs(ours))
+        else:
+            same = theirs == ours
+        out[key] = {'summary': theirs, 'bag': ours, 'agree': bool(same)}
     return out
 
 
