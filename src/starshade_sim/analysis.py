@@ -526,7 +526,9 @@ def render_markdown(report: dict, plots: list[str]) -> str:
     lines += [f'- {f["status"]}: {f["count"]} (first at t = {f["first_t_s"]:.0f} s)' for f in d['faults']]
     if 'summary_check' in report:
         lines += ['', '## summary.json vs bag', '', '| key | summary | bag | agree |', '|---|---|---|---|']
-        lines += [f'| {k} | {c["summary"]} | {c["bag"]} | {c["agree"]} |' for k, c in report['summary_check'].items()]
+        cell = lambda x: _fmt(x, '.6g') if isinstance(x, float) else x
+        lines += [f'| {k} | {cell(c["summary"])} | {cell(c["bag"])} | {"yes" if c["agree"] else "**NO**"} |'
+                  for k, c in report['summary_check'].items()]
     if plots:
         lines += ['', '## Plots', ''] + [f'![{Path(p).stem}]({Path(p).name})' for p in plots]
     return '\n'.join(lines) + '\n'
