@@ -1,0 +1,174 @@
+"""Rogue publishers in a running DDS graph (scripts/inject_fault.py, as a user would run it):
+bad measurements on /sensors/shear and /sensors/range, bad commands on /gnc/delta_v_cmd and
+/gnc/thruster_cmd. Everything is judged from the bag and the exit code."""
+import json
+import math
+import subprocess
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from reliability_helpers import Bag, all_finite, finish, next_domain, script, start_run, summary
+from starshade_sim.faults import MEASUREMENT_REASON
+
+pytestmark = pytest.mark.slow
+
+MEAS_KINDS = ['nan', 'inf', 'neg_inf', 'huge', 'wrong_frame', 'future', 'past', 'duplicate']
+PER_KIND = 2
+
+
+def _inject(domain, topic, kinds, start, count=1, every=3):
+    return subprocess.Popen([*script('inject_fault.py'), '--topic', topic, '--kind', ','.join(kinds),
+                             '--count', str(count), '--every', str(every), '--start-tick', str(start),
+                             '--domain-id', str(domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _sent(proc):
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-2000:]
+    return [json.loads(line) for line in out.splitlines() if line.startswith('{')]
+
+
+@pytest.fixture(scope='module')
+def measurement_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp('bad_measurements')
+    domain = next_domain()
+    run = start_run(out, domain, 400)
+    shear = _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND)
+    range_ = _inject(domain, '/sensors/range', MEAS_KINDS, 100, PER_KIND)
+    sent = {'/sensors/shear': _sent(shear), '/sensors/range': _sent(range_)}
+    code, _, err = finish(run)
+    return code, err, out, sent, Bag(out / 'bag')
+
+
+def test_every_bad_measurement_is_rejected_with_its_reason(measurement_run):
+    code, err, out, sent, bag = measurement_run
+    assert code == 0, err[-3000:]
+    for topic, msgs in sent.items():
+        assert len(msgs) == PER_KIND * len(MEAS_KINDS)
+        rejected = bag.rejected('estimator', topic)
+        # the copy of a real sample is rejected as a duplicate of its tag or, when a newer real
+        # sample was processed first, as out of order
+        rejected['duplicate time tag'] += rejected.pop('out-of-order time tag', 0)
+        expected = Counter(MEASUREMENT_REASON[m['kind']] for m in msgs)
+        assert {r: rejected[r] for r in expected} == expected, (topic, dict(rejected))
+        # every rogue message is in the bag besides the one real message per tick
+        assert bag.counts[topic] == 400 + len(msgs)
+
+
+def test_bad_measurements_cost_at_most_their_tick_and_the_requirement_holds(measurement_run):
+    code, err, out, sent, bag = measurement_run
+    s = summary(out)
+    assert s['requirement_met'] and s['completed'] and s['ticks'] == 400
+    assert not s['faults'] and not [d for d in bag.diags if d[2].startswith('lockstep timeout')]
+    # Collateral loss: a rogue message can complete a tick before the real sample arrives; that real
+    # sample, processed a tick later, may be older than the filter time (the range of its tick was
+    # used first) and is rejected. At most one real sample per rogue message.
+    for topic, msgs in sent.items():
+        collateral = bag.rejected('estimator', topic)['older than filter time']
+        assert collateral <= len(msgs), (topic, collateral)
+    # the estimate stays within the sensors' accuracy after convergence
+    errors = [e for t, e in bag.estimate_errors() if t >= 20e9]
+    assert max(errors) < 0.1
+    assert len(bag.estimates) == 400
+
+
+def test_no_nan_or_inf_reaches_the_commands(measurement_run):
+    _, _, _, _, bag = measurement_run
+    assert len(bag.delta_v) == 400 and len(bag.thruster) == 400
+    assert all_finite(v for _, v in bag.delta_v) and all_finite(bag.thruster)
+    assert all_finite(e for _, e in bag.estimates)
+    for t, name, msg, values in bag.messages('starshade_env', 'burn executed'):
+        assert all(math.isfinite(float(values[k])) for k in ('delta_v_x_mps', 'delta_v_y_mps', 'delta_v_z_mps'))
+
+
+# ----------------------------------------------------------------------------- bad commands
+
+DV_KINDS = ['nan', 'inf', 'huge']
+THR_KINDS = ['nan', 'inf', 'negative', 'huge', 'wrong_length']
+ENV_REASON = {'nan': 'non-finite on-time', 'inf': 'non-finite on-time', 'negative': 'negative on-time',
+              'huge': 'on-time above the maximum', 'wrong_length': 'expected 16 on-times, got shape (13,)'}
+DURATION = 250
+
+
+@pytest.fixture(scope='module')
+def command_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp('bad_commands')
+    domain = next_domain()
+    run = start_run(out, domain, DURATION)     # seed 3: first burn at tick 91
+    dv = _inject(domain, '/gnc/delta_v_cmd', DV_KINDS, 20)
+    thr = _inject(domain, '/gnc/thruster_cmd', THR_KINDS, 40)
+    sent = {'dv': _sent(dv), 'thr': _sent(thr)}
+    code, _, err = finish(run)
+    return code, err, out, sent, Bag(out / 'bag')
+
+
+def test_environment_rejects_every_bad_thruster_command(command_run):
+    code, err, out, sent, bag = command_run
+    assert code == 0, err[-3000:]
+    reasons = [d[3]['reason'] for d in bag.messages('starshade_env', 'rejected /gnc/thruster_cmd')]
+    assert len(reasons) == len(THR_KINDS) == len(sent['thr'])
+    for kind in THR_KINDS:
+        want = ENV_REASON[kind]
+        assert sum(r.startswith(want) for r in reasons) == sum(ENV_REASON[k] == want for k in THR_KINDS), reasons
+
+
+def test_bad_delta_v_is_rejected_or_dropped_and_nothing_unsafe_fires(command_run):
+    code, err, out, sent, bag = command_run
+    alloc = bag.rejected('thrust_allocator', '/gnc/delta_v_cmd')
+    # A rogue Δv stamped with the current tick either wins the pairing with that tick's attitude
+    # (rejected, zero on-times published) or is dropped unpaired; never allocated.
+    assert sum(alloc.values()) <= len(DV_KINDS)
+    assert set(alloc) <= {'non-finite', 'implausible |dv| 1.73e+30 m/s'}
+    assert not [d for d in bag.messages('thrust_allocator', 'allocation') if not d[3]['burn_duration_s'] != 'nan']
+    # Only the injected non-finite thruster messages are non-finite in the bag: the allocator
+    # itself never published one.
+    bad = [t for t in bag.thruster if not np.isfinite(t).all()]
+    assert len(bad) == sum(k in ('nan', 'inf') for k in THR_KINDS)
+    for _, _, _, v in bag.messages('starshade_env', 'burn executed'):
+        dv = np.array([float(v[k]) for k in ('delta_v_x_mps', 'delta_v_y_mps', 'delta_v_z_mps')])
+        assert np.isfinite(dv).all() and np.linalg.norm(dv) < 0.1
+        assert 0.0 < float(v['propellant_kg']) < 0.1
+    s = summary(out)
+    assert s['requirement_met'] and s['ticks'] == DURATION
+    assert all(math.isfinite(x) for x in (s['delta_v_total_mps'], s['propellant_used_kg']))
+
+
+@pytest.mark.xfail(strict=True, reason='a rogue /gnc/thruster_cmd is consumed as the current tick\'s command '
+                   '(Float64MultiArray has no stamp; starshade_env/node.py _try_advance stamps it with the '
+                   'awaited tick and advances even when the core rejects it), so every later allocator '
+                   'command is executed one tick late per rogue message')
+def test_rogue_thruster_command_does_not_shift_the_lockstep(command_run):
+    _, _, _, _, bag = command_run
+    commanded = [d[0] for d in bag.messages('deadband_controller', 'burn')]
+    executed = [float(d[3]['start_s']) for d in bag.messages('starshade_env', 'burn executed')]
+    assert commanded and len(executed) == len(commanded)
+    lag = [e - c / 1e9 for c, e in zip(commanded, executed)]
+    # nominal: thrust starts one command delay (1 s, 3σ 0.05 s) after the command's tick
+    assert all(abs(x - 1.0) < 0.1 for x in lag), lag
+
+
+@pytest.mark.xfail(strict=True, reason='same cause as the lockstep shift: with the environment N ticks ahead of '
+                   'the GNC chain, the sensors\' samples of later ticks reach the estimator while it processes '
+                   'an older /clock, and it rejects them as "time tag in the future" (every sample, from ~75 '
+                   'ticks after the rogue messages to the end of the run)')
+def test_rogue_thruster_command_does_not_blind_the_estimator(command_run):
+    _, _, _, _, bag = command_run
+    future = sum(bag.rejected('estimator', t)['time tag in the future'] for t in ('/sensors/shear', '/sensors/range'))
+    assert future == 0, f'{future} real samples rejected as "time tag in the future"'
+
+
+@pytest.mark.xfail(strict=True, reason='one /gnc/delta_v_cmd stamped in the future stalls the estimator for '
+                   'good: starshade_gnc/nodes.py EstimatorNode._process waits for commands[0] stamped at the '
+                   'previous tick and never looks past a newer one at the head of the queue')
+def test_future_stamped_delta_v_does_not_stall_the_loop(tmp_path):
+    domain = next_domain()
+    run = start_run(tmp_path, domain, 60, '--set', 'starshade_env.lockstep.timeout_s=0.2')
+    rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], 30)
+    _sent(rogue)
+    code, _, err = finish(run)
+    assert code == 0, err[-3000:]
+    bag = Bag(tmp_path / 'bag')
+    timeouts = bag.messages('starshade_env', 'lockstep timeout')
+    assert bag.counts['/gnc/estimate'] == 60 and not timeouts, (bag.counts['/gnc/estimate'], len(timeouts))
