@@ -119,10 +119,13 @@ class BagReader:
 
 
 def open_bag(path: str | Path) -> BagReader:
-    """Open `path` (bag directory, .mcap or .db3 file). Raises BagError if nothing is readable."""
+    """Open `path` (bag directory, run directory holding `bag/`, .mcap or .db3 file). Raises
+    BagError if nothing is readable."""
     path = Path(path)
     if not path.exists():
         raise BagError(f'{path}: no such bag (file or directory)')
+    if path.is_dir() and not (path / 'metadata.yaml').exists() and (path / 'bag').is_dir():
+        path = path / 'bag'             # a run directory (RUN_DIR/bag, RUN_DIR/summary.json)
     if path.is_dir():
         mcaps = sorted(path.glob('*.mcap'))
         db3s = sorted(path.glob('*.db3'))
@@ -207,7 +210,7 @@ def _iter_mcap(files: list[Path], wanted: set[str] | None, stats: dict | None = 
                     # damage elsewhere shows as any decoding error. Either way: stop here.
                     if stats is not None:
                         what = 'truncated record' if isinstance(exc, (struct.error, EOFError, EndOfFile)) else _one_line(exc)
-                        stats['stop'] = f'{f.name}: {what} after {f.stat().st_size} bytes'
+                        stats['stop'] = f'{f.name} ({f.stat().st_size} bytes): {what}'
                     break
                 msgtype = schema.name if schema is not None else ''
                 yield RawMessage(channel.topic, msgtype, message.log_time, message.data)
