@@ -106,6 +106,10 @@ def test_live_echo_and_list():
         listed = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'topic_list.py'), '-t',
                                  '--domain-id', str(domain)], capture_output=True, text=True, timeout=30)
         assert '/gnc/delta_v_cmd [geometry_msgs/msg/Vector3Stamped]' in listed.stdout.splitlines()
+        verbose = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'topic_list.py'), '-v',
+                                  '--domain-id', str(domain)], capture_output=True, text=True, timeout=30)
+        published = verbose.stdout.split('Subscribed topics:')[0]
+        assert ' * /gnc/delta_v_cmd [geometry_msgs/msg/Vector3Stamped] 1 publisher' in published.splitlines()
 
 
 def test_no_arr_and_no_str_placeholders_like_the_cli():

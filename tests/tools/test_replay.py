@@ -14,16 +14,22 @@ from starshade_sim.echo import import_message
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _replay_and_count(bag, domain, topics_to_listen, extra_args):
+def _replay_and_count(bag, domain, topics_to_listen, extra_args, raw_topic=None):
+    """Replay `bag` in a subprocess and collect what arrives per topic (deserialised), plus the
+    serialized bytes of `raw_topic` from a second, raw subscription."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    qos = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE)
     got = {t: [] for t in topics_to_listen}
+    raw = []
     with ros_node('replay_listener', domain) as (node, executor):
         for topic, type_name in topics_to_listen.items():
-            node.create_subscription(import_message(type_name), topic, got[topic].append,
-                                     QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE))
+            node.create_subscription(import_message(type_name), topic, got[topic].append, qos)
+        if raw_topic:
+            node.create_subscription(import_message(topics_to_listen[raw_topic]), raw_topic, raw.append, qos, raw=True)
         proc = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'replay_bag.py'), str(bag),
                                  '--domain-id', str(domain), '--rate', '0',
-                                 '--wait-subscribers', str(len(topics_to_listen)), '--wait', '20', *extra_args],
+                                 '--wait-subscribers', str(len(topics_to_listen) + bool(raw_topic)), '--wait', '20',
+                                 *extra_args],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 60
         while proc.poll() is None and time.monotonic() < deadline:
@@ -33,7 +39,7 @@ def _replay_and_count(bag, domain, topics_to_listen, extra_args):
             executor.spin_once(timeout_sec=0.02)
         out, err = proc.communicate(timeout=10)
         assert proc.returncode == 0, err
-    return got, out
+    return (got, out, raw) if raw_topic else (got, out)
 
 
 def test_replay_every_message_with_its_type(tmp_path):
@@ -42,7 +48,9 @@ def test_replay_every_message_with_its_type(tmp_path):
     with open_bag(bag) as b:
         counts = dict(b.counts)
         first_truth = next(b.deserialize(m.data, m.msgtype) for m in b.messages(['/truth/relative']))
-    got, out = _replay_and_count(bag, domain_for(1), synthbag.TOPIC_TYPES, [])
+        recorded_bytes = [bytes(m.data) for m in b.messages(['/gnc/estimate'])]
+    got, out, raw = _replay_and_count(bag, domain_for(1), synthbag.TOPIC_TYPES, [], raw_topic='/gnc/estimate')
+    assert raw == recorded_bytes            # the CDR bytes on the wire are the recorded ones
     assert {t: len(v) for t, v in got.items()} == counts
     for topic, type_name in synthbag.TOPIC_TYPES.items():
         assert all(type(m) is import_message(type_name) for m in got[topic])
