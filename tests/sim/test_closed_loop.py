@@ -68,7 +68,7 @@ def test_real_nodes_spun_in_one_process(tmp_path, domain_id, monkeypatch):
     from starshade_env.node import EnvironmentNode
     from starshade_gnc.nodes import AllocatorNode, ControllerNode, EstimatorNode
     from starshade_sensing.nodes import AttitudeSensorNode, RangeSensorNode, ShearSensorNode
-    from starshade_sim.orchestrator import graph_params
+    from starshade_sim.graph import graph_params
     from starshade_sim.recorder import RecorderNode
     from starshade_sim.scenario import write_params_file
 

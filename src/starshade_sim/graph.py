@@ -1,0 +1,258 @@
+"""A DDS run: every node of the graph as its own process (started with this interpreter), plus a
+small monitor node in the orchestrator's process that follows the run (progress, the last
+published estimate for restarts). Crashed nodes other than the environment are restarted."""
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from starshade_msgs_py.topics import (GRAPH_NODES, NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER,
+                                      NODE_ENV, NODE_ESTIMATOR, NODE_RANGE, NODE_RECORDER, NODE_SHEAR)
+
+from .run import RunSetup
+from .scenario import write_params_file
+
+# Same entry points as the console scripts in pyproject.toml.
+ENTRY_POINTS = {
+    NODE_ENV: ('starshade_env.node', 'main'),
+    NODE_SHEAR: ('starshade_sensing.nodes', 'shear_main'),
+    NODE_RANGE: ('starshade_sensing.nodes', 'range_main'),
+    NODE_ATTITUDE: ('starshade_sensing.nodes', 'attitude_main'),
+    NODE_ESTIMATOR: ('starshade_gnc.nodes', 'estimator_main'),
+    NODE_CONTROLLER: ('starshade_gnc.nodes', 'controller_main'),
+    NODE_ALLOCATOR: ('starshade_gnc.nodes', 'allocator_main'),
+    NODE_RECORDER: ('starshade_sim.recorder', 'main'),
+}
+MAX_RESTARTS = 3        # per node and run
+STOP_TIMEOUT_S = 10.0   # SIGINT, then SIGKILL after this
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM reached the orchestrator."""
+
+
+class DomainBusy(Exception):
+    """The ROS domain already holds nodes of another run."""
+
+
+def node_command(node: str, params_file: Path) -> list[str]:
+    module, func = ENTRY_POINTS[node]
+    return [sys.executable, '-c', f'from {module} import {func}; raise SystemExit({func}())',
+            '--ros-args', '--params-file', str(params_file)]
+
+
+def graph_params(setup: RunSetup, bag_path: Path | None, storage: str, stats_path: Path,
+                 realtime: bool = False) -> dict[str, dict[str, Any]]:
+    """Every node's parameters for a DDS run, the recorder's included."""
+    params = {**setup.node_params}
+    params[NODE_ENV] = {**params[NODE_ENV], 'realtime': bool(realtime)}
+    params[NODE_RECORDER] = {
+        'seed': setup.seed, 'use_sim_time': True, 'bag_path': str(bag_path) if bag_path else '',
+        'storage': storage, 'stats_path': str(stats_path),
+        'formation_distance_m': params[NODE_ENV]['formation.distance_m'],
+        'targeting_radius_m': params[NODE_CONTROLLER]['targeting_radius_m'],
+    }
+    return params
+
+
+class GraphRun:
+    """Start the graph, follow it until the environment ends the run, stop everything."""
+
+    def __init__(self, setup: RunSetup, out: Path, bag_path: Path | None, storage: str, realtime: bool,
+                 domain: int):
+        self.setup, self.out, self.domain = setup, out, domain
+        self.stats_path = out / 'recorder_stats.json'
+        self.params = graph_params(setup, bag_path, storage, self.stats_path, realtime)
+        self.params_file = out / 'params.yaml'
+        write_params_file(self.params_file, self.params)
+        self.logs = out / 'logs'
+        self.logs.mkdir(exist_ok=True)
+        self.child_env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.restarts: dict[str, list[dict]] = {n: [] for n in ENTRY_POINTS}
+        self.peak_rss_mb = 0.0
+        self.sim_time_s = 0.0
+        self.lateral_m = 0.0
+        self._first_tick_wall: float | None = None
+        self._odom = None
+        self._estimate = None
+
+    # ----------------------------------------------------------------- monitor node
+    def _make_monitor(self):
+        import rclpy
+        from geometry_msgs.msg import AccelWithCovarianceStamped
+        from nav_msgs.msg import Odometry
+        from rclpy.signals import SignalHandlerOptions
+
+        from starshade_msgs_py import ros
+        from starshade_msgs_py.rosnode import RELIABLE
+
+        os.environ['ROS_DOMAIN_ID'] = str(self.domain)
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)   # our own SIGINT/SIGTERM handling
+        node = rclpy.create_node('run_formation_monitor')
+
+        def on_truth(msg):
+            if self._first_tick_wall is None:
+                self._first_tick_wall = time.perf_counter()
+            p = msg.pose.pose.position
+            self.sim_time_s = ros.from_time(msg.header.stamp) / 1e9
+            self.lateral_m = float((p.x ** 2 + p.y ** 2) ** 0.5)
+
+        def on_odom(msg):
+            self._odom = msg
+
+        def on_accel(msg):
+            if self._odom is not None and self._odom.header.stamp == msg.header.stamp:
+                self._estimate = ros.estimate_from_msgs(self._odom, msg)
+        node.create_subscription(Odometry, '/truth/relative', on_truth, RELIABLE)
+        node.create_subscription(Odometry, '/gnc/estimate', on_odom, RELIABLE)
+        node.create_subscription(AccelWithCovarianceStamped, '/gnc/accel_estimate', on_accel, RELIABLE)
+        return rclpy, node
+
+    def _our_nodes_in_domain(self, rclpy, node, wait_s: float = 1.0) -> list[str]:
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:     # let discovery see whoever is there
+            rclpy.spin_once(node, timeout_sec=0.05)
+        return sorted(set(ENTRY_POINTS) & set(node.get_node_names()))
+
+    # ----------------------------------------------------------------- processes
+    def _start(self, node: str, params_file: Path) -> None:
+        log = open(self.logs / f'{node}.log', 'ab')
+        self.procs[node] = subprocess.Popen(node_command(node, params_file), env=self.child_env, stdout=log,
+                                            stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
+
+    def _restart(self, node: str) -> None:
+        """A crashed node comes back with its parameters (the estimator also with its last
+        published estimate); the ticks it misses time out in the environment's lockstep."""
+        code = self.procs[node].returncode
+        self.restarts[node].append({'sim_time_s': self.sim_time_s, 'exit_code': code})
+        node_params = {node: dict(self.params[node])}
+        if node == NODE_ESTIMATOR and self._estimate is not None:
+            node_params[node].update(restore_params(self._estimate))
+        restart_file = self.out / f'params.restart-{node}-{len(self.restarts[node])}.yaml'
+        write_params_file(restart_file, node_params)
+        print(f'\nwarning: node {node} died (code {code}) at sim time {self.sim_time_s:.0f} s; restarting it',
+              file=sys.stderr)
+        self._start(node, restart_file)
+
+    def _dead(self) -> list[str]:
+        # The recorder ends by itself (code 0) once it has every tick of a finished run.
+        return [n for n, p in self.procs.items()
+                if p.poll() is not None and not (n == NODE_RECORDER and p.returncode == 0)]
+
+    def stop_all(self) -> None:
+        """SIGINT everyone (the recorder closes its bag), then SIGKILL what is still alive."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        for p in self.procs.values():
+            try:
+                p.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+    # ----------------------------------------------------------------- the run
+    def run(self, progress=None) -> tuple[dict, bool, bool]:
+        """Returns the recorder's statistics (of an interrupted run too: the recorder closes its
+        bag and writes them on SIGINT), whether the run completed, and whether it was interrupted."""
+        rclpy, monitor = self._make_monitor()
+        completed = interrupted = False
+        wall0 = time.perf_counter()
+        cpu: dict[str, float] = {}
+        try:
+            busy = self._our_nodes_in_domain(rclpy, monitor)
+            if busy:
+                raise DomainBusy(f'ROS_DOMAIN_ID {self.domain} already has nodes of a formation run '
+                                 f'({", ".join(busy)}); use another --domain-id')
+            for node in (*GRAPH_NODES, NODE_RECORDER):
+                self._start(node, self.params_file)
+            wall0 = time.perf_counter()
+            next_sample = 0.0
+            while True:
+                rclpy.spin_once(monitor, timeout_sec=0.1)
+                if progress:
+                    progress.update(self.sim_time_s, self.lateral_m)
+                if time.monotonic() >= next_sample:
+                    next_sample = time.monotonic() + 0.5
+                    self.peak_rss_mb = max(self.peak_rss_mb, sum(_rss_mb(p.pid) for p in self.procs.values()))
+                env_code = self.procs[NODE_ENV].poll()
+                if env_code is not None:
+                    completed = env_code == 0
+                    if not completed:
+                        print(f'\nerror: the environment exited with code {env_code}; '
+                              f'see {self.logs / "starshade_env.log"}', file=sys.stderr)
+                    break
+                dead = self._dead()
+                fatal = [n for n in dead if n == NODE_RECORDER or len(self.restarts[n]) >= MAX_RESTARTS]
+                if fatal:
+                    print(f'\nerror: node {fatal[0]} exited with code {self.procs[fatal[0]].returncode}; '
+                          f'see {self.logs / (fatal[0] + ".log")}', file=sys.stderr)
+                    break
+                for node in dead:
+                    self._restart(node)
+            if completed:
+                try:
+                    self.procs[NODE_RECORDER].wait(30.0)
+                except subprocess.TimeoutExpired:
+                    pass
+        except Interrupted:
+            interrupted = True
+        finally:
+            wall = time.perf_counter() - wall0
+            cpu = {n: _cpu_s(p.pid) for n, p in self.procs.items()}
+            self.stop_all()
+            monitor.destroy_node()
+            rclpy.try_shutdown()
+        stats = json.loads(self.stats_path.read_text()) if self.stats_path.is_file() else {}
+        if stats:
+            startup = (self._first_tick_wall or wall0) - wall0
+            loop = wall - startup
+            stats.update(wall_s=loop, startup_s=startup, realtime_factor=stats['ticks'] / loop if loop > 0 else 0.0,
+                         mode='dds', domain_id=self.domain, peak_rss_total_mb=self.peak_rss_mb,
+                         cpu_s_by_node=cpu, restarts={n: r for n, r in self.restarts.items() if r})
+        return stats, completed and bool(stats), interrupted
+
+
+def restore_params(estimate) -> dict[str, Any]:
+    """Estimator parameters that resume the filter from a published estimate."""
+    return {'restore.stamp_ns': int(estimate.stamp_ns), 'restore.position_m': estimate.position.tolist(),
+            'restore.velocity_mps': estimate.velocity.tolist(),
+            'restore.acceleration_mps2': estimate.acceleration.tolist(),
+            'restore.covariance': estimate.covariance.ravel().tolist()}
+
+
+def _die_with_parent() -> None:
+    """Children get SIGTERM (and close cleanly) if the orchestrator itself is killed."""
+    try:
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def _rss_mb(pid: int) -> float:
+    """Resident memory of one process (0 once it has exited)."""
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return 0.0
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a live process (0 once it has been reaped)."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return 0.0
