@@ -6,7 +6,8 @@ from PyPI). Output is kept identical to the CLI's so that people can switch betw
   formatting such as `1.0e-05`, `.nan`, `.inf`), followed by a `---` line. Like the CLI, arrays,
   byte strings and strings longer than `--truncate-length` (default 128) are cut and end with a
   `'...'` item; `--full-length` prints everything. None of this project's messages is that long.
-  `--no-arr` / `--no-str` replace array and string fields by the CLI's placeholders.
+  `--no-arr` / `--no-str` replace array and string fields by the CLI's placeholders; `--csv`
+  prints one comma-separated line per message instead.
 - `--field a.b` prints one field: a sub-message as YAML, a primitive as its YAML scalar.
 - The message class is imported at run time from the type name the graph advertises
   ('geometry_msgs/msg/Vector3Stamped' → geometry_msgs.msg.Vector3Stamped), so any installed
@@ -128,6 +129,34 @@ def to_yaml(value, fmt: Format = DEFAULT_FORMAT) -> str:
     return text[:-4] if text.endswith('\n...\n') else text
 
 
+def to_csv(value, fmt: Format = DEFAULT_FORMAT, field_type=None) -> str:
+    """A message (or a field value) as one line of comma-separated values, as `ros2 topic echo
+    --csv` prints it (rosidl_runtime_py's `message_to_csv`): fields flattened in order, Python
+    `str()` of each scalar, sequences cut at the truncate length with a final '...'."""
+    if isinstance(value, (list, tuple, array.array, np.ndarray)):
+        if fmt.no_arr and field_type is not None:
+            return _array_info(value, field_type)
+        out = ''
+        for i, v in enumerate(value):
+            out += ',' if out else ''
+            if fmt.truncate is not None and i >= fmt.truncate:
+                return out + '...'
+            out += to_csv(v, fmt)
+        return out
+    if isinstance(value, (bool, bytes, float, int, str, np.number)):
+        if fmt.no_str and isinstance(value, str):
+            value = f'<string length: <{len(value)}>>'
+        elif isinstance(value, (bytes, str)) and fmt.truncate is not None and len(value) > fmt.truncate:
+            value = value[:fmt.truncate] + (b'...' if isinstance(value, bytes) else '...')
+        return str(value)
+    # The CLI joins with "add a comma only if something came before": an empty first field
+    # (e.g. an empty sequence) leaves no empty column. Kept, so that columns line up the same.
+    out = ''
+    for name, ft in zip(value.get_fields_and_field_types(), value.SLOT_TYPES):
+        out += (',' if out else '') + to_csv(getattr(value, name), fmt, ft)
+    return out
+
+
 def get_field(msg, path: str | None):
     """`a.b.c` of a message; raises ValueError naming the field that does not exist."""
     if not path:
@@ -198,7 +227,7 @@ def wait_for_type(node, rclpy, topic: str, timeout_s: float) -> str | None:
 
 
 def echo(topic: str, *, msg_type: str | None = None, field: str | None = None, count: int | None = None,
-         fmt: Format = DEFAULT_FORMAT, domain_id: int | None = None,
+         fmt: Format = DEFAULT_FORMAT, csv: bool = False, domain_id: int | None = None,
          wait_s: float = 10.0, out=sys.stdout) -> int:
     """Print messages of `topic` until `count` were printed (forever when None). Exit code."""
     set_domain(domain_id)
@@ -219,7 +248,8 @@ def echo(topic: str, *, msg_type: str | None = None, field: str | None = None, c
 
         def on_message(msg):
             nonlocal printed
-            out.write(to_yaml(get_field(msg, field), fmt) + '---\n')
+            value = get_field(msg, field)
+            out.write(to_csv(value, fmt) + '\n' if csv else to_yaml(value, fmt) + '---\n')
             out.flush()
             printed += 1
 
@@ -324,12 +354,13 @@ def echo_main(argv: list[str] | None = None) -> int:
     ap.add_argument('--full-length', '-f', action='store_true', help='never cut arrays or strings')
     ap.add_argument('--no-arr', action='store_true', help="don't print array fields of messages")
     ap.add_argument('--no-str', action='store_true', help="don't print string fields of messages")
+    ap.add_argument('--csv', action='store_true', help='one line of comma-separated values per message')
     ap.add_argument('--wait', type=float, default=10.0, help='seconds to wait for the topic to appear (default 10)')
     _domain_arg(ap)
     a = ap.parse_args(argv)
     count = 1 if a.once else a.count
     return echo(a.topic, msg_type=a.message_type, field=a.field, count=count,
-                fmt=Format(None if a.full_length else a.truncate_length, a.no_arr, a.no_str),
+                fmt=Format(None if a.full_length else a.truncate_length, a.no_arr, a.no_str), csv=a.csv,
                 domain_id=a.domain_id, wait_s=a.wait)
 
 

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from ros_helpers import domain_for, ros_node
-from starshade_sim.echo import Format, get_field, import_message, to_yaml
+from starshade_sim.echo import Format, get_field, import_message, to_csv, to_yaml
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -121,3 +121,13 @@ def test_no_arr_and_no_str_placeholders_like_the_cli():
     assert back['header']['frame_id'] == '<string length: <0>>'
     seq = yaml.safe_load(to_yaml(Float64MultiArray(data=[1.0, 2.0]), Format(no_arr=True)))
     assert seq['data'] == '<sequence type: double, length: 2>'
+
+
+def test_csv_like_the_cli():
+    from std_msgs.msg import Float64MultiArray
+    assert to_csv(_vector3stamped()) == '3,5,formation,1e-05,0.0,-2.5'
+    m = Float64MultiArray(data=[float(i) for i in range(200)])
+    line = to_csv(m)
+    assert line.startswith('0,') and line.endswith(',126.0,127.0,...')   # layout: no dims, offset 0
+    assert to_csv(m, Format(no_arr=True)) == '<sequence type: std_msgs/msg/MultiArrayDimension, length: 0>,0,' \
+                                             '<sequence type: double, length: 200>'
