@@ -98,7 +98,7 @@ def parse_override(text: str) -> Override:
 def execute_run(spec: RunSpec) -> dict[str, Any]:
     """Execute one run and return its record; never raises, so one bad run cannot stop a campaign
     (and Dask does not retry what is a property of the run rather than of the worker)."""
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     record: dict[str, Any] = {
         'index': spec.index, 'seed': spec.seed, 'variant': spec.variant, 'mode': spec.mode,
         'duration_s': spec.duration_s, 'overrides': [list(o) for o in spec.overrides], 'error': None,
@@ -116,6 +116,9 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
         record.update(error=f'{type(e).__name__}: {e}', traceback=traceback.format_exc())
     record['worker'] = _worker_name()
     record['wall_s'] = time.perf_counter() - t0
+    # CPU time of this process (in DDS mode the nodes' CPU is in summary.cpu_s_by_node): unlike
+    # wall time it does not grow when other jobs share the cores.
+    record['cpu_s'] = time.process_time() - cpu0
     return record
 
 
@@ -348,17 +351,22 @@ def run_campaign(config: CampaignConfig, out: Path, client: Any,
 
 
 def code_version() -> dict[str, Any]:
-    """The commit the runs were made with and the source files that differed from it (results
-    depend on the working tree the workers import, not only on the commit)."""
+    """The commit the runs were made with, the source files that differed from it and a hash of
+    every source file: results depend on the working tree the workers imported, not only on the
+    commit. (Workers import the code once, at their first run, so one session uses one version.)"""
     root = Path(__file__).resolve().parents[2]
+    digest = hashlib.sha256()
+    for path in sorted((root / 'src').rglob('*.py')):
+        digest.update(str(path.relative_to(root)).encode() + b'\0' + path.read_bytes())
     try:
         commit = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=root, capture_output=True, text=True,
                                 check=True).stdout.strip()
         status = subprocess.run(['git', 'status', '--porcelain', '--', 'src'], cwd=root, capture_output=True,
                                 text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
-        return {'commit': None, 'modified_src': []}
-    return {'commit': commit, 'modified_src': sorted(line[3:] for line in status.splitlines())}
+        commit, status = None, ''
+    return {'commit': commit, 'modified_src': sorted(line[3:] for line in status.splitlines()),
+            'src_sha256': digest.hexdigest()}
 
 
 def load_sessions(out: Path) -> list[dict[str, Any]]:

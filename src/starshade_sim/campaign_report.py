@@ -210,7 +210,8 @@ def summarize(config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]
                    'total': int(sum(len(x['faults']) for x in s))},
         'sensitivity': {'correlation': correlation_sensitivity(ok), 'ofat': ofat_sensitivity(by_variant)},
         'convergence': convergence(records),
-        'timing': {'sessions': list(sessions), 'run_wall_s': _stats([x['wall_s'] for x in s]),
+        'timing': {'sessions': list(sessions), 'run_wall_s': _stats([r['wall_s'] for r in ok]),
+                   'run_cpu_s': _stats([r['cpu_s'] for r in ok if 'cpu_s' in r]),
                    'peak_rss_mb_max': max(rss) if rss else None},
     }
 
@@ -277,9 +278,14 @@ def markdown(report: dict[str, Any]) -> str:
                          f"skipped, {ts['runs_failed']} failed, in {ts['wall_s']:.0f} s on {ts['workers']} "
                          f"workers{rate}" + (f"; `{ts['command']}`" if ts['command'] else '')
                          + _code_note(ts.get('code')))
+        versions = {(ts.get('code') or {}).get('src_sha256') for ts in t['sessions']} - {None}
+        if len(versions) > 1:
+            lines.append('**Warning:** these sessions ran different source code (src_sha256 in '
+                         'sessions.jsonl); runs of different sessions are not comparable.')
         lines.append('')
     if t['run_wall_s']['n']:
-        lines += [f"Per baseline run: {t['run_wall_s']['mean']:.1f} s wall (max {t['run_wall_s']['max']:.1f} s); "
+        cpu = f", {t['run_cpu_s']['mean']:.1f} s CPU of the worker" if t['run_cpu_s']['n'] else ''
+        lines += [f"Per baseline run: {t['run_wall_s']['mean']:.1f} s wall (max {t['run_wall_s']['max']:.1f} s){cpu}; "
                   f"peak RSS {t['peak_rss_mb_max']:.0f} MB (in-process: of the worker process; DDS: of all "
                   f"node processes of one run).", '']
     if report['runs']['failed']:
@@ -435,6 +441,7 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
     a1.set_ylabel('drift (s)')
     a1.legend(fontsize=8)
     a2.set_xlabel('runs')
+    a2.set_ylim(0.6, 1.05)
     a2.set_ylabel('max lateral radius (m)')
     a2.legend(fontsize=8)
     save(fig, 'convergence')

@@ -75,6 +75,7 @@ def test_resume_skips_completed_runs_and_refuses_another_campaign(campaigns):
     after = {f.name: f.stat().st_mtime_ns for f in _run_files(folder)}
     assert set(after) == {f'run_{i:04d}.json' for i in range(RUNS + 1)}
     assert all(after[n] == before[n] for n in before if n != 'run_0001.json')
+    assert mc.load_config(folder) == grown          # what --report-only rebuilds the report from
     with pytest.raises(mc.CampaignError, match='seed'):
         mc.check_resume(replace(config, seed=8), folder)
 
