@@ -42,6 +42,7 @@ COMMAND_TOPIC = '/gnc/delta_v_cmd'
 ATTITUDE_TOPIC = '/sensors/attitude'
 
 _ACTIVE_S = 1e-7            # on-times below this out of the QP are numerically zero
+_SHORT_EXHAUSTIVE = 3       # short thrusters up to which every keep/remove combination is tried
 _SPIN_ITERATIONS = 3        # fixed-point passes of the in-burn rotation compensation (δ/target ~1e-2)
 _EXHAUSTIVE_MAX = 12        # active thrusters up to which quantization is exhaustive (2^12 combos)
 _RESIDUAL_WARN = 0.01       # relative impulse residual above which the allocation is reported WARN
@@ -69,14 +70,15 @@ class ThrustAllocator:
         self.M = np.vstack([self.force_cols, config.torque_weight_m * self.torque_cols])
         H = 2.0 * self.M.T @ self.M
         # A small ridge makes P strictly convex (unique solution, and ADMM converges far faster on
-        # this rank-6 problem) while biasing the impulse by only ~1e-6 relative.
+        # this rank-6 problem); it biases the impulse by ~1e-6 relative. OSQP's tolerances of 1e-6
+        # suffice because polishing then solves the identified active set exactly.
         H += 1e-6 * np.trace(H) / N_THRUSTERS * np.eye(N_THRUSTERS)
         self._u_max = np.full(N_THRUSTERS, config.max_on_time_s)
         self._zeros = np.zeros(N_THRUSTERS)
         self._solver = osqp.OSQP()
         self._solver.setup(sp.csc_matrix(np.triu(H)), np.zeros(N_THRUSTERS), sp.identity(N_THRUSTERS, format='csc'),
-                           np.zeros(N_THRUSTERS), self._u_max.copy(), verbose=False, eps_abs=1e-8,
-                           eps_rel=1e-8, max_iter=20000, polishing=True, warm_starting=True)
+                           np.zeros(N_THRUSTERS), self._u_max.copy(), verbose=False, eps_abs=1e-6,
+                           eps_rel=1e-6, max_iter=20000, polishing=True, warm_starting=True)
         q = config.quantization_s
         self._min_grid = math.ceil(config.min_on_time_s / q - 1e-9) * q     # shortest allowed on-time
         self._max_grid = math.floor(config.max_on_time_s / q + 1e-9) * q
@@ -177,29 +179,34 @@ class ThrustAllocator:
 
     def _enforce_min_on_time(self, t: np.ndarray, target_b: np.ndarray,
                              rate: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Until no thruster is left with 0 < t < min on-time: re-solve both with the short ones
-        removed and with them held at the shortest allowed on-time, and keep the better. (Only
-        removing them loses e.g. the small side thrust that trims a burn's direction.)"""
+        """Until no thruster is left with 0 < t < min on-time: re-solve with each short thruster
+        either removed or held at the shortest allowed on-time, and keep the best. Every
+        keep/remove combination is tried for up to `_SHORT_EXHAUSTIVE` short thrusters, otherwise
+        all are removed or all held together. (Only removing them loses e.g. the small side
+        thrust that trims a burn's direction.)"""
         lower, upper = np.zeros(N_THRUSTERS), self._u_max.copy()
         for _ in range(N_THRUSTERS):
-            short = (t > 0.0) & (t < self.config.min_on_time_s)
-            if not short.any():
+            short = np.flatnonzero((t > 0.0) & (t < self.config.min_on_time_s))
+            if short.size == 0:
                 return t, True
             target = target_b - self._spin_correction(t, rate)
-            options = []
-            up = upper.copy()
-            up[short] = 0.0
-            options.append((lower, up))
-            lo = lower.copy()
-            lo[short] = self._min_grid
-            options.append((lo, upper))
+            if short.size <= _SHORT_EXHAUSTIVE:
+                holds = [[bool(m >> i & 1) for i in range(short.size)] for m in range(2 ** short.size)]
+            else:
+                holds = [[False] * short.size, [True] * short.size]
             best = None
-            for lo_i, up_i in options:
-                ti, ok = self._solve(target, lo_i, up_i)
+            for hold in holds:
+                lo, up = lower.copy(), upper.copy()
+                for i, h in zip(short, hold):
+                    if h:
+                        lo[i] = self._min_grid
+                    else:
+                        up[i] = 0.0
+                ti, ok = self._solve(target, lo, up)
                 if ok:
                     cost = self._objective(ti, target)
                     if best is None or cost < best[0]:
-                        best = (cost, ti, lo_i, up_i)
+                        best = (cost, ti, lo, up)
             if best is None:
                 return t, False
             _, t, lower, upper = best

@@ -175,8 +175,7 @@ class Estimator:
     def _output(self, t_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """Prediction of the filter state to the tick time, with the burns due by then."""
         horizon = [b for b in self._pending if b[0] < t_ns]
-        x, P = self._predict(self.x, self.P, self.t_ns, t_ns, horizon)
-        return x, P
+        return self._predict(self.x, self.P, self.t_ns, t_ns, horizon)
 
     def _start(self, t_ns: int, tags: list[int]) -> None:
         """First step: the initial estimate describes the first tick. Samples delivered with it
