@@ -39,9 +39,9 @@ from .longitudinal import rate_damping_dv
 
 NAME = 'deadband_controller'
 
-# cos φ ≥ ½ up to root accuracy: at a start on the circle 120° from the well the two admissible
-# families meet at φ = 60° in a double root, which np.roots + Newton polishing give to ~1e-8.
-# A tangent point 1e-7 beyond 60° leaves the circle by < 1e-7 R (70 nm at R = 0.7 m).
+# cos φ ≥ ½ up to root accuracy: near a start on the circle 120° from the well the admissible
+# families meet at φ = 60°, where roots cluster and lose digits. A tangent point 1e-7 beyond 60°
+# leaves the circle by < 1e-7 R (70 nm at R = 0.7 m).
 _COS_LIMIT = 0.5 - 1e-7
 # Residual of the backward equation (nondimensional lengths) below which a root is genuine. A
 # sign-flipped root of the squared relation misses by ~2σ|u|, large unless the start is next to
@@ -56,7 +56,8 @@ class DriftPlan(NamedTuple):
     """Nondimensional solution of the targeting problem."""
     v0: np.ndarray              # (2,) initial velocity, units √(aR)
     drift_time: float           # T from p0 to the well, units √(R/a)
-    tangent_point: np.ndarray   # (2,) point of tangency (on the circle of the plan), units R
+    tangent_point: np.ndarray   # (2,) point of tangency with the unit circle, units R (the start
+                                # itself for the horizontal-throw fallback)
 
 
 def _candidate(x0: float, y0: float, sin_phi: float, cos_phi: float):
