@@ -184,7 +184,7 @@ def _open_fallback(path: Path, mcaps: list[Path], db3s: list[Path], why: str) ->
                        f'({stats.get("stop", "empty storage")})')
     stop = stats.get('stop')
     tail = f'; stopped at {stop}' if stop else ''
-    warning = (f'{why}: recovered {total} messages on {len(topics)} topics from '
+    warning = (f'{why}: recovered {total} messages on {len(topics)} topic{"s" if len(topics) > 1 else ""} from '
                f'{", ".join(p.name for p in (mcaps or db3s))}{tail}')
     return BagReader(path, kind, topics, counts, warning,
                      _mcap_files=list(mcaps), _db3_files=list(db3s))
