@@ -175,14 +175,14 @@ class Bag:
         self.delta_v: list[tuple[int, np.ndarray]] = []
         self.thruster: list[np.ndarray] = []
         self.clock: list[int] = []
+        self.stamps: dict[str, list[int]] = {}      # header stamps of every stamped topic
         with AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
             for c, _, raw in reader.messages():
                 self.counts[c.topic] += 1
                 topic = c.topic
-                if topic not in ('/diagnostics', '/truth/relative', '/gnc/estimate', '/gnc/delta_v_cmd',
-                                 '/gnc/thruster_cmd', '/clock'):
-                    continue
                 m = reader.deserialize(raw, c.msgtype)
+                if hasattr(m, 'header') and topic != '/diagnostics':
+                    self.stamps.setdefault(topic, []).append(_stamp(m.header))
                 if topic == '/diagnostics':
                     t = _stamp(m.header)
                     self.diags += [(t, s.name, s.message, {kv.key: kv.value for kv in s.values}) for s in m.status]
@@ -209,6 +209,11 @@ class Bag:
 
     def messages(self, name: str, prefix: str) -> list:
         return [d for d in self.diags if d[1] == name and d[2].startswith(prefix)]
+
+    def missing_ticks(self, topic: str, ticks: int) -> list[int]:
+        """Ticks (s) of 0..ticks-1 without a message of `topic` stamped at that tick."""
+        have = {t // 10**9 for t in self.stamps.get(topic, []) if t % 10**9 == 0}
+        return [k for k in range(ticks) if k not in have]
 
     def estimate_errors(self) -> list[tuple[int, float]]:
         """(stamp, lateral |estimate − truth|) per estimate."""

@@ -1,0 +1,140 @@
+"""kill -9 of node processes in the middle of a DDS run. Every node but the environment is
+restarted by the orchestrator (the estimator from its last published estimate); the environment's
+death ends the run with a clear error, and the bag is still closed and readable."""
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from reliability_helpers import Bag, ClockProbe, finish, next_domain, run_pids, start_run, summary, wait_pid
+
+pytestmark = pytest.mark.slow
+
+# deadband_controller is killed in its own (xfail) test below: its death deadlocks the loop.
+KILLED = ['shear_sensor', 'range_sensor', 'attitude_sensor', 'estimator', 'thrust_allocator']
+FIRST_KILL_S, KILL_SPACING_S = 40, 60
+DURATION = 400
+LOCKSTEP_TIMEOUT_S = 2.0
+
+
+@pytest.fixture(scope='module')
+def crash_run(tmp_path_factory):
+    """One run; each node killed in turn once the loop has resumed from the previous kill."""
+    out = tmp_path_factory.mktemp('crashes')
+    domain = next_domain()
+    kills = {}
+    with ClockProbe(domain) as probe:
+        run = start_run(out, domain, DURATION, '--set', f'starshade_env.lockstep.timeout_s={LOCKSTEP_TIMEOUT_S}')
+        try:
+            at = FIRST_KILL_S
+            for node in KILLED:
+                probe.wait_tick(at, proc=run)
+                pid = wait_pid(out, node)
+                os.kill(pid, signal.SIGKILL)
+                kills[node] = probe.tick_s
+                wait_pid(out, node, not_pid=pid)             # the orchestrator started a new one
+                at = max(at, kills[node]) + KILL_SPACING_S
+        except BaseException:
+            run.send_signal(signal.SIGINT)
+            raise
+        code, stdout, err = finish(run)
+    return code, stdout, err, out, kills, Bag(out / 'bag')
+
+
+def test_every_killed_node_is_restarted_and_the_run_ends_normally(crash_run):
+    code, stdout, err, out, kills, bag = crash_run
+    assert code == 0, err[-3000:]
+    s = summary(out)
+    assert s['completed'] and not s['interrupted'] and s['ticks'] == DURATION and s['requirement_met']
+    assert sorted(s['restarts']) == sorted(KILLED)
+    for node, t in kills.items():
+        (r,) = s['restarts'][node]
+        assert r['exit_code'] == -signal.SIGKILL
+        assert abs(r['sim_time_s'] - t) <= 5, (node, r, t)
+        assert f'warning: node {node} died (code -9)' in err
+    assert bag.counts['/clock'] == DURATION
+    assert not run_pids(out)
+
+
+def test_the_gaps_are_in_the_bag_and_the_summary(crash_run):
+    code, stdout, err, out, kills, bag = crash_run
+    timeouts = [d[0] // 10**9 for d in bag.messages('starshade_env', 'lockstep timeout')]
+    s = summary(out)
+    assert len([f for f in s['faults'] if 'lockstep timeout' in f]) == len(timeouts)
+    gaps = {}
+    for node, t in kills.items():
+        near = [k for k in timeouts if t - 2 <= k <= t + 10]
+        gaps[node] = near
+    # a killed sensor only costs its own samples (the estimator waits input_timeout_s, then goes on);
+    # every other node's death loses the tick's command: the environment coasts 1–3 ticks
+    for node in ('shear_sensor', 'range_sensor'):
+        topic = '/sensors/shear' if node == 'shear_sensor' else '/sensors/range'
+        assert not gaps[node], (node, gaps[node])
+        missing = [d for d in bag.messages('estimator', f'no {topic} message') if abs(d[0] / 1e9 - kills[node]) <= 10]
+        assert 1 <= len(missing) <= 10, (node, len(missing))
+    for node in ('attitude_sensor', 'estimator', 'thrust_allocator'):
+        assert 1 <= len(gaps[node]) <= 3, (node, gaps[node], timeouts)
+    assert len(timeouts) == sum(len(g) for g in gaps.values())      # no timeout away from a kill
+    est_missing = bag.missing_ticks('/gnc/estimate', DURATION)
+    assert est_missing and all(kills['estimator'] - 2 <= k <= kills['estimator'] + 10 for k in est_missing)
+    print('lockstep timeouts per kill (tick s):', gaps, 'estimates missing at', est_missing)
+
+
+def test_estimator_resumes_from_its_last_estimate(crash_run):
+    code, stdout, err, out, kills, bag = crash_run
+    t_kill = kills['estimator']
+    before = [(t, e) for t, e in bag.estimates if t / 1e9 <= t_kill]
+    after = [(t, e) for t, e in bag.estimates if t / 1e9 > t_kill + 0.5]
+    missing = bag.missing_ticks('/gnc/estimate', DURATION)
+    after = [(t, e) for t, e in after if t / 1e9 > max(missing)]
+    assert before and after
+    t0, e0 = before[-1]
+    t1, e1 = after[0]
+    truth0, truth1 = bag.truth[t0], bag.truth[t1]
+    err_before = np.hypot(*(e0[:2] - truth0[:2]))
+    err_after = [np.hypot(*(e[:2] - bag.truth[t][:2])) for t, e in after[:5]]
+    # a fresh estimator would start at its prior (lateral error ~ the dispersion, tenths of a metre;
+    # longitudinal error ~ the 20 km range dispersion)
+    assert max(err_after) < max(3 * err_before, 0.05), (err_before, err_after)
+    assert abs((e1[2] - truth1[2])) < 2000.0, e1[2] - truth1[2]
+    print(f'estimator gap {(t1 - t0) / 1e9:.0f} s; lateral error before {err_before:.4f} m, '
+          f'after {[round(x, 4) for x in err_after]}')
+
+
+@pytest.mark.xfail(strict=True, reason='the restarted controller never gets an estimate: '
+                   'starshade_gnc/nodes.py EstimatorNode._process waits without a timeout for the controller\'s '
+                   'command stamped at the previous tick, which died with the old controller, so the estimator '
+                   'publishes nothing again and the environment coasts on lockstep timeouts to the end of the run')
+def test_controller_death_costs_only_a_few_ticks(tmp_path):
+    domain = next_domain()
+    with ClockProbe(domain) as probe:
+        run = start_run(tmp_path, domain, 80, '--set', 'starshade_env.lockstep.timeout_s=0.2')
+        probe.wait_tick(40, proc=run)
+        pid = wait_pid(tmp_path, 'deadband_controller')
+        os.kill(pid, signal.SIGKILL)
+        wait_pid(tmp_path, 'deadband_controller', not_pid=pid)
+        code, stdout, err = finish(run)
+    assert code == 0, err[-3000:]
+    bag = Bag(tmp_path / 'bag')
+    timeouts = bag.messages('starshade_env', 'lockstep timeout')
+    missing = bag.missing_ticks('/gnc/estimate', 80)
+    assert len(timeouts) <= 3 and len(missing) <= 3, (len(timeouts), len(missing))
+
+
+def test_environment_death_stops_the_run_with_a_readable_bag(tmp_path):
+    domain = next_domain()
+    with ClockProbe(domain) as probe:
+        run = start_run(tmp_path, domain, 600)
+        probe.wait_tick(50, proc=run)
+        os.kill(wait_pid(tmp_path, 'starshade_env'), signal.SIGKILL)
+        code, stdout, err = finish(run)
+    assert code == 1
+    assert 'error: the environment exited with code -9' in err
+    assert not run_pids(tmp_path)
+    assert (tmp_path / 'bag' / 'metadata.yaml').is_file()
+    bag = Bag(tmp_path / 'bag')
+    assert 50 <= bag.counts['/clock'] < 600
+    assert bag.clock == [k * 10**9 for k in range(len(bag.clock))]
+    s = summary(tmp_path)
+    assert not s['completed'] and not s.get('restarts')
