@@ -9,11 +9,14 @@ from .config import AttitudeSensorConfig
 
 
 def quat_multiply(q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Hamilton product q ⊗ r of (x, y, z, w) quaternions (apply r first, then q)."""
-    qv, qw = q[:3], q[3]
-    rv, rw = r[:3], r[3]
-    v = qw * rv + rw * qv + np.cross(qv, rv)
-    return np.array([*v, qw * rw - qv @ rv])
+    """Hamilton product q ⊗ r of (x, y, z, w) quaternions (apply r first, then q). Written out
+    in scalars: np.cross costs more than the whole product at this size."""
+    x1, y1, z1, w1 = (float(c) for c in q)
+    x2, y2, z2, w2 = (float(c) for c in r)
+    return np.array([w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2,
+                     w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2,
+                     w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2,
+                     w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2])
 
 
 def rotation_vector_to_quat(theta: np.ndarray) -> np.ndarray:
