@@ -1,0 +1,114 @@
+"""SIGINT / SIGTERM of the orchestrator at a random moment, and SIGKILL of the recorder: no orphan
+node process, a closed readable bag (or, after SIGKILL, a bag the documented recovery command
+rewrites with everything but the last chunk)."""
+import os
+import random
+import signal
+import subprocess
+import time
+
+import pytest
+
+from reliability_helpers import (Bag, ClockProbe, TIMEOUT_S, finish, next_domain, run_pids, script, start_run,
+                                 summary, wait_pid)
+
+pytestmark = pytest.mark.slow
+
+PER_TICK = ['/clock', '/truth/telescope', '/truth/relative', '/truth/relative_accel', '/truth/attitude',
+            '/sensors/shear', '/sensors/range', '/sensors/attitude', '/gnc/estimate', '/gnc/accel_estimate',
+            '/gnc/delta_v_cmd', '/gnc/thruster_cmd']
+RNG = random.Random(int.from_bytes(os.urandom(4), 'little'))
+
+
+def _prefix_bag(bag: Bag, expect_metadata: bool = True) -> int:
+    """The bag holds ticks 0..n-1 without a hole, every per-tick topic up to the last tick or two."""
+    n = len(bag.clock)
+    assert n > 0
+    assert bag.clock == [k * 10**9 for k in range(n)], 'clock has a hole'
+    for topic in PER_TICK:
+        assert n - 2 <= bag.counts[topic] <= n, (topic, bag.counts[topic], n)
+    return n
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_signal_mid_run_stops_everything_and_closes_the_bag(tmp_path, sig):
+    domain = next_domain()
+    tick = RNG.randint(5, 550)
+    with ClockProbe(domain) as probe:
+        run = start_run(tmp_path, domain, 600)
+        probe.wait_tick(tick, proc=run)
+        time.sleep(RNG.uniform(0.0, 0.05))
+        pids = run_pids(tmp_path)
+        assert len(pids) == 8
+        run.send_signal(sig)
+        code, _, err = finish(run)
+    where = f'{sig.name} at sim tick {tick}'
+    assert code == 1, where
+    assert 'interrupted: nodes stopped, bag closed' in err, where
+    assert not run_pids(tmp_path), where
+    assert not [p for p in pids if os.path.exists(f'/proc/{p}')], where
+    assert (tmp_path / 'bag' / 'metadata.yaml').is_file(), where
+    n = _prefix_bag(Bag(tmp_path / 'bag'))
+    assert tick <= n < 600, (where, n)
+    s = summary(tmp_path)
+    assert s['interrupted'] and not s['completed'] and s['ticks'] == n
+    print(f'{where}: {n} ticks in the bag')
+
+
+@pytest.fixture(scope='module')
+def startup_interrupt(tmp_path_factory):
+    """SIGINT while the nodes are still starting (the recorder process exists, its bag does not)."""
+    out = tmp_path_factory.mktemp('startup_interrupt')
+    run = start_run(out, next_domain(), 600)
+    try:
+        wait_pid(out, 'recorder', timeout=120)
+        pids = run_pids(out)
+        bag_existed = (out / 'bag').exists()
+        run.send_signal(signal.SIGINT)
+        code, _, err = finish(run)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    return out, pids, bag_existed, code, err
+
+
+def test_signal_during_start_up_leaves_no_orphans(startup_interrupt):
+    out, pids, bag_existed, code, err = startup_interrupt
+    assert pids and not bag_existed
+    assert code == 1 and 'interrupted' in err
+    assert not run_pids(out) and not [p for p in pids if os.path.exists(f'/proc/{p}')]
+    assert summary(out)['interrupted']
+
+
+@pytest.mark.xfail(strict=True, reason='interrupted before the recorder opened its bag, the run leaves no bag at '
+                   'all while the orchestrator prints "interrupted: nodes stopped, bag closed" '
+                   '(starshade_sim/orchestrator.py main); it should write an empty readable bag or say there is none')
+def test_signal_during_start_up_leaves_a_readable_bag(startup_interrupt):
+    out, _, _, _, _ = startup_interrupt
+    assert (out / 'bag' / 'metadata.yaml').is_file()
+
+
+def test_sigkill_of_the_recorder_is_recovered_by_the_documented_command(tmp_path):
+    domain = next_domain()
+    with ClockProbe(domain) as probe:
+        run = start_run(tmp_path, domain, 1500)
+        probe.wait_tick(600, proc=run)
+        os.kill(wait_pid(tmp_path, 'recorder'), signal.SIGKILL)
+        killed_at = probe.tick_s
+        code, _, err = finish(run)
+    assert code == 1 and 'error: node recorder exited with code -9' in err
+    assert not run_pids(tmp_path)
+    assert not (tmp_path / 'bag' / 'metadata.yaml').exists()        # SIGKILL: no footer, no metadata
+    rec = subprocess.run([*script('recover_bag.py'), str(tmp_path / 'bag'), str(tmp_path / 'recovered')],
+                         capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert rec.returncode == 0, rec.stderr
+    assert (tmp_path / 'recovered' / 'metadata.yaml').is_file()
+    n = _prefix_bag(Bag(tmp_path / 'recovered'))
+    lost = killed_at - n
+    # all but the last chunk: rosbags closes an mcap chunk once it exceeds 1 MiB (uncompressed)
+    bytes_per_tick = sum(f.stat().st_size for f in (tmp_path / 'recovered').glob('*.mcap')) / n
+    chunk_ticks = 2**20 / bytes_per_tick
+    assert n >= chunk_ticks and 0 <= lost <= chunk_ticks + 5, (killed_at, n, chunk_ticks)
+    print(f'recorder killed at tick {killed_at:.0f}: recovered ticks 0..{n - 1}, lost {lost:.0f} ticks '
+          f'(one chunk = {chunk_ticks:.0f} ticks); '
+          f'{rec.stdout.strip()}')
