@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 from starshade_msgs_py.topics import TOPIC_BY_NAME
 
 from .bagio import BagReader, decode_columns, open_bag
@@ -334,10 +335,12 @@ def diagnostics_summary(data: RunData) -> dict:
 
 
 def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_m: float | None = None,
-            summary: dict | None = None) -> dict:
-    """The report as a JSON-able dict. `distance_m` / `targeting_radius_m` override the values
-    of `summary` (the run's summary.json, if any)."""
+            summary: dict | None = None, run_params: dict | None = None) -> dict:
+    """The report as a JSON-able dict. d and R come from `distance_m` / `targeting_radius_m`,
+    else the run's summary.json (`summary`), else the recorder's parameters in the run's
+    params.yaml (`run_params`: an interrupted run has those but an incomplete summary)."""
     summary = summary or {}
+    run_params = run_params or {}
     notes = []
     if data.warning:
         notes.append(data.warning)
@@ -357,6 +360,8 @@ def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_
         d, d_src = float(distance_m), '--distance'
     elif summary.get('formation_distance_m') is not None:
         d, d_src = float(summary['formation_distance_m']), 'summary.json formation_distance_m'
+    elif run_params.get('formation_distance_m') is not None:
+        d, d_src = float(run_params['formation_distance_m']), 'params.yaml recorder formation_distance_m'
     else:
         d = round(data.truth_pos[0, 2] / DISTANCE_ROUNDING_M) * DISTANCE_ROUNDING_M
         d_src = f'first true z rounded to {DISTANCE_ROUNDING_M / 1e3:g} km (a guess: pass --distance)'
@@ -370,6 +375,8 @@ def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_
         R, r_src = float(targeting_radius_m), '--targeting-radius'
     elif summary.get('targeting_radius_m') is not None:
         R, r_src = float(summary['targeting_radius_m']), 'summary.json targeting_radius_m'
+    elif run_params.get('targeting_radius_m') is not None:
+        R, r_src = float(run_params['targeting_radius_m']), 'params.yaml recorder targeting_radius_m'
     else:
         R, r_src = DEFAULT_TARGETING_RADIUS_M, 'default (inner threshold)'
 
@@ -545,6 +552,24 @@ def _json_safe(obj):
     return obj
 
 
+def find_run_params(bag_path: str | Path) -> dict:
+    """The recorder's parameters (`/**` then `recorder`) from RUN_DIR/params.yaml, or {}."""
+    p = Path(bag_path)
+    base = p if p.is_dir() else p.parent
+    for cand in (base.parent / 'params.yaml', base / 'params.yaml'):
+        if cand.is_file():
+            try:
+                doc = yaml.safe_load(cand.read_text()) or {}
+            except (OSError, yaml.YAMLError):
+                return {}
+            out = {}
+            for section in ('/**', 'recorder'):
+                params = (doc.get(section) or {}).get('ros__parameters') or {}
+                out.update({k: v for k, v in params.items() if not isinstance(v, dict)})
+            return out
+    return {}
+
+
 def find_summary(bag_path: str | Path) -> dict | None:
     """The run's summary.json: next to the bag directory (RUN_DIR/summary.json) or inside it."""
     p = Path(bag_path)
@@ -566,7 +591,7 @@ def run(bag_path: str | Path, out_dir: str | Path, *, distance_m: float | None =
     out.mkdir(parents=True, exist_ok=True)
     data = load(bag_path)
     report = analyze(data, distance_m=distance_m, targeting_radius_m=targeting_radius_m,
-                     summary=find_summary(bag_path))
+                     summary=find_summary(bag_path), run_params=find_run_params(bag_path))
     pngs = []
     if plots:
         from .plots import make_plots    # matplotlib only when plotting

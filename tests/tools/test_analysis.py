@@ -183,3 +183,17 @@ def test_diagnostics_group_statuses_that_differ_only_in_numbers():
     assert d['rejected'] == {'/sensors/shear: innovation gate (NIS #)': 5}
     assert d['faults'] == [{'status': 'WARN estimator: no /sensors/range message this tick', 'count': 1, 'first_t_s': 9.0}]
     assert d['status_levels'] == {'WARN': 6}
+
+
+def test_distance_from_run_params_when_the_summary_lacks_it(tmp_path):
+    # An interrupted run: summary.json without the distance, params.yaml with the recorder's.
+    run = synthbag.simulate(600)
+    bag = synthbag.write_bag(run, tmp_path / 'bag', summary=False)
+    (tmp_path / 'summary.json').write_text(json.dumps({'completed': False}))
+    (tmp_path / 'params.yaml').write_text(
+        'recorder:\n  ros__parameters:\n    formation_distance_m: 38750000.0\n    targeting_radius_m: 0.6\n')
+    rep = analysis.run(bag, tmp_path / 'out', plots=False)
+    assert rep['longitudinal']['nominal_distance_m'] == 38.75e6
+    assert rep['longitudinal']['distance_source'] == 'params.yaml recorder formation_distance_m'
+    assert rep['longitudinal']['max_abs_error_m'] == pytest.approx(np.abs(run.pos[:, 2] - 38.75e6).max())
+    assert rep['drift_times']['targeting_radius_m'] == 0.6
