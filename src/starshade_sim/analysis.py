@@ -612,10 +612,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('bag', help='rosbag2 directory (mcap or sqlite3), or a .mcap / .db3 file')
     ap.add_argument('--out', required=True, help='output directory for report.json, report.md, PNGs')
     ap.add_argument('--distance', type=float, default=None,
-                    help='nominal telescope–starshade distance d (m); default: summary.json '
-                         'formation_distance_m, else the first true z rounded to 100 km')
+                    help='nominal telescope–starshade distance d (m); default: formation_distance_m of the '
+                         "run's summary.json, else of its params.yaml, else the first true z rounded to 100 km")
     ap.add_argument('--targeting-radius', type=float, default=None,
-                    help='R of the ideal drift 4√(R/a) (m); default: summary.json targeting_radius_m, else 0.7')
+                    help="R of the ideal drift 4√(R/a) (m); default: targeting_radius_m of the run's summary.json, "
+                         'else of its params.yaml, else 0.7')
     ap.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
