@@ -121,6 +121,8 @@ class Estimator:
         self.rejected = {SHEAR_TOPIC: 0, RANGE_TOPIC: 0, COMMAND_TOPIC: 0}
         self.skipped_during_burn = 0
         self.updates = {SHEAR_TOPIC: 0, RANGE_TOPIC: 0}
+        self._max_age_ns = int(config.max_age_s * NS_PER_S)
+        self._late_ns = int(config.late_tolerance_s * NS_PER_S)
 
     # ------------------------------------------------------------------------- public API
 
@@ -136,15 +138,13 @@ class Estimator:
             self._start(t_ns, [m.stamp_ns for m in (shear, range_) if m is not None])
         if burn is not None and burn.is_burn:
             self._register_burn(t_ns, burn, diags)
-        meas = []
-        if shear is not None:
-            meas.append((shear.stamp_ns, 0, shear))
-        if range_ is not None:
-            meas.append((range_.stamp_ns, 1, range_))
-        meas.sort(key=lambda m: (m[0], m[1]))
-        saved = (self.x, self.P, self.t_ns, list(self._pending))
+        if shear is not None and range_ is not None:
+            meas = (shear, range_) if shear.stamp_ns <= range_.stamp_ns else (range_, shear)
+        else:
+            meas = (shear,) if shear is not None else (range_,) if range_ is not None else ()
+        saved = (self.x, self.P, self.t_ns, self._pending[:])
         updated = False
-        for _, _, m in meas:
+        for m in meas:
             updated |= self._process(t_ns, m, diags)
         if updated:
             # Once per tick rather than per update: the update keeps P symmetric to rounding.
@@ -156,7 +156,8 @@ class Estimator:
             self.x, self.P, self.t_ns, self._pending = saved
             diags.append(Diagnostic(t_ns, Level.ERROR, NAME, 'non-finite estimate: tick discarded', {}))
             x, P = self._output(t_ns)
-        self._windows = [w for w in self._windows if w[1] >= t_ns - int(self.config.max_age_s * NS_PER_S)]
+        if self._windows:
+            self._windows = [w for w in self._windows if w[1] >= t_ns - self._max_age_ns]
         return StateEstimate(t_ns, x[0:3].copy(), x[3:6].copy(), x[6:9].copy(), P[:9, :9].copy()), diags
 
     @property
@@ -174,14 +175,14 @@ class Estimator:
 
     def _output(self, t_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """Prediction of the filter state to the tick time, with the burns due by then."""
-        horizon = [b for b in self._pending if b[0] < t_ns]
+        horizon = [b for b in self._pending if b[0] < t_ns] if self._pending else []
         return self._predict(self.x, self.P, self.t_ns, t_ns, horizon)
 
     def _start(self, t_ns: int, tags: list[int]) -> None:
         """First step: the initial estimate describes the first tick. Samples delivered with it
         describe earlier instants, so the initial state is moved back to the earliest plausible
         tag (exact inverse transition, no process noise) instead of rejecting them as late."""
-        oldest = t_ns - int(self.config.max_age_s * NS_PER_S)
+        oldest = t_ns - self._max_age_ns
         earlier = [int(t) for t in tags if oldest <= t < t_ns]
         self.t_ns = t_ns
         if earlier:
@@ -269,10 +270,11 @@ class Estimator:
 
     def _advance_filter(self, t_tag: int) -> None:
         """Move the filter state to t_tag (≥ filter time), committing the burns on the way."""
-        due = [b for b in self._pending if b[0] < t_tag]
+        due = [b for b in self._pending if b[0] < t_tag] if self._pending else []
         if not due and t_tag <= self.t_ns:
             return
-        self._pending = [b for b in self._pending if b[0] >= t_tag]
+        if due:
+            self._pending = [b for b in self._pending if b[0] >= t_tag]
         self.x, self.P = self._predict(self.x, self.P, self.t_ns, max(t_tag, self.t_ns), due)
         self.t_ns = max(t_tag, self.t_ns)
 
@@ -310,21 +312,30 @@ class Estimator:
         # --- time tag
         if tag > t_ns:
             return self._reject(t_ns, topic, 'time tag in the future', diags)
-        if tag < t_ns - int(cfg.max_age_s * NS_PER_S):
+        if tag < t_ns - self._max_age_ns:
             return self._reject(t_ns, topic, 'stale time tag', diags)
         last = self._last_tag[topic]
         if last is not None and tag <= last:
             return self._reject(t_ns, topic, 'duplicate time tag' if tag == last else 'out-of-order time tag',
                                 diags)
-        if tag < self.t_ns - int(cfg.late_tolerance_s * NS_PER_S):
+        if tag < self.t_ns - self._late_ns:
             return self._reject(t_ns, topic, 'older than filter time', diags)
         self._last_tag[topic] = tag
-        if any(w0 <= tag <= w1 for w0, w1 in self._windows):
+        if self._windows and any(w0 <= tag <= w1 for w0, w1 in self._windows):
             self.skipped_during_burn += 1
             return False
         # --- χ² gate at the tag
         self._advance_filter(tag)
-        nis = self._nis(z, r00, r01, r11) if is_shear else (z[0] - self.x[2]) ** 2 / (self.P[2, 2] + r00)
+        P0 = self.P
+        if is_shear:
+            s00, s01, s11 = float(P0[0, 0]) + r00, float(P0[0, 1]) + r01, float(P0[1, 1]) + r11
+            e0, e1 = z[0] - float(self.x[0]), z[1] - float(self.x[1])
+            det = s00 * s11 - s01 * s01
+            nis = (s11 * e0 * e0 - 2.0 * s01 * e0 * e1 + s00 * e1 * e1) / det
+        else:
+            s_r = float(P0[2, 2]) + r00
+            e0 = z[0] - float(self.x[2])
+            nis = e0 * e0 / s_r
         if not nis <= (cfg.nis_shear if is_shear else cfg.nis_range):
             self._consecutive_gate[topic] += 1
             if self._consecutive_gate[topic] < cfg.reopen_after:
@@ -332,32 +343,30 @@ class Estimator:
             self._reset_axes((0, 1) if is_shear else (2,), z)
             diags.append(Diagnostic(t_ns, Level.WARN, NAME, f'{topic}: gate reopened, axes reset', {
                 'topic': topic, 'consecutive_rejections': str(self._consecutive_gate[topic])}))
+            P0 = self.P
+            if is_shear:
+                s00, s01, s11 = float(P0[0, 0]) + r00, float(P0[0, 1]) + r01, float(P0[1, 1]) + r11
+                e0, e1 = z[0] - float(self.x[0]), z[1] - float(self.x[1])
+                det = s00 * s11 - s01 * s01
+            else:
+                s_r = float(P0[2, 2]) + r00
+                e0 = z[0] - float(self.x[2])
         self._consecutive_gate[topic] = 0
         # --- Kalman update in covariance form P − K H P (symmetrised once per tick in step);
         # explicit 2×2 inverse (numpy's generic inverse costs more than the whole update here).
         if is_shear:
-            s00, s01, s11 = float(self.P[0, 0]) + r00, float(self.P[0, 1]) + r01, float(self.P[1, 1]) + r11
-            det = s00 * s11 - s01 * s01
-            PHt = self.P[:, 0:2]
+            PHt = P0[:, 0:2]
             K = PHt @ np.array([[s11 / det, -s01 / det], [-s01 / det, s00 / det]])
-            x = self.x + K @ np.array([z[0] - float(self.x[0]), z[1] - float(self.x[1])])
-            P = self.P - K @ PHt.T
+            x = self.x + K @ np.array([e0, e1])
+            P = P0 - K @ PHt.T
         else:
-            ph = self.P[:, 2]
-            k = ph / (float(ph[2]) + r00)
-            x = self.x + k * (z[0] - float(self.x[2]))
-            P = self.P - k[:, None] * ph[None, :]
+            ph = P0[:, 2]
+            k = ph / s_r
+            x = self.x + k * e0
+            P = P0 - k[:, None] * ph[None, :]
         self.x, self.P = x, P
         self.updates[topic] += 1
         return True
-
-    def _nis(self, z: list[float], r00: float, r01: float, r11: float) -> float:
-        """Normalised squared innovation of a shear sample (χ² with 2 degrees of freedom)."""
-        P, x = self.P, self.x
-        s00, s01, s11 = float(P[0, 0]) + r00, float(P[0, 1]) + r01, float(P[1, 1]) + r11
-        e0, e1 = z[0] - float(x[0]), z[1] - float(x[1])
-        det = s00 * s11 - s01 * s01
-        return (s11 * e0 * e0 - 2.0 * s01 * e0 * e1 + s00 * e1 * e1) / det
 
     def _reset_axes(self, axes: tuple[int, ...], z: list[float]) -> None:
         """Reset the uncertainty of the measured `axes` (cross-terms with them cleared): velocity
