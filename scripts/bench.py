@@ -73,6 +73,31 @@ def _core_timings(n: int = 3000) -> dict[str, float]:
     return {k: v / n * 1e6 for k, v in t.items()}
 
 
+def _allocation_timing(n: int = 60) -> dict[str, float]:
+    """Allocator: mean and worst time per burn over lateral/mixed Δv at many spin phases."""
+    import math
+
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from starshade_gnc.allocator import ThrustAllocator
+    from starshade_gnc.config import ALLOCATOR_PARAMS, AllocatorConfig
+    from starshade_msgs_py.params import validate
+    from starshade_msgs_py.types import NS_PER_S, Attitude, DeltaVCommand
+
+    alloc = ThrustAllocator(AllocatorConfig.from_params(validate(ALLOCATOR_PARAMS, {})))
+    times = []
+    for k in range(n):
+        ph = 0.37 * k
+        dv = 9e-3 * np.array([math.cos(ph), math.sin(ph), 0.3 * math.sin(3 * ph)])
+        att = Attitude(k * NS_PER_S, Rotation.from_euler('zx', [ph, 0.017]).as_quat(),
+                       np.array([0.0, 0.0, math.radians(2.0)]))
+        t0 = time.perf_counter()
+        alloc.step(DeltaVCommand(k * NS_PER_S, dv), att)
+        times.append(time.perf_counter() - t0)
+    return {'allocation per burn, mean (ms)': 1e3 * sum(times) / n, 'allocation per burn, worst (ms)': 1e3 * max(times)}
+
+
 def _lowfs_timings(n: int = 200) -> dict[str, float]:
     """Image sensor: library build (±1.5 m at 2 cm, empty cache), its memory, one match."""
     import tempfile
@@ -124,6 +149,8 @@ def main() -> int:
     for k, v in timings.items():
         if not k.startswith('_'):
             print(f'  {k:<26}{v:8.1f}')
+    for k, v in _allocation_timing().items():
+        print(f'  {k:<34}{v:8.2f}')
     print('\nLOWFS image sensor (blue band, ±1.5 m at 2 cm):')
     for k, v in _lowfs_timings().items():
         print(f'  {k:<26}{v:8.2f}')
