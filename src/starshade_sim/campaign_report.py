@@ -7,6 +7,13 @@ not a drift); a drift "needed a correction burn" when the burn that ends it is a
 starshade reached the outer threshold), otherwise it ended nominally ('inner'). The ideal drift is
 4√(R/a) with R the targeting radius and a the run's mean true lateral acceleration. Drift-time loss
 of a run = its ideal drift − its mean drift (negative: the run drifted longer than 4√(R/a)).
+
+The loss is split three ways, because its parts have different causes: drifts ended by a
+correction burn (rare, each ~500 s short, and whether a run gets one depends on all factors at
+once); the start-up transient, nominal drifts that begin before SETTLE_S while the estimator still
+works off the dispersed initial state and estimate; and the steady state, nominal drifts that begin
+after SETTLE_S, where a per-run bias (e.g. the mass error) acts the same way on every drift. The
+sensitivity ranks factors on the steady-state loss and also reports the other two.
 """
 from __future__ import annotations
 
@@ -20,6 +27,7 @@ import numpy as np
 from .campaign import BASELINE, NO_DISPERSIONS, CampaignConfig, is_complete, json_default, load_sessions
 from .summary import LATERAL_REQUIREMENT_M, LONGITUDINAL_REQUIREMENT_M
 
+SETTLE_S = 1800.0    # drifts starting later than this are past the start-up transient (see above)
 PLOTS = {
     'requirements': 'per-requirement pass count',
     'max_lateral': 'max lateral radius per run',
@@ -38,6 +46,22 @@ def split_drifts(summary: dict[str, Any]) -> tuple[list[float], list[float]]:
     for t0, t1, end in zip(times, times[1:], reasons[1:]):
         (nominal if end == 'inner' else corrected).append(t1 - t0)
     return nominal, corrected
+
+
+def steady_drifts(summary: dict[str, Any]) -> list[float]:
+    """Nominal drifts of one run that start after SETTLE_S."""
+    times, reasons = summary['burn_times_s'], summary['burn_reasons']
+    return [t1 - t0 for t0, t1, end in zip(times, times[1:], reasons[1:]) if end == 'inner' and t0 >= SETTLE_S]
+
+
+def mean_drifts(summary: dict[str, Any]) -> dict[str, float]:
+    """A run's mean drift over all its drifts, its nominal ones and its steady-state ones."""
+    steady = steady_drifts(summary)
+    return {'all': summary['mean_drift_s'], 'nominal': summary['mean_nominal_drift_s'],
+            'steady': float(np.mean(steady)) if steady else math.nan}
+
+
+LOSSES = ('steady', 'nominal', 'all')
 
 
 def run_features(record: dict[str, Any]) -> list[tuple[str, str, float]]:
@@ -84,47 +108,58 @@ def _stats(values: list[float]) -> dict[str, float]:
 
 
 def correlation_sensitivity(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """Pearson correlation of each run's drift-time loss with each drawn feature, signed and in
-    magnitude (an error of either sign can cost drift time); a factor scores its best feature."""
-    runs = [r for r in records if is_complete(r) and math.isfinite(r['summary']['mean_drift_s'])]
-    loss = np.array([r['summary']['ideal_drift_s'] - r['summary']['mean_drift_s'] for r in runs])
+    """Pearson correlation of each run's drift-time losses (LOSSES, see the module docstring) with
+    each drawn feature, signed and in magnitude (an error of either sign can cost drift time); a
+    factor scores its best feature on the steady-state loss."""
+    runs = [r for r in records if is_complete(r)
+            and all(math.isfinite(v) for v in mean_drifts(r['summary']).values())]
+    losses = {k: np.array([r['summary']['ideal_drift_s'] - mean_drifts(r['summary'])[k] for r in runs])
+              for k in LOSSES}
     table = [run_features(r) for r in runs]
     features, factors = [], {}
     for j, (factor, name, _) in enumerate(table[0] if table else []):
         x = np.array([row[j][2] for row in table])
-        r_signed, r_abs = _pearson(x, loss), _pearson(np.abs(x), loss)
-        best = max((v for v in (r_signed, r_abs) if math.isfinite(v)), key=abs, default=math.nan)
-        features.append({'factor': factor, 'feature': name, 'r': r_signed, 'r_abs': r_abs, 'best_r': best})
+        r = {k: _pearson(x, y) for k, y in losses.items()}
+        r_abs = {k: _pearson(np.abs(x), y) for k, y in losses.items()}
+        best = max((v for v in (r['steady'], r_abs['steady']) if math.isfinite(v)), key=abs, default=math.nan)
+        features.append({'factor': factor, 'feature': name, 'r': r, 'r_abs': r_abs, 'best_r': best})
         if math.isfinite(best) and abs(best) > abs(factors.get(factor, {}).get('best_r', 0.0)):
             factors[factor] = {'best_r': best, 'feature': name}
     ranking = sorted(factors, key=lambda f: -abs(factors[f]['best_r']))
     # |r| above ~2/√n is unlikely (p < 0.05) for an unrelated parameter.
     return {'n_runs': len(runs), 'significance_r': 2.0 / math.sqrt(len(runs)) if runs else math.nan,
-            'features': features, 'factors': factors, 'ranking': ranking,
-            'driving_factor': ranking[0] if ranking else None}
+            'loss_s': {k: _stats(v.tolist()) for k, v in losses.items()}, 'features': features,
+            'factors': factors, 'ranking': ranking, 'driving_factor': ranking[0] if ranking else None}
 
 
 def ofat_sensitivity(by_variant: dict[str, list[dict[str, Any]]]) -> dict[str, Any] | None:
-    """One-factor-at-a-time: for each variant, the paired change in mean drift against the baseline
-    runs with the same seeds, and the run-to-run spread of mean drift with that factor switched off."""
+    """One-factor-at-a-time: for each variant, the paired change of mean drift against the baseline
+    runs with the same seeds, and the run-to-run spread of the runs' steady-state mean drift with
+    that factor switched off (see the module docstring)."""
     base = {r['index']: r['summary'] for r in by_variant.get(BASELINE, []) if is_complete(r)}
+
+    def finite(summary):
+        return all(math.isfinite(v) for v in mean_drifts(summary).values())
+
+    def spread(values):
+        return float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
     variants = {}
     for name, records in by_variant.items():
         if name == BASELINE:
             continue
         pairs = [(r['summary'], base[r['index']]) for r in records if is_complete(r) and r['index'] in base
-                 and math.isfinite(r['summary']['mean_drift_s']) and math.isfinite(base[r['index']]['mean_drift_s'])]
+                 and finite(r['summary']) and finite(base[r['index']])]
         if not pairs:
             continue
-        delta = [v['mean_drift_s'] - b['mean_drift_s'] for v, b in pairs]
         variants[name] = {
             'n_runs': len(pairs),
             'mean_drift_s': float(np.mean([v['mean_drift_s'] for v, _ in pairs])),
             'baseline_mean_drift_s': float(np.mean([b['mean_drift_s'] for _, b in pairs])),
-            'mean_drift_change_s': float(np.mean(delta)),
-            'drift_spread_s': float(np.std([v['mean_drift_s'] for v, _ in pairs], ddof=1)) if len(pairs) > 1 else 0.0,
-            'baseline_drift_spread_s': float(np.std([b['mean_drift_s'] for _, b in pairs], ddof=1))
-            if len(pairs) > 1 else 0.0,
+            'mean_drift_change_s': float(np.mean([v['mean_drift_s'] - b['mean_drift_s'] for v, b in pairs])),
+            'steady_drift_s': float(np.mean([mean_drifts(v)['steady'] for v, _ in pairs])),
+            'baseline_steady_drift_s': float(np.mean([mean_drifts(b)['steady'] for _, b in pairs])),
+            'steady_drift_spread_s': spread([mean_drifts(v)['steady'] for v, _ in pairs]),
+            'baseline_steady_drift_spread_s': spread([mean_drifts(b)['steady'] for _, b in pairs]),
             'correction_burns': int(sum(v['correction_burns'] for v, _ in pairs)),
             'baseline_correction_burns': int(sum(b['correction_burns'] for _, b in pairs)),
             'requirement_met': int(sum(v['requirement_met'] for v, _ in pairs)),
@@ -132,9 +167,8 @@ def ofat_sensitivity(by_variant: dict[str, list[dict[str, Any]]]) -> dict[str, A
     if not variants:
         return None
     factors = [n for n in variants if n != NO_DISPERSIONS]
-    # The factor whose removal shrinks the run-to-run spread of drift time the most drives it.
-    driving = min(factors, key=lambda n: variants[n]['drift_spread_s'] - variants[n]['baseline_drift_spread_s'],
-                  default=None)
+    # The factor whose removal shrinks the run-to-run spread of steady-state drift the most drives it.
+    driving = min(factors, key=lambda n: variants[n]['steady_drift_spread_s'], default=None)
     return {'variants': variants, 'driving_factor': driving[3:] if driving else None}
 
 
@@ -173,6 +207,7 @@ def summarize(config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]
         nominal += a
         corrected += b
     drifts = nominal + corrected
+    steady = [d for x in s for d in steady_drifts(x)]
     ideal = float(np.mean([x['ideal_drift_s'] for x in s])) if s else math.nan
     pooled = float(np.mean(drifts)) if drifts else math.nan
     dv, prop = [x['delta_v_total_mps'] for x in s], [x['propellant_used_kg'] for x in s]
@@ -197,6 +232,7 @@ def summarize(config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]
             'ratio_to_ideal': pooled / ideal if ideal and math.isfinite(ideal) else math.nan,
             'within_10pct_of_ideal': bool(math.isfinite(pooled) and abs(pooled / ideal - 1.0) <= 0.10),
             'all': _stats(drifts), 'nominal': _stats(nominal), 'after_correction': _stats(corrected),
+            'steady_nominal': _stats(steady), 'settle_s': SETTLE_S,
             'per_run_mean_s': [x['mean_drift_s'] for x in s], 'per_run_ideal_s': [x['ideal_drift_s'] for x in s],
             'mean_lateral_accel_mps2': float(np.mean([x['mean_lateral_accel_mps2'] for x in s])) if s else math.nan,
         },
@@ -248,6 +284,8 @@ def results_table(report: dict[str, Any]) -> str:
         ('drifts: nominal / ended by correction burn',
          f"{d['nominal']['n']} (mean {d['nominal']['mean']:.0f} s) / {d['after_correction']['n']}"
          + (f" (mean {d['after_correction']['mean']:.0f} s)" if d['after_correction']['n'] else '')),
+        (f"mean nominal drift starting after {d['settle_s']:.0f} s (steady state)",
+         f"{d['steady_nominal']['mean']:.0f} s ({100 * (d['steady_nominal']['mean'] / d['ideal_s'] - 1):+.1f} %)"),
         ('burns per run (mean)', f"{b['per_run']['mean']:.1f}; runs with a correction burn: {b['runs_with_correction']}"),
         ('Δv per run: mean ± std (max)', f"{dv['per_run']['mean'] * 1e3:.1f} ± {dv['per_run']['std'] * 1e3:.1f} mm/s "
                                          f"({dv['per_run']['max'] * 1e3:.1f}); {dv['per_hour']['mean'] * 1e3:.1f} mm/s/h"),
@@ -256,10 +294,11 @@ def results_table(report: dict[str, Any]) -> str:
     ]
     if corr['driving_factor']:
         f = corr['factors'][corr['driving_factor']]
-        rows.append(('driving factor (correlation with drift loss)',
+        rows.append(('strongest correlation with steady-state drift loss',
                      f"{corr['driving_factor']}: r = {f['best_r']:+.2f} ({f['feature']})"))
     if ofat and ofat['driving_factor']:
-        rows.append(('driving factor (one factor at a time)', ofat['driving_factor']))
+        rows.append(('driving factor, one factor at a time (largest cut in steady-state drift spread)',
+                     ofat['driving_factor']))
     return '| quantity | value |\n|---|---|\n' + ''.join(f'| {k} | {v} |\n' for k, v in rows)
 
 
@@ -292,21 +331,30 @@ def markdown(report: dict[str, Any]) -> str:
         lines += ['## Failed runs', ''] + [f"- run {f['index']} (seed {f['seed']}): {f['error']}"
                                            for f in report['runs']['failed']] + ['']
     corr = report['sensitivity']['correlation']
+    ls = corr['loss_s']
     lines += ['## Sensitivity: correlation of drift-time loss with each drawn parameter', '',
-              f"{corr['n_runs']} runs; |r| above {corr['significance_r']:.2f} is unlikely for an unrelated "
+              f"{corr['n_runs']} runs. Loss = ideal − mean drift of a run over its steady-state drifts (nominal, "
+              f"starting after {SETTLE_S:.0f} s; ranks the factors), over all its nominal drifts, and over all its "
+              f"drifts; their means: {ls['steady']['mean']:+.1f} s, {ls['nominal']['mean']:+.1f} s, "
+              f"{ls['all']['mean']:+.1f} s (run-to-run std {ls['steady']['std']:.1f} s, {ls['nominal']['std']:.1f} s, "
+              f"{ls['all']['std']:.1f} s). |r| above {corr['significance_r']:.2f} is unlikely for an unrelated "
               f"parameter (p < 0.05). r: signed value, r|x|: magnitude.", '',
-              '| factor | feature | r | r\\|x\\| |', '|---|---|---|---|']
-    lines += [f"| {f['factor']} | {f['feature']} | {f['r']:+.2f} | {f['r_abs']:+.2f} |" for f in corr['features']]
+              '| factor | feature | r steady | r\\|x\\| steady | r nominal | r\\|x\\| nominal | r all | r\\|x\\| all |',
+              '|---|---|---|---|---|---|---|---|']
+    lines += [f"| {f['factor']} | {f['feature']} | " + ' | '.join(f"{f[kind][k]:+.2f}" for k in LOSSES
+                                                               for kind in ('r', 'r_abs')) + ' |'
+              for f in corr['features']]
     ofat = report['sensitivity']['ofat']
     if ofat:
-        lines += ['', '## Sensitivity: one factor at a time (same seeds, one factor\'s 3σ zeroed)', '',
-                  '| variant | runs | mean drift (baseline) | change | spread of run means (baseline) '
-                  '| correction burns (baseline) | requirement met |', '|---|---|---|---|---|---|---|']
+        lines += ['', "## Sensitivity: one factor at a time (same seeds, one factor's 3σ zeroed)", '',
+                  '| variant | runs | mean drift (baseline) | change | steady-state drift (baseline) | its run-to-run '
+                  'spread (baseline) | correction burns (baseline) | requirement met |',
+                  '|---|---|---|---|---|---|---|---|']
         for name, v in ofat['variants'].items():
             lines.append(f"| {name} | {v['n_runs']} | {v['mean_drift_s']:.0f} s ({v['baseline_mean_drift_s']:.0f} s) | "
-                         f"{v['mean_drift_change_s']:+.0f} s | {v['drift_spread_s']:.0f} s "
-                         f"({v['baseline_drift_spread_s']:.0f} s) | {v['correction_burns']} "
-                         f"({v['baseline_correction_burns']}) | {v['requirement_met']} / {v['n_runs']} |")
+                         f"{v['mean_drift_change_s']:+.1f} s | {v['steady_drift_s']:.1f} s ({v['baseline_steady_drift_s']:.1f} s) | "
+                         f"{v['steady_drift_spread_s']:.1f} s ({v['baseline_steady_drift_spread_s']:.1f} s) | "
+                         f"{v['correction_burns']} ({v['baseline_correction_burns']}) | {v['requirement_met']} / {v['n_runs']} |")
     conv = report['convergence']
     if conv['n']:
         lines += ['', '## Convergence', '', '| runs | pooled mean drift | mean of run means ± 95 % | worst max radius |',
@@ -410,7 +458,7 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
     a = axes[0][0]
     a.barh([f"{f['factor']}: {f['feature']}" for f in feats], [abs(f['best_r']) for f in feats], color='C0')
     a.axvline(corr['significance_r'], color='k', ls='--', lw=1, label='p = 0.05')
-    a.set_xlabel('|r| with drift-time loss')
+    a.set_xlabel('|r| with steady-state drift-time loss')
     a.tick_params(axis='y', labelsize=7)
     a.invert_yaxis()
     a.legend(fontsize=8)
@@ -419,8 +467,9 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
         names = list(ofat['variants'])
         a.barh(names, [ofat['variants'][k]['mean_drift_change_s'] for k in names], color='C1',
                label='change of mean drift')
-        a.barh(names, [ofat['variants'][k]['drift_spread_s'] - ofat['variants'][k]['baseline_drift_spread_s']
-                       for k in names], color='C2', alpha=0.6, height=0.4, label='change of run-to-run spread')
+        a.barh(names, [ofat['variants'][k]['steady_drift_spread_s'] - ofat['variants'][k]['baseline_steady_drift_spread_s']
+                       for k in names], color='C2', alpha=0.6, height=0.4,
+               label='change of run-to-run spread of steady-state drift')
         a.axvline(0, color='k', lw=0.8)
         a.set_xlabel('against the baseline runs of the same seeds (s)')
         a.invert_yaxis()

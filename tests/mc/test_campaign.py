@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from starshade_sim import campaign as mc
-from starshade_sim.campaign_report import write_report
+from starshade_sim.campaign_report import SETTLE_S, write_report
 
-DURATION_S = 1800.0     # long enough for a few burns per run, so that drifts exist
+DURATION_S = 3600.0     # long enough for steady-state drifts (after SETTLE_S) in every run
 RUNS = 4
 # Summary keys that measure the machine, not the run (they differ between two executions of a run).
 TIMING_KEYS = frozenset({'wall_s', 'realtime_factor', 'peak_rss_mb'})
@@ -20,7 +20,8 @@ TIMING_KEYS = frozenset({'wall_s', 'realtime_factor', 'peak_rss_mb'})
 def _comparable(record):
     """A record without what measures the machine (timings, which worker ran it)."""
     summary = {k: v for k, v in record['summary'].items() if k not in TIMING_KEYS}
-    return {**{k: v for k, v in record.items() if k not in ('summary', 'worker', 'wall_s')}, 'summary': summary}
+    rest = {k: v for k, v in record.items() if k not in ('summary', 'worker', 'wall_s', 'cpu_s')}
+    return {**rest, 'summary': summary}
 
 
 def _run_files(out):
@@ -125,7 +126,8 @@ def test_report_matches_an_independent_computation_from_the_run_files(campaigns)
         t = np.array(s['burn_times_s'])
         for drift, reason in zip(np.diff(t), s['burn_reasons'][1:]):
             (corrected if reason == 'outer' else nominal).append(drift)
-        loss.append(s['ideal_drift_s'] - s['mean_drift_s'])
+        loss.append(s['ideal_drift_s'] - np.mean([d for d, start, reason in zip(np.diff(t), t, s['burn_reasons'][1:])
+                                                  if reason == 'inner' and start >= SETTLE_S]))
         mass.append(r['run_info']['dispersions']['starshade_env']['dispersion.propellant_mass_error_kg'])
     hours = DURATION_S / 3600.0
     assert report['requirements']['both_met'] == sum(r['summary']['max_lateral_m'] <= 1.0 and
@@ -139,7 +141,7 @@ def test_report_matches_an_independent_computation_from_the_run_files(campaigns)
     assert report['delta_v_mps']['per_hour']['mean'] == pytest.approx(np.mean(dv) / hours)
     assert report['burns']['correction_total'] == sum(r['summary']['correction_burns'] for r in runs)
     mass_feature = next(f for f in report['sensitivity']['correlation']['features'] if f['factor'] == 'mass_knowledge')
-    assert mass_feature['r'] == pytest.approx(np.corrcoef(mass, loss)[0, 1])
+    assert mass_feature['r']['steady'] == pytest.approx(np.corrcoef(mass, loss)[0, 1])
     conv = report['convergence']
     assert conv['n'] == list(range(1, RUNS + 1))
     assert conv['mean_of_run_means_s'][-1] == pytest.approx(np.mean([r['summary']['mean_drift_s'] for r in runs]))
