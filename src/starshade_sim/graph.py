@@ -82,7 +82,7 @@ class GraphRun:
         self.lateral_m = 0.0
         self._first_tick_wall: float | None = None
         self._odom = None
-        self._estimate = None
+        self._accel = None
 
     # ----------------------------------------------------------------- monitor node
     def _make_monitor(self):
@@ -109,12 +109,19 @@ class GraphRun:
             self._odom = msg
 
         def on_accel(msg):
-            if self._odom is not None and self._odom.header.stamp == msg.header.stamp:
-                self._estimate = ros.estimate_from_msgs(self._odom, msg)
+            self._accel = msg
         node.create_subscription(Odometry, '/truth/relative', on_truth, RELIABLE)
         node.create_subscription(Odometry, '/gnc/estimate', on_odom, RELIABLE)
         node.create_subscription(AccelWithCovarianceStamped, '/gnc/accel_estimate', on_accel, RELIABLE)
         return rclpy, node
+
+    def _last_estimate(self):
+        """The last complete published estimate (position/velocity and acceleration of one stamp)."""
+        from starshade_msgs_py import ros
+        odom, accel = self._odom, self._accel
+        if odom is None or accel is None or odom.header.stamp != accel.header.stamp:
+            return None
+        return ros.estimate_from_msgs(odom, accel)
 
     def _our_nodes_in_domain(self, rclpy, node, wait_s: float = 1.0) -> list[str]:
         deadline = time.monotonic() + wait_s
@@ -134,8 +141,9 @@ class GraphRun:
         code = self.procs[node].returncode
         self.restarts[node].append({'sim_time_s': self.sim_time_s, 'exit_code': code})
         node_params = {node: dict(self.params[node])}
-        if node == NODE_ESTIMATOR and self._estimate is not None:
-            node_params[node].update(restore_params(self._estimate))
+        estimate = self._last_estimate()
+        if node == NODE_ESTIMATOR and estimate is not None:
+            node_params[node].update(restore_params(estimate))
         restart_file = self.out / f'params.restart-{node}-{len(self.restarts[node])}.yaml'
         write_params_file(restart_file, node_params)
         print(f'\nwarning: node {node} died (code {code}) at sim time {self.sim_time_s:.0f} s; restarting it',
