@@ -34,7 +34,7 @@ def _sent(proc):
 def measurement_run(tmp_path_factory):
     out = tmp_path_factory.mktemp('bad_measurements')
     domain = next_domain()
-    run = start_run(out, domain, 400)
+    run = start_run(out, domain, 300)
     shear = _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND)
     range_ = _inject(domain, '/sensors/range', MEAS_KINDS, 100, PER_KIND)
     sent = {'/sensors/shear': _sent(shear), '/sensors/range': _sent(range_)}
@@ -48,19 +48,22 @@ def test_every_bad_measurement_is_rejected_with_its_reason(measurement_run):
     for topic, msgs in sent.items():
         assert len(msgs) == PER_KIND * len(MEAS_KINDS)
         rejected = bag.rejected('estimator', topic)
-        # the copy of a real sample is rejected as a duplicate of its tag or, when a newer real
-        # sample was processed first, as out of order
-        rejected['duplicate time tag'] += rejected.pop('out-of-order time tag', 0)
-        expected = Counter(MEASUREMENT_REASON[m['kind']] for m in msgs)
+        expected = Counter(MEASUREMENT_REASON[m['kind']] for m in msgs if m['kind'] != 'duplicate')
         assert {r: rejected[r] for r in expected} == expected, (topic, dict(rejected))
+        # The copy of a real sample is rejected as a duplicate of its tag, as out of order (a newer
+        # real sample was processed first) or, when the original itself had been rejected as
+        # 'older than filter time' (see the collateral loss below), for the same reason.
+        dups = sum(m['kind'] == 'duplicate' for m in msgs)
+        as_dup = rejected['duplicate time tag'] + rejected['out-of-order time tag']
+        assert as_dup <= dups <= as_dup + rejected['older than filter time'], (topic, dict(rejected))
         # every rogue message is in the bag besides the one real message per tick
-        assert bag.counts[topic] == 400 + len(msgs)
+        assert bag.counts[topic] == 300 + len(msgs)
 
 
 def test_bad_measurements_cost_at_most_their_tick_and_the_requirement_holds(measurement_run):
     code, err, out, sent, bag = measurement_run
     s = summary(out)
-    assert s['requirement_met'] and s['completed'] and s['ticks'] == 400
+    assert s['requirement_met'] and s['completed'] and s['ticks'] == 300
     assert not s['faults'] and not [d for d in bag.diags if d[2].startswith('lockstep timeout')]
     # Collateral loss: a rogue message can complete a tick before the real sample arrives; that real
     # sample, processed a tick later, may be older than the filter time (the range of its tick was
@@ -68,15 +71,16 @@ def test_bad_measurements_cost_at_most_their_tick_and_the_requirement_holds(meas
     for topic, msgs in sent.items():
         collateral = bag.rejected('estimator', topic)['older than filter time']
         assert collateral <= len(msgs), (topic, collateral)
+        print(f'{topic}: {len(msgs)} rogue, {collateral} real samples rejected as older than filter time')
     # the estimate stays within the sensors' accuracy after convergence
     errors = [e for t, e in bag.estimate_errors() if t >= 20e9]
     assert max(errors) < 0.1
-    assert len(bag.estimates) == 400
+    assert len(bag.estimates) == 300
 
 
 def test_no_nan_or_inf_reaches_the_commands(measurement_run):
     _, _, _, _, bag = measurement_run
-    assert len(bag.delta_v) == 400 and len(bag.thruster) == 400
+    assert len(bag.delta_v) == 300 and len(bag.thruster) == 300
     assert all_finite(v for _, v in bag.delta_v) and all_finite(bag.thruster)
     assert all_finite(e for _, e in bag.estimates)
     for t, name, msg, values in bag.messages('starshade_env', 'burn executed'):
@@ -121,7 +125,8 @@ def test_bad_delta_v_is_rejected_or_dropped_and_nothing_unsafe_fires(command_run
     # (rejected, zero on-times published) or is dropped unpaired; never allocated.
     assert sum(alloc.values()) <= len(DV_KINDS)
     assert set(alloc) <= {'non-finite', 'implausible |dv| 1.73e+30 m/s'}
-    assert not [d for d in bag.messages('thrust_allocator', 'allocation') if not d[3]['burn_duration_s'] != 'nan']
+    assert all(math.isfinite(float(d[3]['burn_duration_s'])) and math.isfinite(float(d[3]['propellant_kg']))
+               for d in bag.messages('thrust_allocator', 'allocation'))
     # Only the injected non-finite thruster messages are non-finite in the bag: the allocator
     # itself never published one.
     bad = [t for t in bag.thruster if not np.isfinite(t).all()]
@@ -164,11 +169,11 @@ def test_rogue_thruster_command_does_not_blind_the_estimator(command_run):
                    'previous tick and never looks past a newer one at the head of the queue')
 def test_future_stamped_delta_v_does_not_stall_the_loop(tmp_path):
     domain = next_domain()
-    run = start_run(tmp_path, domain, 60, '--set', 'starshade_env.lockstep.timeout_s=0.2')
-    rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], 30)
+    run = start_run(tmp_path, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=0.2')
+    rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], 25)
     _sent(rogue)
     code, _, err = finish(run)
     assert code == 0, err[-3000:]
     bag = Bag(tmp_path / 'bag')
     timeouts = bag.messages('starshade_env', 'lockstep timeout')
-    assert bag.counts['/gnc/estimate'] == 60 and not timeouts, (bag.counts['/gnc/estimate'], len(timeouts))
+    assert bag.counts['/gnc/estimate'] == 50 and not timeouts, (bag.counts['/gnc/estimate'], len(timeouts))

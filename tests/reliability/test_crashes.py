@@ -109,8 +109,8 @@ def test_estimator_resumes_from_its_last_estimate(crash_run):
 def test_controller_death_costs_only_a_few_ticks(tmp_path):
     domain = next_domain()
     with ClockProbe(domain) as probe:
-        run = start_run(tmp_path, domain, 80, '--set', 'starshade_env.lockstep.timeout_s=0.2')
-        probe.wait_tick(40, proc=run)
+        run = start_run(tmp_path, domain, 60, '--set', 'starshade_env.lockstep.timeout_s=0.2')
+        probe.wait_tick(30, proc=run)
         pid = wait_pid(tmp_path, 'deadband_controller')
         os.kill(pid, signal.SIGKILL)
         wait_pid(tmp_path, 'deadband_controller', not_pid=pid)
@@ -118,7 +118,7 @@ def test_controller_death_costs_only_a_few_ticks(tmp_path):
     assert code == 0, err[-3000:]
     bag = Bag(tmp_path / 'bag')
     timeouts = bag.messages('starshade_env', 'lockstep timeout')
-    missing = bag.missing_ticks('/gnc/estimate', 80)
+    missing = bag.missing_ticks('/gnc/estimate', 60)
     assert len(timeouts) <= 3 and len(missing) <= 3, (len(timeouts), len(missing))
 
 

@@ -92,7 +92,7 @@ def test_sigkill_of_the_recorder_is_recovered_by_the_documented_command(tmp_path
     domain = next_domain()
     with ClockProbe(domain) as probe:
         run = start_run(tmp_path, domain, 1500)
-        probe.wait_tick(600, proc=run)
+        probe.wait_tick(350, proc=run)       # past the first 1 MiB chunk (~216 ticks)
         os.kill(wait_pid(tmp_path, 'recorder'), signal.SIGKILL)
         killed_at = probe.tick_s
         code, _, err = finish(run)

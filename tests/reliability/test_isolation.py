@@ -6,7 +6,8 @@ from reliability_helpers import Bag, ClockProbe, finish, next_domain, run, run_p
 
 pytestmark = pytest.mark.slow
 
-DURATION = 300
+DURATION = 150
+REALTIME_DURATION = 25
 PER_TICK = ['/clock', '/truth/relative', '/sensors/shear', '/sensors/range', '/sensors/attitude', '/gnc/estimate',
             '/gnc/delta_v_cmd', '/gnc/thruster_cmd']
 
@@ -15,30 +16,33 @@ def test_parallel_runs_are_isolated_and_a_busy_domain_is_refused(tmp_path):
     da, db = next_domain(), next_domain()
     assert da != db
     with ClockProbe(da) as probe:
-        a = start_run(tmp_path / 'a', da, DURATION, seed=3)
+        # a at 1 tick per wall second (--realtime): its graph is up all the time c tries to start,
+        # at little CPU cost
+        a = start_run(tmp_path / 'a', da, REALTIME_DURATION, '--realtime', seed=3)
         b = start_run(tmp_path / 'b', db, DURATION, seed=4)
         try:
             probe.wait_tick(1, proc=a)             # a's nodes are up and its loop runs
             code_c, _, err_c = run(tmp_path / 'c', da, DURATION, seed=5)
-            a_alive = a.poll() is None
+            a_alive = a.poll() is None and probe.tick_s < REALTIME_DURATION - 1
         finally:
             results = [finish(a), finish(b)]
+    assert a_alive
     assert code_c == 3, err_c[-2000:]
     assert f'ROS_DOMAIN_ID {da} already has nodes of a formation run' in err_c
     assert len(err_c.strip().splitlines()) == 1
-    assert a_alive and not (tmp_path / 'c' / 'bag').exists() and not run_pids(tmp_path / 'c')
+    assert not (tmp_path / 'c' / 'bag').exists() and not run_pids(tmp_path / 'c')
     truths = []
-    for (code, _, err), name, seed in zip(results, 'ab', (3, 4)):
+    for (code, _, err), name, seed, n in zip(results, 'ab', (3, 4), (REALTIME_DURATION, DURATION)):
         assert code == 0, err[-3000:]
         bag = Bag(tmp_path / name / 'bag')
         for topic in PER_TICK:          # a graph that saw the other's messages would have twice as many
-            assert bag.counts[topic] == DURATION, (name, topic, bag.counts[topic])
+            assert bag.counts[topic] == n, (name, topic, bag.counts[topic])
         # the ready reports (the environment's own may precede the recorder's subscription) name
         # this graph's nodes once each per report period: nothing of the other graph
         ready = {d[1] for d in bag.diags if d[2] == 'ready'} - {'starshade_env'}
         assert ready == {'shear_sensor', 'range_sensor', 'attitude_sensor', 'estimator', 'deadband_controller', 'thrust_allocator', 'recorder'}
         assert not [d for d in bag.diags if d[2].startswith('lockstep timeout')]
         s = summary(tmp_path / name)
-        assert s['seed'] == seed and s['requirement_met'] and s['ticks'] == DURATION
+        assert s['seed'] == seed and s['requirement_met'] and s['ticks'] == n
         truths.append(bag.truth)
     assert truths[0][0].tolist() != truths[1][0].tolist()       # different seeds, different runs

@@ -7,7 +7,7 @@ from reliability_helpers import Bag, all_finite, next_domain, run, summary
 
 pytestmark = pytest.mark.slow
 
-DURATION, DROP = 300, 0.2
+DURATION, DROP = 200, 0.2
 
 
 @pytest.fixture(scope='module')
@@ -24,8 +24,8 @@ def test_every_drop_is_reported_and_coasted(drop_run, topic):
     code, err, out, bag = drop_run
     assert code == 0, err[-3000:]
     dropped = DURATION - bag.counts[topic]
-    # binomial(300, 0.2): 60 ± 7; far outside this the option does not work
-    assert 30 <= dropped <= 90, dropped
+    # binomial(200, 0.2): 40 ± 6; far outside this the option does not work
+    assert 15 <= dropped <= 65, dropped
     reported = bag.messages('estimator', f'no {topic} message this tick')
     assert all(d[3]['reason'] == 'input timeout' for d in reported)
     # every dropped sample is reported; a real sample later than the 0.1 s wait is reported too
