@@ -1,5 +1,7 @@
 """Reliability (fault-injection) tests: every DDS graph gets its own ROS domain in 160–199, away
-from tests/sim (121–166 by its own formula, rarely this high) and tests/tools (60–99)."""
+from tests/sim (121–166 by its own formula, rarely this high) and tests/tools (60–99). Runs that
+mostly wait are started on a 2-thread pool at the beginning of the session (BACKGROUND_RUNS of the
+selected modules)."""
 import sys
 from pathlib import Path
 
@@ -7,9 +9,29 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from reliability_helpers import next_domain  # noqa: E402
+from reliability_helpers import Background, next_domain  # noqa: E402
 
 
 @pytest.fixture
 def domain_id():
     return next_domain()
+
+
+@pytest.fixture(scope='session')
+def background(tmp_path_factory):
+    bg = Background(tmp_path_factory)
+    yield bg
+    bg.close()
+
+
+@pytest.fixture(scope='session', autouse=True)
+def _start_background_runs(request):
+    modules = []
+    for item in request.session.items:
+        if item.module not in modules:
+            modules.append(item.module)
+    runs = [(n, b) for m in modules for n, b in getattr(m, 'BACKGROUND_RUNS', {}).items()]
+    if runs:
+        bg = request.getfixturevalue('background')
+        for name, body in runs:
+            bg.submit(name, body)

@@ -222,3 +222,31 @@ class Bag:
 
 def all_finite(arrays) -> bool:
     return all(np.isfinite(a).all() for a in arrays)
+
+
+# ----------------------------------------------------------------------------- runs in the background
+
+class Background:
+    """DDS runs that mostly wait (timeouts, injectors) go on a small thread pool started with the
+    session, so their waiting overlaps the tests that need the machine to themselves. A module
+    lists them in BACKGROUND_RUNS = {name: body(out_dir) -> result}; its fixtures call result()."""
+
+    def __init__(self, factory, workers: int = 2):
+        from concurrent.futures import ThreadPoolExecutor
+        self._factory = factory
+        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix='reliability-run')
+        self._futures: dict = {}
+        self._bodies: dict = {}
+
+    def submit(self, name: str, body) -> None:
+        if name not in self._futures:
+            self._bodies[name] = body
+            self._futures[name] = self._pool.submit(body, self._factory.mktemp(name))
+
+    def result(self, name: str, body=None):
+        if name not in self._futures:
+            self.submit(name, body)
+        return self._futures[name].result(timeout=2 * TIMEOUT_S)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)

@@ -15,7 +15,9 @@ from starshade_sim.scenario import DEFAULT_SCENARIO
 def no_processes(monkeypatch):
     def refuse(*a, **k):
         raise AssertionError(f'a process was started: {a[0] if a else k}')
-    monkeypatch.setattr(graph.subprocess, 'Popen', refuse)
+    # GraphRun._start launches every node process (patching subprocess.Popen itself would also hit
+    # the runs other tests have going in the background)
+    monkeypatch.setattr(graph.GraphRun, '_start', refuse)
 
 
 def _scenario(tmp_path, edit):
@@ -57,7 +59,7 @@ def test_bad_flag_exits_2_with_one_line(tmp_path, capsys, no_processes, flags, n
     assert not out.exists()
 
 
-@pytest.mark.xfail(strict=True, reason='--set for an unknown node is silently ignored and the run starts: '
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason='--set for an unknown node is silently ignored and the run starts: '
                    'starshade_sim/scenario.py Scenario.with_params adds raw[node] and _checked only validates '
                    'the known nodes (core_specs()); parse_scenario rejects the same node in a file')
 def test_set_for_an_unknown_node_exits_2(tmp_path, capsys, no_processes):

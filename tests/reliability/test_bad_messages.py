@@ -30,9 +30,7 @@ def _sent(proc):
     return [json.loads(line) for line in out.splitlines() if line.startswith('{')]
 
 
-@pytest.fixture(scope='module')
-def measurement_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp('bad_measurements')
+def _measurement_body(out):
     domain = next_domain()
     run = start_run(out, domain, 300)
     shear = _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND)
@@ -40,6 +38,11 @@ def measurement_run(tmp_path_factory):
     sent = {'/sensors/shear': _sent(shear), '/sensors/range': _sent(range_)}
     code, _, err = finish(run)
     return code, err, out, sent, Bag(out / 'bag')
+
+
+@pytest.fixture(scope='module')
+def measurement_run(background):
+    return background.result('bad_measurements', _measurement_body)
 
 
 def test_every_bad_measurement_is_rejected_with_its_reason(measurement_run):
@@ -96,9 +99,7 @@ ENV_REASON = {'nan': 'non-finite on-time', 'inf': 'non-finite on-time', 'negativ
 DURATION = 250
 
 
-@pytest.fixture(scope='module')
-def command_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp('bad_commands')
+def _command_body(out):
     domain = next_domain()
     run = start_run(out, domain, DURATION)     # seed 3: first burn at tick 91
     dv = _inject(domain, '/gnc/delta_v_cmd', DV_KINDS, 20)
@@ -106,6 +107,11 @@ def command_run(tmp_path_factory):
     sent = {'dv': _sent(dv), 'thr': _sent(thr)}
     code, _, err = finish(run)
     return code, err, out, sent, Bag(out / 'bag')
+
+
+@pytest.fixture(scope='module')
+def command_run(background):
+    return background.result('bad_commands', _command_body)
 
 
 def test_environment_rejects_every_bad_thruster_command(command_run):
@@ -140,7 +146,7 @@ def test_bad_delta_v_is_rejected_or_dropped_and_nothing_unsafe_fires(command_run
     assert all(math.isfinite(x) for x in (s['delta_v_total_mps'], s['propellant_used_kg']))
 
 
-@pytest.mark.xfail(strict=True, reason='a rogue /gnc/thruster_cmd is consumed as the current tick\'s command '
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason='a rogue /gnc/thruster_cmd is consumed as the current tick\'s command '
                    '(Float64MultiArray has no stamp; starshade_env/node.py _try_advance stamps it with the '
                    'awaited tick and advances even when the core rejects it), so every later allocator '
                    'command is executed one tick late per rogue message')
@@ -154,7 +160,7 @@ def test_rogue_thruster_command_does_not_shift_the_lockstep(command_run):
     assert all(abs(x - 1.0) < 0.1 for x in lag), lag
 
 
-@pytest.mark.xfail(strict=True, reason='same cause as the lockstep shift: with the environment N ticks ahead of '
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason='same cause as the lockstep shift: with the environment N ticks ahead of '
                    'the GNC chain, the sensors\' samples of later ticks reach the estimator while it processes '
                    'an older /clock, and it rejects them as "time tag in the future" (every sample, from ~75 '
                    'ticks after the rogue messages to the end of the run)')
@@ -164,16 +170,24 @@ def test_rogue_thruster_command_does_not_blind_the_estimator(command_run):
     assert future == 0, f'{future} real samples rejected as "time tag in the future"'
 
 
-@pytest.mark.xfail(strict=True, reason='one /gnc/delta_v_cmd stamped in the future stalls the estimator for '
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason='one /gnc/delta_v_cmd stamped in the future stalls the estimator for '
                    'good: starshade_gnc/nodes.py EstimatorNode._process waits for commands[0] stamped at the '
                    'previous tick and never looks past a newer one at the head of the queue')
-def test_future_stamped_delta_v_does_not_stall_the_loop(tmp_path):
+def test_future_stamped_delta_v_does_not_stall_the_loop(background):
+    code, err, bag = background.result('future_delta_v', _future_dv_body)
+    assert code == 0, err[-3000:]
+    timeouts = bag.messages('starshade_env', 'lockstep timeout')
+    assert bag.counts['/gnc/estimate'] == 50 and not timeouts, (bag.counts['/gnc/estimate'], len(timeouts))
+
+
+def _future_dv_body(out):
     domain = next_domain()
-    run = start_run(tmp_path, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=0.2')
+    run = start_run(out, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=0.2')
     rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], 25)
     _sent(rogue)
     code, _, err = finish(run)
-    assert code == 0, err[-3000:]
-    bag = Bag(tmp_path / 'bag')
-    timeouts = bag.messages('starshade_env', 'lockstep timeout')
-    assert bag.counts['/gnc/estimate'] == 50 and not timeouts, (bag.counts['/gnc/estimate'], len(timeouts))
+    return code, err, Bag(out / 'bag')
+
+
+BACKGROUND_RUNS = {'bad_measurements': _measurement_body, 'bad_commands': _command_body,
+                   'future_delta_v': _future_dv_body}

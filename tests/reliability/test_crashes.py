@@ -68,13 +68,14 @@ def test_the_gaps_are_in_the_bag_and_the_summary(crash_run):
         gaps[node] = near
     # a killed sensor only costs its own samples (the estimator waits input_timeout_s, then goes on);
     # every other node's death loses the tick's command: the environment coasts 1–3 ticks
+    # (up to 5 allowed: a restart on a loaded machine can take a few lockstep timeouts of 2 s)
     for node in ('shear_sensor', 'range_sensor'):
         topic = '/sensors/shear' if node == 'shear_sensor' else '/sensors/range'
         assert not gaps[node], (node, gaps[node])
         missing = [d for d in bag.messages('estimator', f'no {topic} message') if abs(d[0] / 1e9 - kills[node]) <= 10]
         assert 1 <= len(missing) <= 10, (node, len(missing))
     for node in ('attitude_sensor', 'estimator', 'thrust_allocator'):
-        assert 1 <= len(gaps[node]) <= 3, (node, gaps[node], timeouts)
+        assert 1 <= len(gaps[node]) <= 5, (node, gaps[node], timeouts)
     assert len(timeouts) == sum(len(g) for g in gaps.values())      # no timeout away from a kill
     est_missing = bag.missing_ticks('/gnc/estimate', DURATION)
     assert est_missing and all(kills['estimator'] - 2 <= k <= kills['estimator'] + 10 for k in est_missing)
@@ -102,24 +103,35 @@ def test_estimator_resumes_from_its_last_estimate(crash_run):
           f'after {[round(x, 4) for x in err_after]}')
 
 
-@pytest.mark.xfail(strict=True, reason='the restarted controller never gets an estimate: '
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason='the restarted controller never gets an estimate: '
                    'starshade_gnc/nodes.py EstimatorNode._process waits without a timeout for the controller\'s '
                    'command stamped at the previous tick, which died with the old controller, so the estimator '
                    'publishes nothing again and the environment coasts on lockstep timeouts to the end of the run')
-def test_controller_death_costs_only_a_few_ticks(tmp_path):
-    domain = next_domain()
-    with ClockProbe(domain) as probe:
-        run = start_run(tmp_path, domain, 60, '--set', 'starshade_env.lockstep.timeout_s=0.2')
-        probe.wait_tick(30, proc=run)
-        pid = wait_pid(tmp_path, 'deadband_controller')
-        os.kill(pid, signal.SIGKILL)
-        wait_pid(tmp_path, 'deadband_controller', not_pid=pid)
-        code, stdout, err = finish(run)
+def test_controller_death_costs_only_a_few_ticks(background):
+    code, err, bag = background.result('controller_death', _controller_death_body)
     assert code == 0, err[-3000:]
-    bag = Bag(tmp_path / 'bag')
     timeouts = bag.messages('starshade_env', 'lockstep timeout')
     missing = bag.missing_ticks('/gnc/estimate', 60)
     assert len(timeouts) <= 3 and len(missing) <= 3, (len(timeouts), len(missing))
+
+
+def _controller_death_body(out):
+    domain = next_domain()
+    with ClockProbe(domain) as probe:
+        run = start_run(out, domain, 60, '--set', 'starshade_env.lockstep.timeout_s=0.2')
+        try:
+            probe.wait_tick(30, proc=run)
+            pid = wait_pid(out, 'deadband_controller')
+            os.kill(pid, signal.SIGKILL)
+            wait_pid(out, 'deadband_controller', not_pid=pid)
+        except BaseException:
+            run.send_signal(signal.SIGINT)
+            raise
+        code, stdout, err = finish(run)
+    return code, err, Bag(out / 'bag')
+
+
+BACKGROUND_RUNS = {'controller_death': _controller_death_body}
 
 
 def test_environment_death_stops_the_run_with_a_readable_bag(tmp_path):

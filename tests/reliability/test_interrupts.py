@@ -51,7 +51,8 @@ def test_signal_mid_run_stops_everything_and_closes_the_bag(tmp_path, sig):
     n = _prefix_bag(Bag(tmp_path / 'bag'))
     assert tick <= n < 600, (where, n)
     s = summary(tmp_path)
-    assert s['interrupted'] and not s['completed'] and s['ticks'] == n
+    # the statistics count a tick once both its truth messages are in: the last one may miss one
+    assert s['interrupted'] and not s['completed'] and n - 1 <= s['ticks'] <= n
     print(f'{where}: {n} ticks in the bag')
 
 
@@ -80,7 +81,7 @@ def test_signal_during_start_up_leaves_no_orphans(startup_interrupt):
     assert summary(out)['interrupted']
 
 
-@pytest.mark.xfail(strict=True, reason='interrupted before the recorder opened its bag, the run leaves no bag at '
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason='interrupted before the recorder opened its bag, the run leaves no bag at '
                    'all while the orchestrator prints "interrupted: nodes stopped, bag closed" '
                    '(starshade_sim/orchestrator.py main); it should write an empty readable bag or say there is none')
 def test_signal_during_start_up_leaves_a_readable_bag(startup_interrupt):

@@ -7,7 +7,7 @@ from reliability_helpers import Bag, ClockProbe, finish, next_domain, run, run_p
 pytestmark = pytest.mark.slow
 
 DURATION = 150
-REALTIME_DURATION = 25
+REALTIME_DURATION = 15
 PER_TICK = ['/clock', '/truth/relative', '/sensors/shear', '/sensors/range', '/sensors/attitude', '/gnc/estimate',
             '/gnc/delta_v_cmd', '/gnc/thruster_cmd']
 

@@ -10,13 +10,19 @@ pytestmark = pytest.mark.slow
 DURATION, DROP = 200, 0.2
 
 
-@pytest.fixture(scope='module')
-def drop_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp('drops')
+def _drop_body(out):
     # input_timeout_s 0.1 (default 1 s) keeps the test short: each dropped sample costs one wait
     code, _, err = run(out, next_domain(), DURATION, '--set', f'shear_sensor.fault.drop_fraction={DROP}',
                        '--set', f'range_sensor.fault.drop_fraction={DROP}', '--set', 'estimator.input_timeout_s=0.1')
     return code, err, out, Bag(out / 'bag')
+
+
+BACKGROUND_RUNS = {'drops': _drop_body}
+
+
+@pytest.fixture(scope='module')
+def drop_run(background):
+    return background.result('drops', _drop_body)
 
 
 @pytest.mark.parametrize('topic', ['/sensors/shear', '/sensors/range'])
