@@ -32,7 +32,8 @@ def _sent(proc):
 
 def _measurement_body(out):
     domain = next_domain()
-    run = start_run(out, domain, 300)
+    # lockstep timeout 30 s: only a real hang may show up as a fault, not a loaded machine
+    run = start_run(out, domain, 300, '--set', 'starshade_env.lockstep.timeout_s=30')
     shear = _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND)
     range_ = _inject(domain, '/sensors/range', MEAS_KINDS, 100, PER_KIND)
     sent = {'/sensors/shear': _sent(shear), '/sensors/range': _sent(range_)}

@@ -29,7 +29,10 @@ def crash_run(tmp_path_factory):
         try:
             at = FIRST_KILL_S
             for node in KILLED:
-                probe.wait_tick(at, proc=run)
+                try:
+                    probe.wait_tick(at, proc=run)
+                except AssertionError as e:     # the loop did not resume after the previous kill
+                    raise AssertionError(f'{e}; killed so far (sim s): {kills}') from None
                 pid = wait_pid(out, node)
                 os.kill(pid, signal.SIGKILL)
                 kills[node] = probe.tick_s

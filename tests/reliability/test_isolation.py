@@ -18,8 +18,9 @@ def test_parallel_runs_are_isolated_and_a_busy_domain_is_refused(tmp_path):
     with ClockProbe(da) as probe:
         # a at 1 tick per wall second (--realtime): its graph is up all the time c tries to start,
         # at little CPU cost
-        a = start_run(tmp_path / 'a', da, REALTIME_DURATION, '--realtime', seed=3)
-        b = start_run(tmp_path / 'b', db, DURATION, seed=4)
+        slow_ok = ('--set', 'starshade_env.lockstep.timeout_s=30')     # no timeout from a loaded machine
+        a = start_run(tmp_path / 'a', da, REALTIME_DURATION, '--realtime', *slow_ok, seed=3)
+        b = start_run(tmp_path / 'b', db, DURATION, *slow_ok, seed=4)
         try:
             probe.wait_tick(1, proc=a)             # a's nodes are up and its loop runs
             code_c, _, err_c = run(tmp_path / 'c', da, DURATION, seed=5)

@@ -11,9 +11,11 @@ DURATION, DROP = 200, 0.2
 
 
 def _drop_body(out):
-    # input_timeout_s 0.1 (default 1 s) keeps the test short: each dropped sample costs one wait
+    # input_timeout_s 0.3 (default 1 s) keeps the test short: each dropped sample costs one wait;
+    # a lockstep timeout of 30 s (default 5 s) only fires on a real hang, not on a loaded machine
     code, _, err = run(out, next_domain(), DURATION, '--set', f'shear_sensor.fault.drop_fraction={DROP}',
-                       '--set', f'range_sensor.fault.drop_fraction={DROP}', '--set', 'estimator.input_timeout_s=0.1')
+                       '--set', f'range_sensor.fault.drop_fraction={DROP}', '--set', 'estimator.input_timeout_s=0.3',
+                       '--set', 'starshade_env.lockstep.timeout_s=30')
     return code, err, out, Bag(out / 'bag')
 
 
@@ -34,8 +36,8 @@ def test_every_drop_is_reported_and_coasted(drop_run, topic):
     assert 15 <= dropped <= 65, dropped
     reported = bag.messages('estimator', f'no {topic} message this tick')
     assert all(d[3]['reason'] == 'input timeout' for d in reported)
-    # every dropped sample is reported; a real sample later than the 0.1 s wait is reported too
-    # (and then used a tick late)
+    # every dropped sample is reported; a real sample later than the 0.3 s wait is reported too
+    # (and then used a tick late): measured 0–1 at 0.3 s on a loaded machine, 11 at 0.1 s and load 15
     assert dropped <= len(reported) <= dropped + 5, (dropped, len(reported))
     print(f'{topic}: {dropped} dropped, {len(reported)} reported')
 
