@@ -226,6 +226,14 @@ class Environment:
         return Diagnostic(self.t_ns, Level.ERROR, NODE_ENV, f'rejected {GNC_THRUSTER.name}: {reason}',
                           {'topic': GNC_THRUSTER.name, 'reason': reason, 'rejected_total': str(self._rejected)})
 
+    def check_command(self, command: ThrusterCommand) -> Diagnostic | None:
+        """The rejection of a command `step` would refuse (counted), or None if it is valid: 16
+        finite on-times in [0, thrusters.max_on_time_s], stamped with the current tick."""
+        reason = self._thrusters.check(command.on_times)
+        if reason is None and command.stamp_ns != self.t_ns:
+            reason = f'stamp {command.stamp_ns} ns is not the current tick {self.t_ns} ns'
+        return None if reason is None else self._reject(reason)
+
     def step(self, command: ThrusterCommand | None) -> list[Diagnostic]:
         """Accept the thruster command issued at the current tick (None = none), then advance
         the state by 1 s.
@@ -239,11 +247,9 @@ class Environment:
         k = self._k
         t0, t1 = float(k), float(k + 1)
         if command is not None:
-            reason = self._thrusters.check(command.on_times)
-            if reason is None and command.stamp_ns != self.t_ns:
-                reason = f'stamp {command.stamp_ns} ns is not the current tick {self.t_ns} ns'
-            if reason is not None:
-                diags.append(self._reject(reason))
+            rejection = self.check_command(command)
+            if rejection is not None:
+                diags.append(rejection)
             elif command.is_burn:
                 burn = self._thrusters.schedule(t0, command.on_times, self._rng)
                 if burn is not None:

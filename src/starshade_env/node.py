@@ -105,10 +105,15 @@ class EnvironmentNode(GraphNode):
 
     def _try_advance(self) -> None:
         while self._awaiting_command and self.commands:
-            msg = self.commands.popleft()
             t = self.core.t_ns
-            diags = self.core.step(ros.thruster_from_msg(msg, t))
-            self.publish_diagnostics(diags, t)
+            command = ros.thruster_from_msg(self.commands.popleft(), t)
+            # A malformed command (a rogue publisher's, or a faulty allocator's) does not stand
+            # for the tick's command: report it and keep waiting; the timeout covers silence.
+            rejection = self.core.check_command(command)
+            if rejection is not None:
+                self.publish_diagnostics([rejection], t)
+                continue
+            self.publish_diagnostics(self.core.step(command), t)
             self._advance()
 
     def _advance(self) -> None:

@@ -19,14 +19,36 @@ from .deadband import DeadbandController
 from .estimator import Estimator
 
 
-def _pop_pair(a: deque, b: deque, stamp_a, stamp_b):
-    """Pop the oldest pair of messages with equal stamps, dropping unmatched older ones."""
-    while a and b:
-        ta, tb = stamp_a(a[0]), stamp_b(b[0])
-        if ta == tb:
-            return a.popleft(), b.popleft()
-        (a if ta < tb else b).popleft()
-    return None
+class StampedInbox:
+    """Messages of one topic kept by header stamp, so that a message stamped far in the future
+    (a rogue or faulty publisher) never blocks the tick being waited for. Holds at most `limit`
+    stamps, dropping the farthest-future ones first."""
+
+    def __init__(self, limit: int = 64):
+        self._by_stamp: dict[int, object] = {}
+        self._limit = limit
+
+    def put(self, msg) -> None:
+        self._by_stamp[_header_ns(msg)] = msg
+        while len(self._by_stamp) > self._limit:
+            del self._by_stamp[max(self._by_stamp)]
+
+    def take(self, stamp_ns: int):
+        """The message stamped `stamp_ns` (or None); older ones are dropped, newer ones kept."""
+        for old in [t for t in self._by_stamp if t < stamp_ns]:
+            del self._by_stamp[old]
+        return self._by_stamp.pop(stamp_ns, None)
+
+    def stamps(self) -> list[int]:
+        return sorted(self._by_stamp)
+
+
+def _take_pair(a: StampedInbox, b: StampedInbox):
+    """The oldest pair of messages with equal stamps in both inboxes, or None."""
+    common = sorted(set(a.stamps()) & set(b.stamps()))
+    if not common:
+        return None
+    return a.take(common[0]), b.take(common[0])
 
 
 def _header_ns(msg) -> int:
@@ -35,7 +57,8 @@ def _header_ns(msg) -> int:
 
 class EstimatorNode(GraphNode):
     """Tick k = a /clock message; it is processed once the controller's tick k−1 command is in
-    and one shear and one range message arrived (or `input_timeout_s` passed: estimate without)."""
+    and one shear and one range message arrived, or when `input_timeout_s` has passed: then it
+    estimates without what is missing and reports it."""
 
     def __init__(self):
         super().__init__(NODE_ESTIMATOR, (*ESTIMATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ESTIMATOR]))
@@ -51,11 +74,11 @@ class EstimatorNode(GraphNode):
         self.clocks: deque = deque()
         self.shear: deque = deque()
         self.range: deque = deque()
-        self.commands: deque = deque()
+        self.commands = StampedInbox()
         self.sub('/clock', self._on_clock)
         self.sub('/sensors/shear', lambda m: self._push(self.shear, m))
         self.sub('/sensors/range', lambda m: self._push(self.range, m))
-        self.sub('/gnc/delta_v_cmd', lambda m: self._push(self.commands, m))
+        self.sub('/gnc/delta_v_cmd', self._on_command)
         self.first_tick = True
         self.create_timer(0.01, self._process, clock=STEADY)
 
@@ -66,6 +89,10 @@ class EstimatorNode(GraphNode):
 
     def _push(self, queue: deque, msg) -> None:
         queue.append(msg)
+        self._process()
+
+    def _on_command(self, msg) -> None:
+        self.commands.put(msg)
         self._process()
 
     def _measurements(self, queue: deque, topic: str, convert, t_ns: int, diags: list):
@@ -86,18 +113,22 @@ class EstimatorNode(GraphNode):
         while self.clocks:
             t_ns, arrived = self.clocks[0]
             previous_tick = t_ns - NS_PER_S
-            while self.commands and _header_ns(self.commands[0]) < previous_tick:
-                self.commands.popleft()
-            have_command = bool(self.commands) and _header_ns(self.commands[0]) == previous_tick
-            if not self.first_tick and not have_command:
+            have_command = previous_tick in self.commands.stamps()
+            complete = bool(self.shear) and bool(self.range) and (have_command or self.first_tick)
+            timed_out = wall_time() - arrived >= self.params['input_timeout_s']
+            if not complete and not timed_out:
                 return
-            complete = bool(self.shear) and bool(self.range)
-            if not complete and wall_time() - arrived < self.params['input_timeout_s']:
-                return
-            command = ros.delta_v_from_msg(self.commands.popleft()) if have_command else None
+            msg = self.commands.take(previous_tick)
+            command = ros.delta_v_from_msg(msg) if msg is not None else None
             self.clocks.popleft()
-            self.first_tick = False
             diags: list[Diagnostic] = []
+            if command is None and not self.first_tick:
+                # The controller is dead or restarting: a burn it commanded may go unmodelled;
+                # the measurements (and, if need be, the gate's reset) correct the estimate.
+                diags.append(Diagnostic(t_ns, Level.WARN, NODE_ESTIMATOR,
+                                        'no /gnc/delta_v_cmd message this tick',
+                                        {'topic': '/gnc/delta_v_cmd', 'reason': 'input timeout'}))
+            self.first_tick = False
             for queue, topic in ((self.shear, '/sensors/shear'), (self.range, '/sensors/range')):
                 if not queue:
                     diags.append(Diagnostic(t_ns, Level.WARN, NODE_ESTIMATOR, f'no {topic} message this tick',
@@ -123,15 +154,15 @@ class ControllerNode(GraphNode):
         super().__init__(NODE_CONTROLLER, (*CONTROLLER_PARAMS, *NODE_SHELL_PARAMS[NODE_CONTROLLER]))
         self.core = DeadbandController(ControllerConfig.from_params(self.params))
         self.pub('/gnc/delta_v_cmd')
-        self.odom: deque = deque()
-        self.accel: deque = deque()
+        self.odom = StampedInbox()
+        self.accel = StampedInbox()
         self.sub('/gnc/estimate', lambda m: self._push(self.odom, m))
         self.sub('/gnc/accel_estimate', lambda m: self._push(self.accel, m))
 
-    def _push(self, queue: deque, msg) -> None:
+    def _push(self, inbox: StampedInbox, msg) -> None:
         self.mark_started()
-        queue.append(msg)
-        while (pair := _pop_pair(self.odom, self.accel, _header_ns, _header_ns)) is not None:
+        inbox.put(msg)
+        while (pair := _take_pair(self.odom, self.accel)) is not None:
             estimate = ros.estimate_from_msgs(*pair)
             command, _reason, diags = self.core.step(estimate)
             self.pub('/gnc/delta_v_cmd').publish(ros.delta_v_msg(command))
@@ -143,15 +174,15 @@ class AllocatorNode(GraphNode):
         super().__init__(NODE_ALLOCATOR, (*ALLOCATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ALLOCATOR]))
         self.core = ThrustAllocator(AllocatorConfig.from_params(self.params))
         self.pub('/gnc/thruster_cmd')
-        self.commands: deque = deque()
-        self.attitudes: deque = deque()
+        self.commands = StampedInbox()
+        self.attitudes = StampedInbox()
         self.sub('/gnc/delta_v_cmd', lambda m: self._push(self.commands, m))
         self.sub('/sensors/attitude', lambda m: self._push(self.attitudes, m))
 
-    def _push(self, queue: deque, msg) -> None:
+    def _push(self, inbox: StampedInbox, msg) -> None:
         self.mark_started()
-        queue.append(msg)
-        while (pair := _pop_pair(self.commands, self.attitudes, _header_ns, _header_ns)) is not None:
+        inbox.put(msg)
+        while (pair := _take_pair(self.commands, self.attitudes)) is not None:
             command = ros.delta_v_from_msg(pair[0])
             thrusters, diags = self.core.step(command, ros.attitude_from_msg(pair[1]))
             self.pub('/gnc/thruster_cmd').publish(ros.thruster_msg(thrusters))

@@ -17,6 +17,7 @@ from typing import Any
 
 import yaml
 
+from .bagwriter import BagWriter
 from .graph import DomainBusy, GraphRun, Interrupted
 from .run import prepare_run, run_inprocess, write_summary
 from .scenario import ScenarioError, load_scenario, write_params_file
@@ -102,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
         if progress:
             progress.close()
     if interrupted:
+        if bag_path is not None and not bag_path.exists():
+            BagWriter(bag_path, args.storage).close()    # interrupted before the recorder opened it
         print('\ninterrupted: nodes stopped, bag closed', file=sys.stderr)
     summary = {**setup.run_info(), **stats, 'completed': completed, 'interrupted': interrupted,
                'scenario': scenario.source, 'bag': str(bag_path) if bag_path is not None else None}

@@ -69,6 +69,9 @@ class Scenario:
 
     def with_params(self, node: str, **values: Any) -> 'Scenario':
         """A copy with some parameters of one node (or of `dispersions`) replaced, revalidated."""
+        if node not in core_specs() and node != DISPERSIONS:
+            raise ScenarioError(f'{self.source}: {node}: unknown node (known: {", ".join(sorted(core_specs()))}, '
+                                f'{DISPERSIONS})')
         raw = copy.deepcopy(self.raw)
         raw.setdefault(node, {}).update(values)
         return _checked(Scenario(self.source, raw))
