@@ -54,15 +54,19 @@ def clock_msg(t_ns: int) -> Clock:
     return Clock(clock=to_time(t_ns))
 
 
-def telescope_msg(s: TelescopeState) -> Odometry:
+def _odometry(stamp_ns: int, frame: str, child: str, position, velocity) -> Odometry:
     m = Odometry()
-    m.header.stamp = to_time(s.stamp_ns)
-    m.header.frame_id = FRAME_ICRF
-    m.child_frame_id = 'telescope'
-    _set_xyz(m.pose.pose.position, s.position)
+    m.header.stamp = to_time(stamp_ns)
+    m.header.frame_id = frame
+    m.child_frame_id = child
+    _set_xyz(m.pose.pose.position, position)
     m.pose.pose.orientation.w = 1.0
-    _set_xyz(m.twist.twist.linear, s.velocity)
+    _set_xyz(m.twist.twist.linear, velocity)
     return m
+
+
+def telescope_msg(s: TelescopeState) -> Odometry:
+    return _odometry(s.stamp_ns, FRAME_ICRF, 'telescope', s.position, s.velocity)
 
 
 def telescope_from_msg(m: Odometry) -> TelescopeState:
@@ -70,14 +74,7 @@ def telescope_from_msg(m: Odometry) -> TelescopeState:
 
 
 def relative_msg(s: RelativeState) -> Odometry:
-    m = Odometry()
-    m.header.stamp = to_time(s.stamp_ns)
-    m.header.frame_id = FRAME_FORMATION
-    m.child_frame_id = 'starshade'
-    _set_xyz(m.pose.pose.position, s.position)
-    m.pose.pose.orientation.w = 1.0
-    _set_xyz(m.twist.twist.linear, s.velocity)
-    return m
+    return _odometry(s.stamp_ns, FRAME_FORMATION, 'starshade', s.position, s.velocity)
 
 
 def relative_from_msg(m: Odometry) -> RelativeState:

@@ -91,27 +91,16 @@ def estimate_from(odom, accel):
 
 # ----------------------------------------------------------------------------- parameters
 
-def _flatten(d: dict, prefix: str = '') -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f'{prefix}{k}'
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + '.'))
-        else:
-            out[key] = v
-    return out
-
-
 def node_params(params_file: Path | None, node: str, specs) -> dict:
     """The raw parameters of `node` from a ROS params file (`/**` then the node's own section),
     restricted to the keys of `specs` (the file also holds the node shells' parameters)."""
-    from starshade_msgs_py.params import COMMON_PARAMS
+    from starshade_msgs_py.params import COMMON_PARAMS, flatten
     if params_file is None:
         return {}
     doc = yaml.safe_load(Path(params_file).read_text()) or {}
     raw = {}
     for section in ('/**', node, f'/{node}'):
-        raw.update(_flatten((doc.get(section) or {}).get('ros__parameters') or {}))
+        raw.update(flatten((doc.get(section) or {}).get('ros__parameters') or {}))
     known = {s.name for s in (*COMMON_PARAMS, *specs)}
     return {k: v for k, v in raw.items() if k in known}
 
