@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from starshade_msgs_py.topics import ALL_TOPICS
@@ -20,6 +20,11 @@ class BagWriter:
         self.path = Path(path)
         self.counts: dict[str, int] = {}
         self._writer = Writer(self.path, version=9, storage_plugin=STORAGE[storage])
+        if storage == 'mcap':
+            # zstd inside each mcap chunk (the format's own compression, read by every mcap
+            # reader): the covariance-heavy messages shrink ~5x, and a chunk stays independently
+            # readable, so a killed writer still loses only its last chunk.
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
         typestore = get_typestore(Stores.ROS2_JAZZY)
         self._connections = {t.name: self._writer.add_connection(t.name, t.type, typestore=typestore)
