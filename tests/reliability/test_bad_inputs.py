@@ -59,9 +59,6 @@ def test_bad_flag_exits_2_with_one_line(tmp_path, capsys, no_processes, flags, n
     assert not out.exists()
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason='--set for an unknown node is silently ignored and the run starts: '
-                   'starshade_sim/scenario.py Scenario.with_params adds raw[node] and _checked only validates '
-                   'the known nodes (core_specs()); parse_scenario rejects the same node in a file')
 def test_set_for_an_unknown_node_exits_2(tmp_path, capsys, no_processes):
     out = tmp_path / 'out'
     assert orchestrator.main(['--set', 'no_such_node.x=1', '--out', str(out), '--no-progress']) == 2

@@ -11,7 +11,8 @@ from reliability_helpers import Bag, ClockProbe, finish, next_domain, run_pids, 
 
 pytestmark = pytest.mark.slow
 
-# deadband_controller is killed in its own (xfail) test below: its death deadlocks the loop.
+# deadband_controller is killed in its own test below (short run, 2 s lockstep timeout): until f5333ca its
+# death deadlocked the loop.
 KILLED = ['shear_sensor', 'range_sensor', 'attitude_sensor', 'estimator', 'thrust_allocator']
 FIRST_KILL_S, KILL_SPACING_S = 40, 60
 DURATION = 400
@@ -118,22 +119,23 @@ def test_estimator_resumes_from_its_last_estimate(crash_run):
           f'after {[round(x, 4) for x in err_after]}')
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason='the restarted controller never gets an estimate: '
-                   'starshade_gnc/nodes.py EstimatorNode._process waits without a timeout for the controller\'s '
-                   'command stamped at the previous tick, which died with the old controller, so the estimator '
-                   'publishes nothing again and the environment coasts on lockstep timeouts to the end of the run')
 def test_controller_death_costs_only_a_few_ticks(background):
     code, err, bag = background.result('controller_death', _controller_death_body)
     assert code == 0, err[-3000:]
+    # the controller's restart (a few seconds) costs 1-5 lockstep timeouts of 2 s; the estimator
+    # goes on without its command ('no /gnc/delta_v_cmd message this tick') and the loop resumes
     timeouts = bag.messages('starshade_env', 'lockstep timeout')
     missing = bag.missing_ticks('/gnc/estimate', 60)
-    assert len(timeouts) <= 3 and len(missing) <= 3, (len(timeouts), len(missing))
+    no_cmd = bag.missing_ticks('/gnc/delta_v_cmd', 60)
+    assert 1 <= len(timeouts) <= 5 and len(missing) <= 3, (len(timeouts), len(missing))
+    assert no_cmd and max(no_cmd) - min(no_cmd) <= 10 and max(no_cmd) < 50, no_cmd
+    assert bag.messages('estimator', 'no /gnc/delta_v_cmd message this tick')
 
 
 def _controller_death_body(out):
     domain = next_domain()
     with ClockProbe(domain) as probe:
-        run = start_run(out, domain, 60, '--set', 'starshade_env.lockstep.timeout_s=0.2')
+        run = start_run(out, domain, 60, '--set', 'starshade_env.lockstep.timeout_s=2')
         try:
             probe.wait_tick(30, proc=run)
             pid = wait_pid(out, 'deadband_controller')

@@ -81,9 +81,6 @@ def test_signal_during_start_up_leaves_no_orphans(startup_interrupt):
     assert summary(out)['interrupted']
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason='interrupted before the recorder opened its bag, the run leaves no bag at '
-                   'all while the orchestrator prints "interrupted: nodes stopped, bag closed" '
-                   '(starshade_sim/orchestrator.py main); it should write an empty readable bag or say there is none')
 def test_signal_during_start_up_leaves_a_readable_bag(startup_interrupt):
     out, _, _, _, _ = startup_interrupt
     assert (out / 'bag' / 'metadata.yaml').is_file()
