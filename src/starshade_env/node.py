@@ -17,6 +17,8 @@ from .environment import Environment
 
 
 class EnvironmentNode(GraphNode):
+    defer_inputs = False     # it starts the chain (see GraphNode)
+
     def __init__(self):
         super().__init__(NODE_ENV, (*PARAMS, *NODE_SHELL_PARAMS[NODE_ENV]))
         p = self.params

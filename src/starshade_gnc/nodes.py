@@ -78,7 +78,9 @@ class EstimatorNode(GraphNode):
         self.sub('/clock', self._on_clock)
         self.sub('/sensors/shear', lambda m: self._push(self.shear, m))
         self.sub('/sensors/range', lambda m: self._push(self.range, m))
-        self.sub('/gnc/delta_v_cmd', self._on_command)
+        # Open at once: the controller, a consumer of our estimates, waits for this subscription
+        # before opening its own inputs, and a command alone never makes us publish.
+        self.sub('/gnc/delta_v_cmd', self._on_command, defer=False)
         self.first_tick = True
         self.create_timer(0.01, self._process, clock=STEADY)
 

@@ -22,6 +22,7 @@ from .types import Diagnostic, Level
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 STEADY = Clock(clock_type=ClockType.STEADY_TIME)
+READY_REPORT_PERIOD_S = 0.5
 
 
 def message_class(type_name: str):
@@ -44,14 +45,21 @@ def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 class GraphNode(Node):
     """Base of every node of the graph. Subclasses pass their parameter specs, create their
-    publishers/subscriptions with `pub()`/`sub()`, and call `publish_diagnostics()`."""
+    publishers/subscriptions with `pub()`/`sub()`, and call `publish_diagnostics()`.
+
+    Inputs open only once every output is matched (`links_matched`): a node then cannot publish
+    before the recorder and its consumers hear it — at start-up, and just as much when the
+    orchestrator restarts it mid-run. The environment and the recorder, which start the chain,
+    set `defer_inputs = False`."""
+    defer_inputs = True
 
     def __init__(self, name: str, specs: Sequence[ParamSpec]):
         super().__init__(name, automatically_declare_parameters_from_overrides=False)
         self.params = self._declare(specs)
         self._topic_publishers: dict[str, Any] = {}
-        self._ready_reported = False
+        self._deferred_inputs: list[tuple[str, Callable, bool]] = []
         self._started = False
+        self._last_ready_report = -READY_REPORT_PERIOD_S
         self.diagnostics_pub = self.pub('/diagnostics')
         self._ready_timer = self.create_timer(self.params.get('ready_period_s', 0.2), self._report_ready,
                                               clock=STEADY)
@@ -78,9 +86,16 @@ class GraphNode(Node):
                                                             RELIABLE)
         return self._topic_publishers[topic]
 
-    def sub(self, topic: str, callback: Callable, raw: bool = False):
-        return self.create_subscription(message_class(TOPIC_BY_NAME[topic].type), topic, callback, RELIABLE,
-                                        raw=raw)
+    def sub(self, topic: str, callback: Callable, raw: bool = False, defer: bool = True) -> None:
+        """Subscribe, once the outputs are matched if this node defers its inputs. `defer=False`
+        for an input that cannot by itself make the node publish (it breaks wait cycles)."""
+        if self.defer_inputs and defer:
+            self._deferred_inputs.append((topic, callback, raw))
+        else:
+            self._subscribe(topic, callback, raw)
+
+    def _subscribe(self, topic: str, callback: Callable, raw: bool) -> None:
+        self.create_subscription(message_class(TOPIC_BY_NAME[topic].type), topic, callback, RELIABLE, raw=raw)
 
     def publish_diagnostics(self, diags: list[Diagnostic], stamp_ns: int) -> None:
         if diags:
@@ -107,7 +122,12 @@ class GraphNode(Node):
     def _report_ready(self) -> None:
         if self._started or not (self.links_matched() and self.extra_ready_condition()):
             return
-        self.publish_diagnostics([Diagnostic(0, Level.OK, self.get_name(), 'ready')], 0)
+        while self._deferred_inputs:
+            self._subscribe(*self._deferred_inputs.pop(0))
+        now = wall_time()
+        if now - self._last_ready_report >= READY_REPORT_PERIOD_S:   # the check runs more often
+            self._last_ready_report = now
+            self.publish_diagnostics([Diagnostic(0, Level.OK, self.get_name(), 'ready')], 0)
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:

@@ -6,7 +6,7 @@ from .params import ParamSpec
 from .topics import (NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER, NODE_ENV, NODE_ESTIMATOR,
                      NODE_RANGE, NODE_RECORDER, NODE_SHEAR)
 
-_READY = ParamSpec('ready_period_s', 0.2, 'wall-clock period of the start-up "ready" report (s)',
+_READY = ParamSpec('ready_period_s', 0.05, 'wall-clock period of the start-up "ready" check and report (s)',
                    minimum=0.01, maximum=10.0)
 
 SENSOR_FAULTS: tuple[ParamSpec, ...] = (

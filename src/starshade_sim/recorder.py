@@ -22,6 +22,8 @@ _DRAIN_TIMEOUT_S = 5.0
 
 
 class RecorderNode(GraphNode):
+    defer_inputs = False     # it starts the chain (see GraphNode)
+
     def __init__(self):
         super().__init__(NODE_RECORDER, NODE_SHELL_PARAMS[NODE_RECORDER])
         p = self.params
