@@ -86,11 +86,6 @@ def test_the_gaps_are_in_the_bag_and_the_summary(crash_run):
     print('lockstep timeouts per kill (tick s):', gaps, 'estimates missing at', est_missing)
 
 
-@pytest.mark.xfail(strict=False, raises=AssertionError, reason='intermittent (2 of 3 runs): after a sensor restart '
-                   'the recorder does not record the new sensor process\'s messages for ~60 ticks (until the next '
-                   'restart), although the estimator receives and uses them: the loop goes on before the restarted '
-                   'node\'s publishers are matched by the recorder (starshade_sim/graph.py restarts, '
-                   'starshade_env/node.py only holds the lockstep for "ready" before tick 0)')
 def test_the_bag_has_every_sample_the_estimator_used_after_a_sensor_restart(crash_run):
     code, stdout, err, out, kills, bag = crash_run
     for topic in ('/sensors/shear', '/sensors/range'):
