@@ -4,8 +4,11 @@ import sys
 
 import _bootstrap
 
-_bootstrap.ensure_venv()
+if __name__ == '__main__':
+    # The guard matters: Dask's workers start with multiprocessing's spawn method, which imports
+    # the main module again in every worker.
+    _bootstrap.ensure_venv()
 
-import pytest  # noqa: E402  (only importable inside the venv)
+    import pytest
 
-sys.exit(pytest.main(['-q', '-rfE', str(_bootstrap.ROOT / 'tests'), *sys.argv[1:]]))
+    sys.exit(pytest.main(['-q', '-rfE', str(_bootstrap.ROOT / 'tests'), *sys.argv[1:]]))
