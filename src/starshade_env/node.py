@@ -78,10 +78,8 @@ class EnvironmentNode(GraphNode):
             self._publish_tick(k)
             return
         if self._awaiting_command and now - self.t_published > self.timeout_s:
-            # Float64MultiArray carries no stamp, so a command arriving after its tick timed out
-            # would be taken for the next tick's. The timeout is therefore long (seconds against
-            # milliseconds per tick): it fires when a node is dead or restarting, whose lost
-            # command never arrives, not when one is merely slow.
+            # A command that still arrives for this tick is rejected as stale by its tick label
+            # (ros.thruster_msg), so coasting never shifts later commands onto the wrong tick.
             self.timeouts += 1
             diags = [Diagnostic(self.core.t_ns, Level.ERROR, NODE_ENV, 'lockstep timeout: coasting without a burn',
                                 {'tick': str(self.k), 'timeouts_total': str(self.timeouts)})]

@@ -231,17 +231,29 @@ def delta_v_from_msg(m: Vector3Stamped) -> DeltaVCommand:
     return DeltaVCommand(from_time(m.header.stamp), _xyz(m.vector))
 
 
+TICK_LABEL = 'tick_ns='
+
+
 def thruster_msg(c: ThrusterCommand) -> Float64MultiArray:
+    """16 on-times as a 1 × 16 array: dim[0] is the tick the command belongs to, its label
+    `tick_ns=<20 digits>` (Float64MultiArray has no header, and the environment must tell a late
+    command of a coasted tick from the current one), dim[1] the thrusters, label 'thruster'."""
     m = Float64MultiArray()
-    m.layout.dim = [MultiArrayDimension(label='thruster', size=N_THRUSTERS, stride=N_THRUSTERS)]
+    m.layout.dim = [MultiArrayDimension(label=f'{TICK_LABEL}{int(c.stamp_ns):020d}', size=1, stride=N_THRUSTERS),
+                    MultiArrayDimension(label='thruster', size=N_THRUSTERS, stride=N_THRUSTERS)]
     m.data = [float(x) for x in c.on_times]
     return m
 
 
 def thruster_from_msg(m: Float64MultiArray, tick_ns: int) -> ThrusterCommand:
-    """Float64MultiArray has no header: the receiver supplies the tick it belongs to. The array is
-    returned as sent (any length); validating it is the consumer's job."""
-    return ThrusterCommand(int(tick_ns), np.array(m.data, dtype=float))
+    """The command with the tick its layout names; a message without one (another publisher's)
+    is taken for `tick_ns`, the tick the receiver is at. The array is returned as sent (any
+    length); validating it is the consumer's job."""
+    stamp = int(tick_ns)
+    dims = m.layout.dim
+    if dims and dims[0].label.startswith(TICK_LABEL) and dims[0].label[len(TICK_LABEL):].isdigit():
+        stamp = int(dims[0].label[len(TICK_LABEL):])
+    return ThrusterCommand(stamp, np.array(m.data, dtype=float))
 
 
 def diagnostics_msg(diags: list[Diagnostic], stamp_ns: int) -> DiagnosticArray:

@@ -84,9 +84,15 @@ def test_commands_roundtrip():
     np.testing.assert_array_equal(c2.delta_v, c.delta_v)
     t = ThrusterCommand(42 * 10**9, np.r_[np.zeros(8), np.full(8, 0.0125)])
     msg = _cdr(ros.thruster_msg(t))
-    assert msg.layout.dim[0].label == 'thruster' and msg.layout.dim[0].size == 16
-    t2 = ros.thruster_from_msg(msg, t.stamp_ns)
+    assert msg.layout.dim[1].label == 'thruster' and msg.layout.dim[1].size == 16
+    t2 = ros.thruster_from_msg(msg, tick_ns=0)
+    assert t2.stamp_ns == t.stamp_ns        # the command's own tick, not the receiver's
     np.testing.assert_array_equal(t2.on_times, t.on_times)
+    # fixed-width tick label: every command has the same layout size
+    assert len(serialize_message(ros.thruster_msg(ThrusterCommand(0, t.on_times)))) == len(serialize_message(msg))
+    foreign = _cdr(ros.thruster_msg(t))
+    foreign.layout.dim = foreign.layout.dim[1:]
+    assert ros.thruster_from_msg(foreign, tick_ns=7).stamp_ns == 7
 
 
 def test_diagnostics_roundtrip():
