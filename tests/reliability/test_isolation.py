@@ -7,7 +7,7 @@ from reliability_helpers import Bag, ClockProbe, finish, next_domain, run, run_p
 pytestmark = pytest.mark.slow
 
 DURATION = 150
-REALTIME_DURATION = 15
+REALTIME_DURATION = 45     # long enough for run c to start and be refused on a loaded machine
 PER_TICK = ['/clock', '/truth/relative', '/sensors/shear', '/sensors/range', '/sensors/attitude', '/gnc/estimate',
             '/gnc/delta_v_cmd', '/gnc/thruster_cmd']
 
