@@ -141,8 +141,8 @@ class GraphRun:
         code = self.procs[node].returncode
         self.restarts[node].append({'sim_time_s': self.sim_time_s, 'exit_code': code})
         node_params = {node: dict(self.params[node])}
-        estimate = self._last_estimate()
-        if node == NODE_ESTIMATOR and estimate is not None:
+        estimate = self._last_estimate() if node == NODE_ESTIMATOR else None
+        if estimate is not None:
             node_params[node].update(restore_params(estimate))
         restart_file = self.out / f'params.restart-{node}-{len(self.restarts[node])}.yaml'
         write_params_file(restart_file, node_params)

@@ -76,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     setup = prepare_run(scenario, args.seed, args.duration)
-    write_params_file(out / 'params.yaml', setup.node_params)
+    if args.in_process:     # a DDS run writes its own, the recorder's parameters included
+        write_params_file(out / 'params.yaml', setup.node_params)
     progress = None if args.no_progress else _Progress(args.duration)
     completed = interrupted = False
 

@@ -72,6 +72,7 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
     """Run the lockstep loop without DDS. With `bag_path`, every message the nodes would publish
     is serialised with rclpy and written to a rosbag2 bag. Returns the run's statistics."""
     from starshade_gnc.allocator import ThrustAllocator
+    from starshade_msgs_py.ros import published_estimate
     from starshade_gnc.config import AllocatorConfig, ControllerConfig, EstimatorConfig
     from starshade_gnc.deadband import DeadbandController
     from starshade_gnc.estimator import Estimator
@@ -91,7 +92,6 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
     allocator = ThrustAllocator(AllocatorConfig.from_params(p[NODE_ALLOCATOR]))
     stats = RunStats(p[NODE_ENV]['formation.distance_m'], p[NODE_CONTROLLER]['targeting_radius_m'])
     recorder = _InProcessRecorder(bag_path, storage) if bag_path is not None else None
-    from starshade_msgs_py.ros import published_estimate
 
     wall0 = time.perf_counter()
     previous_command = None
