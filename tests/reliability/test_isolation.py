@@ -7,7 +7,7 @@ from reliability_helpers import Bag, ClockProbe, finish, next_domain, run, run_p
 pytestmark = pytest.mark.slow
 
 DURATION = 150
-REALTIME_DURATION = 45     # long enough for run c to start and be refused on a loaded machine
+REALTIME_DURATION = 120    # long enough for run c to start and be refused while the full suite loads the machine
 PER_TICK = ['/clock', '/truth/relative', '/sensors/shear', '/sensors/range', '/sensors/attitude', '/gnc/estimate',
             '/gnc/delta_v_cmd', '/gnc/thruster_cmd']
 
@@ -27,7 +27,7 @@ def test_parallel_runs_are_isolated_and_a_busy_domain_is_refused(tmp_path):
             a_alive = a.poll() is None and probe.tick_s < REALTIME_DURATION - 1
         finally:
             results = [finish(a), finish(b)]
-    assert a_alive
+    assert a_alive, (a.poll(), probe.tick_s)
     assert code_c == 3, err_c[-2000:]
     assert f'ROS_DOMAIN_ID {da} already has nodes of a formation run' in err_c
     assert len(err_c.strip().splitlines()) == 1
