@@ -69,7 +69,7 @@ services:
 
   # Not started by `up` (profile): `docker compose run --rm tools <command>`, e.g.
   # ros2 topic list -t, ros2 topic echo /diagnostics, ros2 bag info /data/run/bag,
-  # or the project's own tools: python -m starshade_sim.analysis /data/run/bag --out /data/run/analysis
+  # or the project's own tools: python -m starshade_sim.bag.analysis /data/run/bag --out /data/run/analysis
   # (the scripts/*.py front ends would set up a pip venv; in the image the project is installed)
   tools:
     <<: *node

@@ -38,8 +38,8 @@ def _run_formation(args: list[str]) -> tuple[dict, float, float]:
 def _core_timings(n: int = 3000) -> dict[str, float]:
     from starshade_msgs_py.params import component_rng
     from starshade_msgs_py.topics import NODE_CONTROLLER, NODE_ESTIMATOR, NODE_RANGE, NODE_SHEAR
-    from starshade_sim.run import prepare_run
-    from starshade_sim.scenario import load_scenario
+    from starshade_sim.run.inprocess import prepare_run
+    from starshade_sim.run.scenario import load_scenario
     from starshade_gnc.config import ControllerConfig, EstimatorConfig
     from starshade_gnc.deadband import DeadbandController
     from starshade_gnc.estimator import Estimator

@@ -19,7 +19,7 @@ _bootstrap.ensure_venv()
 import argparse  # noqa: E402
 import json  # noqa: E402
 
-from starshade_sim.faults import KINDS, FaultError, RoguePublisher, check_kinds  # noqa: E402
+from starshade_sim.live.faults import KINDS, FaultError, RoguePublisher, check_kinds  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -16,10 +16,10 @@ import shlex  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from starshade_sim.campaign import (MODES, CampaignConfig, CampaignError, collect, dask_client,  # noqa: E402
+from starshade_sim.mc.campaign import (MODES, CampaignConfig, CampaignError, collect, dask_client,  # noqa: E402
                                     load_config, parse_override, run_campaign, scenario_with)
-from starshade_sim.campaign_report import results_table, write_report  # noqa: E402
-from starshade_sim.scenario import ScenarioError  # noqa: E402
+from starshade_sim.mc.report import results_table, write_report  # noqa: E402
+from starshade_sim.run.scenario import ScenarioError  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from collections import deque
 
-from starshade_msgs_py import ros
+from starshade_ros import messages as ros
 from starshade_msgs_py.params import component_rng
-from starshade_msgs_py.rosnode import STEADY, GraphNode, run_node, wall_time
+from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import NODE_ENV
 from starshade_msgs_py.types import Diagnostic, Level

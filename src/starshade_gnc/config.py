@@ -3,7 +3,7 @@ config dataclasses.
 
 Values come from DESIGN.md sections 6 and 9 (the seeds' parameter table). Per-run values the flight
 software knows (the initial estimate, the known thruster biases) are drawn by
-`starshade_sim.dispersions` and handed in as parameters; the cores never draw anything and hold no
+`starshade_sim.run.dispersions` and handed in as parameters; the cores never draw anything and hold no
 random generator, so the same inputs always give the same outputs.
 """
 from __future__ import annotations

@@ -6,8 +6,8 @@ from collections import deque
 
 import numpy as np
 
-from starshade_msgs_py import ros
-from starshade_msgs_py.rosnode import STEADY, GraphNode, run_node, wall_time
+from starshade_ros import messages as ros
+from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import NODE_ALLOCATOR, NODE_CONTROLLER, NODE_ESTIMATOR
 from starshade_msgs_py.types import NS_PER_S, Diagnostic, Level, StateEstimate

@@ -1,7 +1,7 @@
 """Parameters of the sensing cores (shear, range, attitude) and their frozen config dataclasses.
 
 Values come from DESIGN.md sections 5 and 9 (the seeds' parameter table). The per-run timing
-dispersions (`dispersion.*`) are drawn by `starshade_sim.dispersions` from the scenario's 3σ values
+dispersions (`dispersion.*`) are drawn by `starshade_sim.run.dispersions` from the scenario's 3σ values
 (average sample time uncertainty 10 ms 3σ, time-tagging uncertainty 100 ms 3σ) and handed in as
 parameters; the cores never draw them. Per-sample noise comes from the core's `rng`.
 """

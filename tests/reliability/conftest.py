@@ -1,5 +1,5 @@
 """Reliability (fault-injection) tests: every DDS graph gets its own ROS domain in 160–199, away
-from tests/sim (121–166 by its own formula, rarely this high) and tests/tools (60–99). Runs that
+from tests/sim (121–166 by its own formula, rarely this high) and tests/helpers/ros_helpers.py (60–99). Runs that
 mostly wait are started on a 2-thread pool at the beginning of the session (BACKGROUND_RUNS of the
 selected modules)."""
 import sys

@@ -85,7 +85,7 @@ def node_pid(out: Path, entry: str) -> int | None:
 ENTRY = {'starshade_env': 'from starshade_env.node import main', 'shear_sensor': 'import shear_main',
          'range_sensor': 'import range_main', 'attitude_sensor': 'import attitude_main',
          'estimator': 'import estimator_main', 'deadband_controller': 'import controller_main',
-         'thrust_allocator': 'import allocator_main', 'recorder': 'from starshade_sim.recorder import main'}
+         'thrust_allocator': 'import allocator_main', 'recorder': 'from starshade_sim.run.recorder import main'}
 
 
 def wait_pid(out: Path, node: str, timeout: float = 60.0, not_pid: int | None = None) -> int:

@@ -1,14 +1,14 @@
 """Bad scenario files and flags, as a user mistypes them: exit code 2 and one line on stderr naming
 the problem, before any node process starts or any output is written. Complements
-tests/sim/test_scenario.py (which covers the parser's messages for one edit per rule)."""
+tests/sim/run/test_scenario.py (which covers the parser's messages for one edit per rule)."""
 import subprocess
 
 import pytest
 import yaml
 
 from reliability_helpers import TIMEOUT_S, next_domain, script
-from starshade_sim import graph, orchestrator
-from starshade_sim.scenario import DEFAULT_SCENARIO
+from starshade_sim.run import graph, orchestrator
+from starshade_sim.run.scenario import DEFAULT_SCENARIO
 
 
 @pytest.fixture

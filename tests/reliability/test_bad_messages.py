@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from reliability_helpers import Bag, all_finite, finish, next_domain, script, start_run, summary
-from starshade_sim.faults import MEASUREMENT_REASON
+from starshade_sim.live.faults import MEASUREMENT_REASON
 
 pytestmark = pytest.mark.slow
 

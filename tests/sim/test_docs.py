@@ -2,8 +2,8 @@
 from pathlib import Path
 
 from starshade_msgs_py.topics import ALL_TOPICS
-from starshade_sim.orchestrator import build_parser
-from starshade_sim.paramdoc import markdown
+from starshade_sim.run.orchestrator import build_parser
+from starshade_sim.run.paramdoc import markdown
 
 ROOT = Path(__file__).resolve().parents[2]
 

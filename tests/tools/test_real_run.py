@@ -11,7 +11,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from starshade_sim import analysis, offline
+from starshade_sim.bag import analysis, offline
 
 ROOT = Path(__file__).resolve().parents[2]
 NS = 1_000_000_000

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import synthbag
-from starshade_sim.bagio import BagError, open_bag, recover
+from starshade_sim.bag.reader import BagError, open_bag, recover
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope='module')
@@ -152,7 +152,7 @@ def test_sigkilled_writer_is_recovered_but_the_last_chunk(tmp_path):
 
 
 def test_fast_column_decoding_equals_full_deserialisation(bag):
-    from starshade_sim.bagio import COLUMN_TYPES, decode_columns
+    from starshade_sim.bag.reader import COLUMN_TYPES, decode_columns
     with open_bag(bag) as b:
         by_topic = {}
         for m in b.messages():
@@ -170,7 +170,7 @@ def test_fast_column_decoding_equals_full_deserialisation(bag):
 
 def test_mixed_layouts_fall_back_to_deserialisation():
     # Two frame ids of different lengths on one topic (a rogue publisher): no fixed layout.
-    from starshade_sim.bagio import decode_columns
+    from starshade_sim.bag.reader import decode_columns
     msgs = [synthbag._odom(k * 10**9, 'formation' if k % 2 else 'x', (k, 0, 0), (0, 0, k)) for k in range(4)]
     payloads = [synthbag.TS.serialize_cdr(m, 'nav_msgs/msg/Odometry') for m in msgs]
     cols, bad = decode_columns("nav_msgs/msg/Odometry", payloads)
@@ -183,7 +183,7 @@ def test_damaged_chunk_keeps_what_is_readable(bag, tmp_path):
     """Random bytes over the middle of an intact bag (bit rot, a bad copy): the analysis keeps
     what can be read, says so, and marks its verdicts as covering only that part."""
     import random
-    from starshade_sim import analysis
+    from starshade_sim.bag import analysis
     d = tmp_path / 'damaged'
     shutil.copytree(bag, d)
     f = next(d.glob('*.mcap'))

@@ -16,8 +16,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from .topics import FRAME_BODY, FRAME_FORMATION, FRAME_ICRF
-from .types import (N_THRUSTERS, NS_PER_S, Attitude, DeltaVCommand, Diagnostic, Level,
+from starshade_msgs_py.topics import FRAME_BODY, FRAME_FORMATION, FRAME_ICRF
+from starshade_msgs_py.types import (N_THRUSTERS, NS_PER_S, Attitude, DeltaVCommand, Diagnostic, Level,
                     RangeMeasurement, RelativeAcceleration, RelativeState, ShearMeasurement,
                     StateEstimate, TelescopeState, ThrusterCommand)
 

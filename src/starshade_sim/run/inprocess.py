@@ -18,9 +18,9 @@ from starshade_msgs_py.topics import (GRAPH_NODES, NODE_ALLOCATOR, NODE_ATTITUDE
                                       NODE_ENV, NODE_ESTIMATOR, NODE_RANGE, NODE_SHEAR)
 from starshade_msgs_py.types import Diagnostic
 
-from . import dispersions
-from .scenario import Scenario, node_specs
-from .summary import RunStats
+from starshade_sim.run import dispersions
+from starshade_sim.run.scenario import Scenario, node_specs
+from starshade_sim.run.summary import RunStats
 
 
 @dataclass
@@ -72,7 +72,7 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
     """Run the lockstep loop without DDS. With `bag_path`, every message the nodes would publish
     is serialised with rclpy and written to a rosbag2 bag. Returns the run's statistics."""
     from starshade_gnc.allocator import ThrustAllocator
-    from starshade_msgs_py.ros import published_estimate
+    from starshade_ros.messages import published_estimate
     from starshade_gnc.config import AllocatorConfig, ControllerConfig, EstimatorConfig
     from starshade_gnc.deadband import DeadbandController
     from starshade_gnc.estimator import Estimator
@@ -136,9 +136,9 @@ class _InProcessRecorder:
     def __init__(self, path: Path, storage: str):
         from rclpy.serialization import serialize_message
 
-        from starshade_msgs_py import ros
+        from starshade_ros import messages as ros
 
-        from .bagwriter import BagWriter
+        from starshade_sim.bag.writer import BagWriter
         self.ros = ros
         self.serialize = serialize_message
         self.writer = BagWriter(path, storage)

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from starshade_msgs_py.topics import ALL_TOPICS
-from starshade_sim.run import prepare_run, run_inprocess
-from starshade_sim.scenario import load_scenario
+from starshade_sim.run.inprocess import prepare_run, run_inprocess
+from starshade_sim.run.scenario import load_scenario
 
 from sim_helpers import read_bag, read_diagnostics
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PER_TICK = [t.name for t in ALL_TOPICS if t.name != '/diagnostics']
 
 
@@ -68,9 +68,9 @@ def test_real_nodes_spun_in_one_process(tmp_path, domain_id, monkeypatch):
     from starshade_env.node import EnvironmentNode
     from starshade_gnc.nodes import AllocatorNode, ControllerNode, EstimatorNode
     from starshade_sensing.nodes import AttitudeSensorNode, RangeSensorNode, ShearSensorNode
-    from starshade_sim.graph import graph_params
-    from starshade_sim.recorder import RecorderNode
-    from starshade_sim.scenario import write_params_file
+    from starshade_sim.run.graph import graph_params
+    from starshade_sim.run.recorder import RecorderNode
+    from starshade_sim.run.scenario import write_params_file
 
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     duration = 240

@@ -6,10 +6,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from starshade_sim.orchestrator import main
-from starshade_sim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, parse_scenario
+from starshade_sim.run.orchestrator import main
+from starshade_sim.run.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, parse_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def _default():

@@ -14,10 +14,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from . import ros
-from .params import COMMON_PARAMS, ParameterError, ParamSpec, validate
-from .topics import QOS_DEPTH, SUBSCRIBERS, TOPIC_BY_NAME
-from .types import Diagnostic, Level
+from starshade_ros import messages as ros
+from starshade_msgs_py.params import COMMON_PARAMS, ParameterError, ParamSpec, validate
+from starshade_msgs_py.topics import QOS_DEPTH, SUBSCRIBERS, TOPIC_BY_NAME
+from starshade_msgs_py.types import Diagnostic, Level
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)

@@ -8,14 +8,14 @@ from pathlib import Path
 
 from rclpy.serialization import deserialize_message
 
-from starshade_msgs_py import ros
-from starshade_msgs_py.rosnode import STEADY, GraphNode, message_class, run_node, wall_time
+from starshade_ros import messages as ros
+from starshade_ros.node import STEADY, GraphNode, message_class, run_node, wall_time
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import ALL_TOPICS, DIAGNOSTICS, NODE_ENV, NODE_RECORDER, SUBSCRIBERS
 
-from .bagwriter import BagWriter
-from .run import write_summary
-from .summary import RunStats
+from starshade_sim.bag.writer import BagWriter
+from starshade_sim.run.inprocess import write_summary
+from starshade_sim.run.summary import RunStats
 
 PER_TICK = tuple(t.name for t in ALL_TOPICS if t.name != DIAGNOSTICS.name)
 _DRAIN_TIMEOUT_S = 5.0

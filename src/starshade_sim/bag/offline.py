@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .bagio import BagError, open_bag
+from starshade_sim.bag.reader import BagError, open_bag
 
 NS = 1_000_000_000
 NO_SAMPLE = -1.0
@@ -48,7 +48,7 @@ def _xyz(v) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- message → dataclass
-# Local conversions from rosbags-deserialised messages (starshade_msgs_py.ros works on rclpy
+# Local conversions from rosbags-deserialised messages (starshade_ros.messages works on rclpy
 # classes; the analysis side must not need rclpy). Layout: docs/architecture.md and ros.py.
 
 def shear_from(msg):
@@ -329,5 +329,5 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == '__main__':     # python -m starshade_sim.offline (the docker image has no scripts/ venv)
+if __name__ == '__main__':     # python -m starshade_sim.bag.offline (the docker image has no scripts/ venv)
     sys.exit(main())

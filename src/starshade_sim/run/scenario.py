@@ -23,7 +23,8 @@ from starshade_msgs_py.topics import (NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTRO
 
 WILDCARD = '/**'
 DISPERSIONS = 'dispersions'
-DEFAULT_SCENARIO = Path(__file__).resolve().parent / 'scenarios' / 'worst_case.yaml'
+SCENARIOS_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
+DEFAULT_SCENARIO = SCENARIOS_DIR / 'worst_case.yaml'
 
 
 class ScenarioError(ValueError):
@@ -50,7 +51,7 @@ def node_specs(node: str) -> tuple[ParamSpec, ...]:
 
 
 def dispersion_specs() -> tuple[ParamSpec, ...]:
-    from .dispersions import DISPERSION_PARAMS
+    from starshade_sim.run.dispersions import DISPERSION_PARAMS
     return DISPERSION_PARAMS
 
 

@@ -17,10 +17,10 @@ from typing import Any
 
 import yaml
 
-from .bagwriter import BagWriter
-from .graph import DomainBusy, GraphRun, Interrupted
-from .run import prepare_run, run_inprocess, write_summary
-from .scenario import ScenarioError, load_scenario, write_params_file
+from starshade_sim.bag.writer import BagWriter
+from starshade_sim.run.graph import DomainBusy, GraphRun, Interrupted
+from starshade_sim.run.inprocess import prepare_run, run_inprocess, write_summary
+from starshade_sim.run.scenario import ScenarioError, load_scenario, write_params_file
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_DOMAIN_BUSY = 0, 1, 2, 3
 

@@ -30,7 +30,7 @@ import numpy as np
 import yaml
 from starshade_msgs_py.topics import TOPIC_BY_NAME
 
-from .bagio import BagReader, decode_columns, open_bag
+from starshade_sim.bag.reader import BagReader, decode_columns, open_bag
 
 NS = 1_000_000_000
 LATERAL_LIMIT_M = 1.0
@@ -594,7 +594,7 @@ def run(bag_path: str | Path, out_dir: str | Path, *, distance_m: float | None =
                      summary=find_summary(bag_path), run_params=find_run_params(bag_path))
     pngs = []
     if plots:
-        from .plots import make_plots    # matplotlib only when plotting
+        from starshade_sim.bag.plots import make_plots    # matplotlib only when plotting
         pngs = make_plots(data, report, out)
     report['plots'] = [Path(p).name for p in pngs]
     (out / 'report.json').write_text(json.dumps(_json_safe(report), indent=1, allow_nan=False))
@@ -607,7 +607,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import time
 
-    from .bagio import BagError
+    from starshade_sim.bag.reader import BagError
     ap = argparse.ArgumentParser(prog='analyze_bag.py', description='Analyse a formation run bag.')
     ap.add_argument('bag', help='rosbag2 directory (mcap or sqlite3), or a .mcap / .db3 file')
     ap.add_argument('--out', required=True, help='output directory for report.json, report.md, PNGs')
@@ -642,5 +642,5 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":     # python -m starshade_sim.analysis (the docker image has no scripts/ venv)
+if __name__ == "__main__":     # python -m starshade_sim.bag.analysis (the docker image has no scripts/ venv)
     sys.exit(main())

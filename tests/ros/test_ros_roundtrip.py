@@ -1,10 +1,10 @@
-"""Every conversion of starshade_msgs_py.ros survives message -> CDR bytes -> message exactly, so a
+"""Every conversion of starshade_ros.messages survives message -> CDR bytes -> message exactly, so a
 core fed through DDS sees the numbers a core fed in-process sees."""
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from starshade_msgs_py import ros
+from starshade_ros import messages as ros
 from starshade_msgs_py.topics import ALL_TOPICS, FRAME_FORMATION
 from starshade_msgs_py.types import (Attitude, DeltaVCommand, Diagnostic, Level, RangeMeasurement,
                                      RelativeAcceleration, RelativeState, ShearMeasurement, StateEstimate,
@@ -103,7 +103,7 @@ def test_diagnostics_roundtrip():
 
 
 def test_every_contract_topic_type_is_importable():
-    from starshade_msgs_py.rosnode import message_class
+    from starshade_ros.node import message_class
     for t in ALL_TOPICS:
         cls = message_class(t.type)
         assert cls.__name__ == t.type.split('/')[-1]

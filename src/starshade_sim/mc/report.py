@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from .campaign import BASELINE, NO_DISPERSIONS, CampaignConfig, is_complete, json_default, load_sessions
-from .summary import LATERAL_REQUIREMENT_M, LONGITUDINAL_REQUIREMENT_M
+from starshade_sim.mc.campaign import BASELINE, NO_DISPERSIONS, CampaignConfig, is_complete, json_default, load_sessions
+from starshade_sim.run.summary import LATERAL_REQUIREMENT_M, LONGITUDINAL_REQUIREMENT_M
 
 SETTLE_S = 1800.0    # drifts starting later than this are past the start-up transient (see above)
 PLOTS = {

@@ -2,8 +2,8 @@
 with the seeds' 3σ values."""
 import numpy as np
 
-from starshade_sim.dispersions import FACTORS, draw
-from starshade_sim.scenario import load_scenario
+from starshade_sim.run.dispersions import FACTORS, draw
+from starshade_sim.run.scenario import load_scenario
 
 
 def _disp(**changes):

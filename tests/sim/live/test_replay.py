@@ -8,10 +8,10 @@ import pytest
 
 import synthbag
 from ros_helpers import domain_for, ros_node
-from starshade_sim.bagio import open_bag
-from starshade_sim.echo import import_message
+from starshade_sim.bag.reader import open_bag
+from starshade_sim.live.echo import import_message
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def _replay_and_count(bag, domain, topics_to_listen, extra_args, raw_topic=None):

@@ -19,8 +19,8 @@ import time
 
 from starshade_msgs_py.topics import QOS_DEPTH
 
-from .bagio import BagError, open_bag
-from .echo import import_message, set_domain
+from starshade_sim.bag.reader import BagError, open_bag
+from starshade_sim.live.echo import import_message, set_domain
 
 CLOCK_TOPIC = '/clock'
 
@@ -176,5 +176,5 @@ def main(argv: list[str] | None = None) -> int:
                   wait_subscribers=a.wait_subscribers, wait_s=a.wait)
 
 
-if __name__ == "__main__":     # python -m starshade_sim.replay (the docker image has no scripts/ venv)
+if __name__ == "__main__":     # python -m starshade_sim.live.replay (the docker image has no scripts/ venv)
     sys.exit(main())

@@ -30,15 +30,15 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from . import dispersions
-from .scenario import DEFAULT_SCENARIO, DISPERSIONS, Scenario, load_scenario
+from starshade_sim.run import dispersions
+from starshade_sim.run.scenario import DEFAULT_SCENARIO, DISPERSIONS, Scenario, load_scenario
 
 BASELINE = 'baseline'
 NO_DISPERSIONS = 'no_dispersions'
 MODES = ('inprocess', 'dds')
 CONFIG_FILE = 'campaign_config.json'
 SESSIONS_FILE = 'sessions.jsonl'     # one line per run_campaign call: command and timing
-RUN_FORMATION = Path(__file__).resolve().parents[2] / 'scripts' / 'run_formation.py'
+RUN_FORMATION = Path(__file__).resolve().parents[3] / 'scripts' / 'run_formation.py'
 
 Override = tuple[str, str, Any]     # (node or 'dispersions', key, value)
 
@@ -123,7 +123,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
 
 
 def _run_inprocess(scenario: Scenario, spec: RunSpec) -> tuple[dict, dict]:
-    from .run import prepare_run, run_inprocess
+    from starshade_sim.run.inprocess import prepare_run, run_inprocess
     setup = prepare_run(scenario, spec.seed, spec.duration_s)
     info = setup.run_info()
     return info, run_inprocess(setup)
@@ -354,7 +354,7 @@ def code_version() -> dict[str, Any]:
     """The commit the runs were made with, the source files that differed from it and a hash of
     every source file: results depend on the working tree the workers imported, not only on the
     commit. (Workers import the code once, at their first run, so one session uses one version.)"""
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     digest = hashlib.sha256()
     for path in sorted((root / 'src').rglob('*.py')):
         digest.update(str(path.relative_to(root)).encode() + b'\0' + path.read_bytes())

@@ -10,9 +10,9 @@ import pytest
 import yaml
 
 from ros_helpers import domain_for, ros_node
-from starshade_sim.echo import Format, get_field, import_message, to_csv, to_yaml
+from starshade_sim.live.echo import Format, get_field, import_message, to_csv, to_yaml
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def _vector3stamped(k=3):

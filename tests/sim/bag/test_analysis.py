@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import synthbag
-from starshade_sim import analysis
+from starshade_sim.bag import analysis
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 N_TICKS = 4000
 NS = 1_000_000_000
 

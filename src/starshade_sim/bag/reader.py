@@ -427,5 +427,5 @@ def decode_columns(msgtype: str, payloads: list[bytes], *, fast: bool = True) ->
     return _slow_columns(msgtype, payloads)
 
 
-if __name__ == "__main__":     # python -m starshade_sim.bagio (the docker image has no scripts/ venv)
+if __name__ == "__main__":     # python -m starshade_sim.bag.reader (the docker image has no scripts/ venv)
     sys.exit(main())

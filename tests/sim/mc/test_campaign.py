@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from starshade_sim import campaign as mc
-from starshade_sim.campaign_report import SETTLE_S, write_report
+from starshade_sim.mc import campaign as mc
+from starshade_sim.mc.report import SETTLE_S, write_report
 
 DURATION_S = 3600.0     # long enough for steady-state drifts (after SETTLE_S) in every run
 RUNS = 4

@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parents[2] / 'scripts' / 'monte_carlo.py'
+SCRIPT = Path(__file__).resolve().parents[3] / 'scripts' / 'monte_carlo.py'
 
 
 def _run(*args):

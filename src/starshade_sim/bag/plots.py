@@ -11,7 +11,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .analysis import LONGITUDINAL_LIMIT_M, NS, RunData, estimation_errors
+from starshade_sim.bag.analysis import LONGITUDINAL_LIMIT_M, NS, RunData, estimation_errors
 
 DPI = 110
 THRESHOLD_STYLE = {0.7: ('tab:green', 'inner 0.7 m'), 0.9: ('tab:orange', 'outer 0.9 m'),

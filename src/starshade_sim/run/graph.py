@@ -16,8 +16,8 @@ from typing import Any
 from starshade_msgs_py.topics import (GRAPH_NODES, NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER,
                                       NODE_ENV, NODE_ESTIMATOR, NODE_RANGE, NODE_RECORDER, NODE_SHEAR)
 
-from .run import RunSetup
-from .scenario import write_params_file
+from starshade_sim.run.inprocess import RunSetup
+from starshade_sim.run.scenario import write_params_file
 
 # Same entry points as the console scripts in pyproject.toml.
 ENTRY_POINTS = {
@@ -28,7 +28,7 @@ ENTRY_POINTS = {
     NODE_ESTIMATOR: ('starshade_gnc.nodes', 'estimator_main'),
     NODE_CONTROLLER: ('starshade_gnc.nodes', 'controller_main'),
     NODE_ALLOCATOR: ('starshade_gnc.nodes', 'allocator_main'),
-    NODE_RECORDER: ('starshade_sim.recorder', 'main'),
+    NODE_RECORDER: ('starshade_sim.run.recorder', 'main'),
 }
 MAX_RESTARTS = 3        # per node and run
 STOP_TIMEOUT_S = 10.0   # SIGINT, then SIGKILL after this
@@ -91,8 +91,8 @@ class GraphRun:
         from nav_msgs.msg import Odometry
         from rclpy.signals import SignalHandlerOptions
 
-        from starshade_msgs_py import ros
-        from starshade_msgs_py.rosnode import RELIABLE
+        from starshade_ros import messages as ros
+        from starshade_ros.node import RELIABLE
 
         os.environ['ROS_DOMAIN_ID'] = str(self.domain)
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)   # our own SIGINT/SIGTERM handling
@@ -117,7 +117,7 @@ class GraphRun:
 
     def _last_estimate(self):
         """The last complete published estimate (position/velocity and acceleration of one stamp)."""
-        from starshade_msgs_py import ros
+        from starshade_ros import messages as ros
         odom, accel = self._odom, self._accel
         if odom is None or accel is None or odom.header.stamp != accel.header.stamp:
             return None

@@ -5,8 +5,8 @@ from __future__ import annotations
 from starshade_msgs_py.params import COMMON_PARAMS, ParamSpec
 from starshade_msgs_py.topics import GRAPH_NODES, NODE_RECORDER
 
-from .dispersions import DISPERSION_PARAMS
-from .scenario import node_specs
+from starshade_sim.run.dispersions import DISPERSION_PARAMS
+from starshade_sim.run.scenario import node_specs
 
 
 def _default(spec: ParamSpec) -> str:
