@@ -36,16 +36,16 @@ def _run_formation(args: list[str]) -> tuple[dict, float, float]:
 
 
 def _core_timings(n: int = 3000) -> dict[str, float]:
-    from starshade_msgs_py.params import component_rng
-    from starshade_msgs_py.topics import NODE_CONTROLLER, NODE_ESTIMATOR, NODE_RANGE, NODE_SHEAR
-    from starshade_sim.run.inprocess import prepare_run
-    from starshade_sim.run.scenario import load_scenario
     from starshade_gnc.config import ControllerConfig, EstimatorConfig
     from starshade_gnc.deadband import DeadbandController
     from starshade_gnc.estimator import Estimator
+    from starshade_msgs_py.params import component_rng
+    from starshade_msgs_py.topics import NODE_CONTROLLER, NODE_ESTIMATOR, NODE_RANGE, NODE_SHEAR
     from starshade_sensing.config import RangeConfig, ShearConfig
     from starshade_sensing.range import RangeSensor
     from starshade_sensing.shear import ShearSensor
+    from starshade_sim.run.scenario import load_scenario
+    from starshade_sim.run.setup import prepare_run
 
     setup = prepare_run(load_scenario(), 1, n)
     p = setup.node_params

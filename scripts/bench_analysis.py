@@ -16,8 +16,8 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-from starshade_sim.bag import analysis  # noqa: E402  (needs the venv)
-from starshade_sim.bag.plots import make_plots  # noqa: E402
+from starshade_sim.bag import analysis
+from starshade_sim.bag.plots import make_plots
 
 
 def _timed(fn, *args, **kw):

@@ -12,11 +12,11 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from starshade_msgs_py.types import ThrusterCommand  # noqa: E402
-from starshade_env.config import default_config  # noqa: E402
-from starshade_env.environment import Environment  # noqa: E402
+from starshade_env.config import default_config
+from starshade_env.environment import Environment
+from starshade_msgs_py.types import ThrusterCommand
 
 
 def main() -> None:

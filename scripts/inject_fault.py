@@ -16,10 +16,10 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-import argparse  # noqa: E402
-import json  # noqa: E402
+import argparse
+import json
 
-from starshade_sim.live.faults import KINDS, FaultError, RoguePublisher, check_kinds  # noqa: E402
+from starshade_sim.live.faults import KINDS, FaultError, RoguePublisher, check_kinds
 
 
 def main(argv=None) -> int:

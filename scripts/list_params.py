@@ -6,6 +6,6 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-from starshade_sim.run.paramdoc import markdown  # noqa: E402
+from starshade_sim.run.paramdoc import markdown
 
 sys.stdout.write(markdown())

@@ -11,15 +11,24 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-import argparse  # noqa: E402  (after the venv re-exec)
-import shlex  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import shlex
+import time
+from pathlib import Path
 
-from starshade_sim.mc.campaign import (MODES, CampaignConfig, CampaignError, collect, dask_client,  # noqa: E402
-                                    load_config, parse_override, run_campaign, scenario_with)
-from starshade_sim.mc.report import results_table, write_report  # noqa: E402
-from starshade_sim.run.scenario import ScenarioError  # noqa: E402
+from starshade_sim.mc.campaign import (
+    MODES,
+    CampaignConfig,
+    CampaignError,
+    collect,
+    dask_client,
+    load_config,
+    parse_override,
+    run_campaign,
+    scenario_with,
+)
+from starshade_sim.mc.report import results_table, write_report
+from starshade_sim.run.scenario import ScenarioError
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,6 +13,6 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-from starshade_sim.bag.offline import main  # noqa: E402  (needs the venv)
+from starshade_sim.bag.offline import main
 
 sys.exit(main(sys.argv[1:]))

@@ -6,6 +6,6 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-from starshade_sim.run.orchestrator import main  # noqa: E402
+from starshade_sim.run.orchestrator import main
 
 sys.exit(main())

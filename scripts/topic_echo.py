@@ -14,6 +14,6 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-from starshade_sim.live.echo import echo_main  # noqa: E402  (needs the venv)
+from starshade_sim.live.echo import echo_main
 
 sys.exit(echo_main(sys.argv[1:]))

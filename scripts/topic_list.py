@@ -10,6 +10,6 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-from starshade_sim.live.echo import list_main  # noqa: E402  (needs the venv)
+from starshade_sim.live.echo import list_main
 
 sys.exit(list_main(sys.argv[1:]))

@@ -24,9 +24,19 @@ import math
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from starshade_msgs_py.diagnostics import DiagMessage, rejection
 from starshade_msgs_py.topics import GNC_THRUSTER, NODE_ENV
-from starshade_msgs_py.types import (Attitude, Diagnostic, Level, RelativeAcceleration, RelativeState,
-                                     TelescopeState, ThrusterCommand, Truth, NS_PER_S)
+from starshade_msgs_py.types import (
+    NS_PER_S,
+    Attitude,
+    Diagnostic,
+    Level,
+    RelativeAcceleration,
+    RelativeState,
+    TelescopeState,
+    ThrusterCommand,
+    Truth,
+)
 
 from .attitude import PrescribedAttitude
 from .config import EnvConfig
@@ -124,10 +134,12 @@ class Environment:
 
     @property
     def propellant_used_kg(self) -> float:
+        """Propellant burned so far (kg)."""
         return self._propellant_used
 
     @property
     def propellant_remaining_kg(self) -> float:
+        """Propellant left in the tank (kg)."""
         return self.config.propellant_kg - self._propellant_used
 
     # ------------------------------------------------------------------ tables
@@ -223,7 +235,7 @@ class Environment:
 
     def _reject(self, reason: str) -> Diagnostic:
         self._rejected += 1
-        return Diagnostic(self.t_ns, Level.ERROR, NODE_ENV, f'rejected {GNC_THRUSTER.name}: {reason}',
+        return Diagnostic(self.t_ns, Level.ERROR, NODE_ENV, rejection(GNC_THRUSTER.name, reason),
                           {'topic': GNC_THRUSTER.name, 'reason': reason, 'rejected_total': str(self._rejected)})
 
     def check_command(self, command: ThrusterCommand) -> Diagnostic | None:
@@ -291,7 +303,7 @@ class Environment:
         for b in active:
             if b.end_s <= t1:
                 self._burns.remove(b)
-                diags.append(Diagnostic(self.t_ns, Level.OK, NODE_ENV, 'burn executed', {
+                diags.append(Diagnostic(self.t_ns, Level.OK, NODE_ENV, DiagMessage.BURN_EXECUTED, {
                     'start_s': repr(b.start_s),
                     'delta_v_x_mps': repr(float(b.delta_v[0])),
                     'delta_v_y_mps': repr(float(b.delta_v[1])),

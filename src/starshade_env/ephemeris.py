@@ -15,8 +15,8 @@ when asked for a later time.
 """
 from __future__ import annotations
 
-import numpy as np
 import de421
+import numpy as np
 from jplephem import Ephemeris
 
 BODIES = ('sun', 'earth', 'moon', 'mercury', 'venus', 'mars', 'jupiter', 'saturn', 'uranus',

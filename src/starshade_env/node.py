@@ -5,18 +5,20 @@ from __future__ import annotations
 
 from collections import deque
 
-from starshade_ros import messages as ros
+from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.params import component_rng
-from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import NODE_ENV
 from starshade_msgs_py.types import Diagnostic, Level
+from starshade_ros import messages as ros
+from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
 
 from .config import PARAMS, EnvConfig
 from .environment import Environment
 
 
 class EnvironmentNode(GraphNode):
+    """The environment node shell: sim time, the lockstep and the truth topics."""
     defer_inputs = False     # it starts the chain (see GraphNode)
 
     def __init__(self):
@@ -46,7 +48,7 @@ class EnvironmentNode(GraphNode):
     # ----------------------------------------------------------------- inputs
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
-            if status.message == 'ready':
+            if status.message == DiagMessage.READY:
                 self.ready.add(status.name)
 
     def _on_command(self, msg) -> None:
@@ -121,7 +123,7 @@ class EnvironmentNode(GraphNode):
         k = self.k + 1
         if k >= self.ticks:
             t = self.core.t_ns
-            self.publish_diagnostics([Diagnostic(t, Level.OK, NODE_ENV, 'run complete',
+            self.publish_diagnostics([Diagnostic(t, Level.OK, NODE_ENV, DiagMessage.RUN_COMPLETE,
                                                  {'ticks': str(self.ticks), 'timeouts': str(self.timeouts)})], t)
             self._finish(wall_time())
         elif self.realtime:
@@ -135,6 +137,7 @@ class EnvironmentNode(GraphNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    """Command line entry point; returns the exit code."""
     return run_node(EnvironmentNode, args)
 
 

@@ -17,6 +17,7 @@ neglected coupling through the tidal gradient, ~5e-13 s⁻² × 1 cm, is ~1e-14 
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,6 +46,7 @@ class Burn:
 
     @property
     def end_s(self) -> float:
+        """End of the firing, seconds after the command tick."""
         return self.start_s + float(self.on_times.max())
 
     @property
@@ -103,7 +105,7 @@ class ThrusterModel:
         flows = np.concatenate([b.mass_flow for b in burns])
         cuts = np.unique(np.clip(np.concatenate([[t0, t1], starts[firing], ends[firing]]), t0, t1))
         m = mass_kg
-        for a, b in zip(cuts[:-1], cuts[1:]):
+        for a, b in itertools.pairwise(cuts):
             if b - a <= 0.0:
                 continue
             mid = 0.5 * (a + b)

@@ -6,15 +6,21 @@ from collections import deque
 
 import numpy as np
 
-from starshade_ros import messages as ros
-from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import NODE_ALLOCATOR, NODE_CONTROLLER, NODE_ESTIMATOR
 from starshade_msgs_py.types import NS_PER_S, Diagnostic, Level, StateEstimate
+from starshade_ros import messages as ros
+from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
 
 from .allocator import ThrustAllocator
-from .config import (ALLOCATOR_PARAMS, CONTROLLER_PARAMS, ESTIMATOR_PARAMS, AllocatorConfig, ControllerConfig,
-                     EstimatorConfig)
+from .config import (
+    ALLOCATOR_PARAMS,
+    CONTROLLER_PARAMS,
+    ESTIMATOR_PARAMS,
+    AllocatorConfig,
+    ControllerConfig,
+    EstimatorConfig,
+)
 from .deadband import DeadbandController
 from .estimator import Estimator
 
@@ -29,6 +35,7 @@ class StampedInbox:
         self._limit = limit
 
     def put(self, msg) -> None:
+        """Queue a message for its tick."""
         self._by_stamp[_header_ns(msg)] = msg
         while len(self._by_stamp) > self._limit:
             del self._by_stamp[max(self._by_stamp)]
@@ -40,6 +47,7 @@ class StampedInbox:
         return self._by_stamp.pop(stamp_ns, None)
 
     def stamps(self) -> list[int]:
+        """The stamps (ns) of the queued messages, oldest first."""
         return sorted(self._by_stamp)
 
 
@@ -152,6 +160,7 @@ class EstimatorNode(GraphNode):
 
 
 class ControllerNode(GraphNode):
+    """The controller node shell: /gnc/estimate + /gnc/accel_estimate in, /gnc/delta_v_cmd out."""
     def __init__(self):
         super().__init__(NODE_CONTROLLER, (*CONTROLLER_PARAMS, *NODE_SHELL_PARAMS[NODE_CONTROLLER]))
         self.core = DeadbandController(ControllerConfig.from_params(self.params))
@@ -172,6 +181,7 @@ class ControllerNode(GraphNode):
 
 
 class AllocatorNode(GraphNode):
+    """The allocator node shell: /gnc/delta_v_cmd + /sensors/attitude in, /gnc/thruster_cmd out."""
     def __init__(self):
         super().__init__(NODE_ALLOCATOR, (*ALLOCATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ALLOCATOR]))
         self.core = ThrustAllocator(AllocatorConfig.from_params(self.params))
@@ -192,12 +202,15 @@ class AllocatorNode(GraphNode):
 
 
 def estimator_main(args=None) -> int:
+    """Entry point of the estimator node (console script starshade-estimator-node)."""
     return run_node(EstimatorNode, args)
 
 
 def controller_main(args=None) -> int:
+    """Entry point of the controller node (console script starshade-controller-node)."""
     return run_node(ControllerNode, args)
 
 
 def allocator_main(args=None) -> int:
+    """Entry point of the allocator node (console script starshade-allocator-node)."""
     return run_node(AllocatorNode, args)

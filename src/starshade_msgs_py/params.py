@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +40,7 @@ class ParamSpec:
 
     @property
     def kind(self) -> str:
+        """The value's kind: 'bool', 'int', 'float', 'str' or 'list'."""
         d = self.default
         if isinstance(d, bool):
             return 'bool'

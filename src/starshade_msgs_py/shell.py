@@ -3,8 +3,16 @@ Kept here, without rclpy, so the orchestrator can validate a scenario before any
 from __future__ import annotations
 
 from .params import ParamSpec
-from .topics import (NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER, NODE_ENV, NODE_ESTIMATOR,
-                     NODE_RANGE, NODE_RECORDER, NODE_SHEAR)
+from .topics import (
+                     NODE_ALLOCATOR,
+                     NODE_ATTITUDE,
+                     NODE_CONTROLLER,
+                     NODE_ENV,
+                     NODE_ESTIMATOR,
+                     NODE_RANGE,
+                     NODE_RECORDER,
+                     NODE_SHEAR,
+)
 
 _READY = ParamSpec('ready_period_s', 0.05, 'wall-clock period of the start-up "ready" check and report (s)',
                    minimum=0.01, maximum=10.0)
@@ -26,8 +34,8 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
                   'wall time to wait for every node to report ready before giving up (s)', minimum=1.0,
                   maximum=3600.0),
         ParamSpec('realtime', False, 'pace ticks to the wall clock at 1 Hz (for watching with topic echo)'),
-        ParamSpec('wait_for_nodes', ['shear_sensor', 'range_sensor', 'attitude_sensor', 'estimator',
-                                     'deadband_controller', 'thrust_allocator', 'recorder'],
+        ParamSpec('wait_for_nodes', [NODE_SHEAR, NODE_RANGE, NODE_ATTITUDE, NODE_ESTIMATOR, NODE_CONTROLLER,
+                                     NODE_ALLOCATOR, NODE_RECORDER],
                   'nodes whose ready report starts tick 0'),
         _READY,
     ),

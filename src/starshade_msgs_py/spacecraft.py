@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ParamSpec
+from .params import ParameterError, ParamSpec
 from .types import N_THRUSTERS
 
 G0 = 9.80665  # m/s², standard gravity for Isp
@@ -22,6 +22,7 @@ G0 = 9.80665  # m/s², standard gravity for Isp
 
 @dataclass(frozen=True)
 class ThrusterLayout:
+    """Thruster positions and unit directions in the body frame, with force and specific impulse."""
     positions: np.ndarray       # (16, 3) m, body frame, from the centre of mass
     directions: np.ndarray      # (16, 3) unit force directions, body frame
     force_n: float              # nominal force of one thruster, N
@@ -68,12 +69,12 @@ THRUSTER_PARAMS: tuple[ParamSpec, ...] = (
 
 
 def layout_from_params(p: dict) -> ThrusterLayout:
+    """The thruster layout from the `thrusters.*` parameters; directions must be unit vectors."""
     positions = np.asarray(p['thrusters.positions'], dtype=float).reshape(N_THRUSTERS, 3)
     directions = np.asarray(p['thrusters.directions'], dtype=float).reshape(N_THRUSTERS, 3)
     norms = np.linalg.norm(directions, axis=1)
     if np.any(np.abs(norms - 1.0) > 1e-6):
         bad = int(np.argmax(np.abs(norms - 1.0)))
-        from .params import ParameterError
         raise ParameterError('thrusters.directions', f'direction of thruster {bad} is not a unit vector')
     return ThrusterLayout(positions, directions, float(p['thrusters.force_n']), float(p['thrusters.isp_s']))
 

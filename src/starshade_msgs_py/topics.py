@@ -8,8 +8,20 @@ FRAME_FORMATION = 'formation'
 FRAME_BODY = 'starshade_body'
 
 
+# Node names (also the keys of the scenario YAML).
+NODE_ENV = 'starshade_env'
+NODE_SHEAR = 'shear_sensor'
+NODE_RANGE = 'range_sensor'
+NODE_ATTITUDE = 'attitude_sensor'
+NODE_ESTIMATOR = 'estimator'
+NODE_CONTROLLER = 'deadband_controller'
+NODE_ALLOCATOR = 'thrust_allocator'
+NODE_RECORDER = 'recorder'
+
+
 @dataclass(frozen=True)
 class Topic:
+    """One topic of the contract: name, message type, publisher and what it carries."""
     name: str
     type: str           # ROS 2 type name as in rosbag2 metadata
     frame: str
@@ -17,29 +29,29 @@ class Topic:
     description: str
 
 
-CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', '', 'starshade_env', 'sim time, one per tick')
-TRUTH_TELESCOPE = Topic('/truth/telescope', 'nav_msgs/msg/Odometry', FRAME_ICRF, 'starshade_env',
+CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', '', NODE_ENV, 'sim time, one per tick')
+TRUTH_TELESCOPE = Topic('/truth/telescope', 'nav_msgs/msg/Odometry', FRAME_ICRF, NODE_ENV,
                         'telescope barycentric position (m) and velocity (m/s), ICRF axes')
-TRUTH_RELATIVE = Topic('/truth/relative', 'nav_msgs/msg/Odometry', FRAME_FORMATION, 'starshade_env',
+TRUTH_RELATIVE = Topic('/truth/relative', 'nav_msgs/msg/Odometry', FRAME_FORMATION, NODE_ENV,
                        'starshade relative to telescope in F: x, y lateral, z along the LOS (m, m/s)')
 TRUTH_RELATIVE_ACCEL = Topic('/truth/relative_accel', 'geometry_msgs/msg/AccelStamped', FRAME_FORMATION,
-                             'starshade_env', 'true non-thrust relative acceleration in F (m/s²)')
-TRUTH_ATTITUDE = Topic('/truth/attitude', 'sensor_msgs/msg/Imu', FRAME_FORMATION, 'starshade_env',
+                             NODE_ENV, 'true non-thrust relative acceleration in F (m/s²)')
+TRUTH_ATTITUDE = Topic('/truth/attitude', 'sensor_msgs/msg/Imu', FRAME_FORMATION, NODE_ENV,
                        'starshade attitude body→F (quaternion) and body rates (rad/s, body frame)')
 SENSOR_SHEAR = Topic('/sensors/shear', 'geometry_msgs/msg/PoseWithCovarianceStamped', FRAME_FORMATION,
-                     'shear_sensor', 'measured shear in position.x/y (m), variances in covariance; '
+                     NODE_SHEAR, 'measured shear in position.x/y (m), variances in covariance; '
                      'stamp = time tag')
 SENSOR_RANGE = Topic('/sensors/range', 'geometry_msgs/msg/PoseWithCovarianceStamped', FRAME_FORMATION,
-                     'range_sensor', 'measured telescope–starshade distance in position.z (m); stamp = time tag')
-SENSOR_ATTITUDE = Topic('/sensors/attitude', 'sensor_msgs/msg/Imu', FRAME_FORMATION, 'attitude_sensor',
+                     NODE_RANGE, 'measured telescope–starshade distance in position.z (m); stamp = time tag')
+SENSOR_ATTITUDE = Topic('/sensors/attitude', 'sensor_msgs/msg/Imu', FRAME_FORMATION, NODE_ATTITUDE,
                         'measured attitude body→F and body rates, with covariances')
-GNC_ESTIMATE = Topic('/gnc/estimate', 'nav_msgs/msg/Odometry', FRAME_FORMATION, 'estimator',
+GNC_ESTIMATE = Topic('/gnc/estimate', 'nav_msgs/msg/Odometry', FRAME_FORMATION, NODE_ESTIMATOR,
                      'estimated relative position/velocity in F with 6x6 covariance')
 GNC_ACCEL_ESTIMATE = Topic('/gnc/accel_estimate', 'geometry_msgs/msg/AccelWithCovarianceStamped',
-                           FRAME_FORMATION, 'estimator', 'estimated non-thrust relative acceleration in F')
+                           FRAME_FORMATION, NODE_ESTIMATOR, 'estimated non-thrust relative acceleration in F')
 GNC_DELTA_V = Topic('/gnc/delta_v_cmd', 'geometry_msgs/msg/Vector3Stamped', FRAME_FORMATION,
-                    'deadband_controller', 'Δv to realise one nominal delay after stamp (m/s, F); zero = no burn')
-GNC_THRUSTER = Topic('/gnc/thruster_cmd', 'std_msgs/msg/Float64MultiArray', '', 'thrust_allocator',
+                    NODE_CONTROLLER, 'Δv to realise one nominal delay after stamp (m/s, F); zero = no burn')
+GNC_THRUSTER = Topic('/gnc/thruster_cmd', 'std_msgs/msg/Float64MultiArray', '', NODE_ALLOCATOR,
                      '16 thruster on-times (s), layout dim label "thruster"; all zero = no burn')
 DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', '', 'all nodes',
                     'faults, rejected inputs, burn reasons')
@@ -51,15 +63,6 @@ ALL_TOPICS: tuple[Topic, ...] = (
 )
 TOPIC_BY_NAME = {t.name: t for t in ALL_TOPICS}
 
-# Node names (also the keys of the scenario YAML).
-NODE_ENV = 'starshade_env'
-NODE_SHEAR = 'shear_sensor'
-NODE_RANGE = 'range_sensor'
-NODE_ATTITUDE = 'attitude_sensor'
-NODE_ESTIMATOR = 'estimator'
-NODE_CONTROLLER = 'deadband_controller'
-NODE_ALLOCATOR = 'thrust_allocator'
-NODE_RECORDER = 'recorder'
 GRAPH_NODES = (NODE_ENV, NODE_SHEAR, NODE_RANGE, NODE_ATTITUDE, NODE_ESTIMATOR, NODE_CONTROLLER,
                NODE_ALLOCATOR)
 

@@ -17,16 +17,10 @@ from enum import IntEnum
 
 import numpy as np
 
-NS_PER_S = 1_000_000_000
+# Re-exported: the cores import the time conversions with the dataclasses they stamp.
+from .stamps import NS_PER_S, ns_to_s, s_to_ns  # noqa: F401
+
 N_THRUSTERS = 16
-
-
-def s_to_ns(t_s: float) -> int:
-    return int(round(t_s * NS_PER_S))
-
-
-def ns_to_s(t_ns: int) -> float:
-    return t_ns / NS_PER_S
 
 
 def _vec(x) -> np.ndarray:
@@ -125,6 +119,7 @@ class DeltaVCommand:
 
     @property
     def is_burn(self) -> bool:
+        """Whether the command fires at all."""
         return bool(np.any(self.delta_v != 0.0))
 
 
@@ -137,6 +132,7 @@ class ThrusterCommand:
 
     @property
     def is_burn(self) -> bool:
+        """Whether the command fires at all."""
         return bool(np.any(self.on_times > 0.0))
 
 

@@ -3,21 +3,25 @@ start-up "ready" handshake, diagnostics publishing, wall-clock timers, and a `ma
 parameter errors into exit code 2 and SIGINT/SIGTERM into a clean shutdown."""
 from __future__ import annotations
 
+import importlib
 import sys
 import time
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from starshade_ros import messages as ros
+from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.params import COMMON_PARAMS, ParameterError, ParamSpec, validate
 from starshade_msgs_py.topics import QOS_DEPTH, SUBSCRIBERS, TOPIC_BY_NAME
 from starshade_msgs_py.types import Diagnostic, Level
+from starshade_ros import messages as ros
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -27,7 +31,6 @@ READY_REPORT_PERIOD_S = 0.5
 
 def message_class(type_name: str):
     """'geometry_msgs/msg/Vector3Stamped' -> the rclpy message class."""
-    import importlib
     pkg, _, name = type_name.split('/')
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
@@ -81,6 +84,7 @@ class GraphNode(Node):
 
     # --------------------------------------------------------------------- topics
     def pub(self, topic: str):
+        """The publisher of `topic` (created on first use with the contract type and reliable QoS)."""
         if topic not in self._topic_publishers:
             self._topic_publishers[topic] = self.create_publisher(message_class(TOPIC_BY_NAME[topic].type), topic,
                                                             RELIABLE)
@@ -98,6 +102,7 @@ class GraphNode(Node):
         self.create_subscription(message_class(TOPIC_BY_NAME[topic].type), topic, callback, RELIABLE, raw=raw)
 
     def publish_diagnostics(self, diags: list[Diagnostic], stamp_ns: int) -> None:
+        """Publish `diags` on /diagnostics (nothing when empty)."""
         if diags:
             self.diagnostics_pub.publish(ros.diagnostics_msg(diags, stamp_ns))
 
@@ -111,6 +116,7 @@ class GraphNode(Node):
         return True
 
     def extra_ready_condition(self) -> bool:
+        """A node-specific condition for reporting ready (True by default)."""
         return True
 
     def mark_started(self) -> None:
@@ -127,13 +133,12 @@ class GraphNode(Node):
         now = wall_time()
         if now - self._last_ready_report >= READY_REPORT_PERIOD_S:   # the check runs more often
             self._last_ready_report = now
-            self.publish_diagnostics([Diagnostic(0, Level.OK, self.get_name(), 'ready')], 0)
+            self.publish_diagnostics([Diagnostic(0, Level.OK, self.get_name(), DiagMessage.READY)], 0)
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Entry point body of every node: init, build, spin (EventsExecutor, the fastest rclpy
     executor here), shut down cleanly on SIGINT/SIGTERM. A bad parameter exits 2 with one line."""
-    from rclpy.experimental import EventsExecutor
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     code = 0
@@ -163,4 +168,5 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
 
 
 def wall_time() -> float:
+    """Monotonic wall-clock time in seconds (the steady clock of the timers)."""
     return time.monotonic()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from starshade_msgs_py.types import Attitude
 
 from .config import AttitudeSensorConfig
@@ -39,6 +40,7 @@ class AttitudeSensor:
         self._rate_cov = np.eye(3) * config.rate_sigma_rad_s ** 2
 
     def observe(self, attitude: Attitude) -> Attitude:
+        """The measured attitude: the true one with the sensor's noise, stamped at the tick."""
         theta = self._rng.normal(0.0, self.config.attitude_sigma_rad, 3)
         q = quat_multiply(np.asarray(attitude.quaternion, float), rotation_vector_to_quat(theta))
         q /= np.linalg.norm(q)

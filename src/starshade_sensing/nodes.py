@@ -6,15 +6,14 @@ from __future__ import annotations
 
 from collections import deque
 
-from starshade_ros import messages as ros
 from starshade_msgs_py.params import component_rng
-from starshade_ros.node import GraphNode, run_node
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import NODE_ATTITUDE, NODE_RANGE, NODE_SHEAR
+from starshade_ros import messages as ros
+from starshade_ros.node import GraphNode, run_node
 
 from .attitude import AttitudeSensor
-from .config import (ATTITUDE_PARAMS, RANGE_PARAMS, SHEAR_PARAMS, AttitudeSensorConfig, RangeConfig,
-                     ShearConfig)
+from .config import ATTITUDE_PARAMS, RANGE_PARAMS, SHEAR_PARAMS, AttitudeSensorConfig, RangeConfig, ShearConfig
 from .range import RangeSensor
 from .shear import ShearSensor
 
@@ -47,6 +46,7 @@ class _TruthPairNode(GraphNode):
 
 
 class ShearSensorNode(_TruthPairNode):
+    """The shear sensor node shell: truth in, /sensors/shear out."""
     topic = '/sensors/shear'
 
     def __init__(self):
@@ -54,10 +54,12 @@ class ShearSensorNode(_TruthPairNode):
         self.core = ShearSensor(ShearConfig.from_params(self.params), component_rng(self.params['seed'], NODE_SHEAR))
 
     def measure(self, relative, accel):
+        """The sensor message of this tick from the paired truth."""
         return ros.shear_msg(self.core.observe(relative, accel), relative.stamp_ns)
 
 
 class RangeSensorNode(_TruthPairNode):
+    """The range sensor node shell: truth in, /sensors/range out."""
     topic = '/sensors/range'
 
     def __init__(self):
@@ -65,10 +67,12 @@ class RangeSensorNode(_TruthPairNode):
         self.core = RangeSensor(RangeConfig.from_params(self.params), component_rng(self.params['seed'], NODE_RANGE))
 
     def measure(self, relative, accel):
+        """The sensor message of this tick from the paired truth."""
         return ros.range_msg(self.core.observe(relative, accel), relative.stamp_ns)
 
 
 class AttitudeSensorNode(GraphNode):
+    """The attitude sensor node shell: /truth/attitude in, /sensors/attitude out."""
     def __init__(self):
         super().__init__(NODE_ATTITUDE, (*ATTITUDE_PARAMS, *NODE_SHELL_PARAMS[NODE_ATTITUDE]))
         self.core = AttitudeSensor(AttitudeSensorConfig.from_params(self.params),
@@ -83,12 +87,15 @@ class AttitudeSensorNode(GraphNode):
 
 
 def shear_main(args=None) -> int:
+    """Entry point of the shear sensor node (console script starshade-shear-sensor-node)."""
     return run_node(ShearSensorNode, args)
 
 
 def range_main(args=None) -> int:
+    """Entry point of the range sensor node (console script starshade-range-sensor-node)."""
     return run_node(RangeSensorNode, args)
 
 
 def attitude_main(args=None) -> int:
+    """Entry point of the attitude sensor node (console script starshade-attitude-sensor-node)."""
     return run_node(AttitudeSensorNode, args)

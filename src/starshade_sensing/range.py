@@ -3,6 +3,7 @@ errors as the shear sensor (`starshade_sensing.timing`)."""
 from __future__ import annotations
 
 import numpy as np
+
 from starshade_msgs_py.types import RangeMeasurement, RelativeAcceleration, RelativeState
 
 from .config import RangeConfig
@@ -23,9 +24,11 @@ class RangeSensor:
 
     @property
     def dropped_samples(self) -> int:
+        """Samples lost so far (the sensor's own dropouts)."""
         return self._timer.dropped_samples
 
     def observe(self, relative: RelativeState, accel: RelativeAcceleration) -> RangeMeasurement | None:
+        """One measurement of the current truth (None when no sample this tick)."""
         t_k = self._history.add(relative, accel)
         sample = self._timer.poll(t_k)
         if sample is None:

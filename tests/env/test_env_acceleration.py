@@ -1,10 +1,10 @@
 """Relative dynamics against independent facts: DE421 evaluated directly (not through the
 environment's table), the naive two-body difference in extended precision, an absolute
 propagation of both spacecraft, and plain kinematics."""
+import de421
 import numpy as np
 import pytest
 from jplephem import Ephemeris
-import de421
 from scipy.integrate import solve_ivp
 
 from starshade_env.config import default_config

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from starshade_msgs_py.params import ParameterError, validate
 from starshade_env.attitude import PrescribedAttitude
 from starshade_env.config import PARAMS, EnvConfig, default_config
-from starshade_env.ephemeris import AU_M, SUN, direct_states
 from starshade_env.environment import Environment
+from starshade_env.ephemeris import AU_M, SUN, direct_states
 from starshade_env.srp import flat_plate_force, plate_acceleration
+from starshade_msgs_py.params import ParameterError, validate
 
 AREA = math.pi * 25 + 24 * 10.66
 P = 4.56e-6

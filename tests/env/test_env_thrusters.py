@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from starshade_msgs_py.spacecraft import G0, default_geometry
-from starshade_msgs_py.types import Level, ThrusterCommand
 from starshade_env.config import default_config
 from starshade_env.environment import Environment
+from starshade_msgs_py.spacecraft import G0, default_geometry
+from starshade_msgs_py.types import Level, ThrusterCommand
 
 F_N, ISP, M0 = 22.0, 230.0, 1300.0
 QUIET = {'thrusters.magnitude_variation_3sigma': 0.0, 'thrusters.angle_variation_3sigma_deg': 0.0,

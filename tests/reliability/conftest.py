@@ -9,7 +9,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from reliability_helpers import Background, next_domain  # noqa: E402
+from reliability_helpers import Background, next_domain
 
 
 @pytest.fixture

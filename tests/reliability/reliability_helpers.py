@@ -41,10 +41,10 @@ def start_run(out: Path, domain: int, duration: int, *extra: str, seed: int = 3)
 def finish(proc: subprocess.Popen, timeout: float = TIMEOUT_S) -> tuple[int, str, str]:
     try:
         out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
+    except subprocess.TimeoutExpired as exc:
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
-        raise AssertionError(f'run did not finish in {timeout} s: {err[-2000:]}')
+        raise AssertionError(f'run did not finish in {timeout} s: {err[-2000:]}') from exc
     return proc.returncode, out, err
 
 

@@ -5,8 +5,8 @@ import subprocess
 
 import pytest
 import yaml
-
 from reliability_helpers import TIMEOUT_S, next_domain, script
+
 from starshade_sim.run import graph, orchestrator
 from starshade_sim.run.scenario import DEFAULT_SCENARIO
 

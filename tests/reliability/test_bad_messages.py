@@ -8,8 +8,8 @@ from collections import Counter
 
 import numpy as np
 import pytest
-
 from reliability_helpers import Bag, all_finite, finish, next_domain, script, start_run, summary
+
 from starshade_sim.live.faults import MEASUREMENT_REASON
 
 pytestmark = pytest.mark.slow
@@ -99,7 +99,7 @@ def test_no_nan_or_inf_reaches_the_commands(measurement_run):
     assert len(bag.delta_v) == 300 and len(bag.thruster) == 300
     assert all_finite(v for _, v in bag.delta_v) and all_finite(bag.thruster)
     assert all_finite(e for _, e in bag.estimates)
-    for t, name, msg, values in bag.messages('starshade_env', 'burn executed'):
+    for _t, _name, _msg, values in bag.messages('starshade_env', 'burn executed'):
         assert all(math.isfinite(float(values[k])) for k in ('delta_v_x_mps', 'delta_v_y_mps', 'delta_v_z_mps'))
 
 

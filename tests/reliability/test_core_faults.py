@@ -10,10 +10,18 @@ from starshade_env.environment import Environment
 from starshade_gnc.allocator import ThrustAllocator
 from starshade_gnc.config import ALLOCATOR_PARAMS, ESTIMATOR_PARAMS, AllocatorConfig, EstimatorConfig
 from starshade_gnc.estimator import Estimator
-from starshade_ros import messages as ros
 from starshade_msgs_py.params import validate
-from starshade_msgs_py.types import (NS_PER_S, N_THRUSTERS, Attitude, DeltaVCommand, Level, RangeMeasurement,
-                                     ShearMeasurement, ThrusterCommand)
+from starshade_msgs_py.types import (
+    N_THRUSTERS,
+    NS_PER_S,
+    Attitude,
+    DeltaVCommand,
+    Level,
+    RangeMeasurement,
+    ShearMeasurement,
+    ThrusterCommand,
+)
+from starshade_ros import messages as ros
 from starshade_sim.live import faults
 
 D = 38.8e6

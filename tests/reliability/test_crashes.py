@@ -6,7 +6,6 @@ import signal
 
 import numpy as np
 import pytest
-
 from reliability_helpers import Bag, ClockProbe, finish, next_domain, run_pids, start_run, summary, wait_pid
 
 pytestmark = pytest.mark.slow
@@ -109,7 +108,7 @@ def test_estimator_resumes_from_its_last_estimate(crash_run):
     # a fresh estimator would start at its prior (lateral error ~ the dispersion, tenths of a metre;
     # longitudinal error ~ the 20 km range dispersion)
     assert max(err_after) < max(3 * err_before, 0.05), (err_before, err_after)
-    assert abs((e1[2] - truth1[2])) < 2000.0, e1[2] - truth1[2]
+    assert abs(e1[2] - truth1[2]) < 2000.0, e1[2] - truth1[2]
     print(f'estimator gap {(t1 - t0) / 1e9:.0f} s; lateral error before {err_before:.4f} m, '
           f'after {[round(x, 4) for x in err_after]}')
 

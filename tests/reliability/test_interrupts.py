@@ -8,9 +8,18 @@ import subprocess
 import time
 
 import pytest
-
-from reliability_helpers import (Bag, ClockProbe, TIMEOUT_S, finish, next_domain, run_pids, script, start_run,
-                                 summary, wait_pid)
+from reliability_helpers import (
+    TIMEOUT_S,
+    Bag,
+    ClockProbe,
+    finish,
+    next_domain,
+    run_pids,
+    script,
+    start_run,
+    summary,
+    wait_pid,
+)
 
 pytestmark = pytest.mark.slow
 

@@ -1,7 +1,6 @@
 """Two runs at once on different ROS domains do not see each other; a third run on a domain that
 already has a run's nodes refuses to start (exit 3)."""
 import pytest
-
 from reliability_helpers import Bag, ClockProbe, finish, next_domain, run, run_pids, start_run, summary
 
 pytestmark = pytest.mark.slow

@@ -2,7 +2,6 @@
 timeout, estimates without the sample (a 'no … message this tick' diagnostic), and the run meets
 the requirement."""
 import pytest
-
 from reliability_helpers import Bag, all_finite, next_domain, run, summary
 
 pytestmark = pytest.mark.slow

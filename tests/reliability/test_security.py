@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 import pytest
-
 from reliability_helpers import ROOT, TIMEOUT_S, next_domain, run_pids, script
 
 PROBE = "import rclpy; rclpy.init(); n = rclpy.create_node('security_probe'); print('NODE_OK'); rclpy.shutdown()"

@@ -4,11 +4,21 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from starshade_ros import messages as ros
 from starshade_msgs_py.topics import ALL_TOPICS, FRAME_FORMATION
-from starshade_msgs_py.types import (Attitude, DeltaVCommand, Diagnostic, Level, RangeMeasurement,
-                                     RelativeAcceleration, RelativeState, ShearMeasurement, StateEstimate,
-                                     TelescopeState, ThrusterCommand)
+from starshade_msgs_py.types import (
+    Attitude,
+    DeltaVCommand,
+    Diagnostic,
+    Level,
+    RangeMeasurement,
+    RelativeAcceleration,
+    RelativeState,
+    ShearMeasurement,
+    StateEstimate,
+    TelescopeState,
+    ThrusterCommand,
+)
+from starshade_ros import messages as ros
 
 rng = np.random.default_rng(7)
 

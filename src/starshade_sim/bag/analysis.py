@@ -18,168 +18,52 @@ report.md; `run()` does all of it plus the plots. Conventions (DESIGN.md §8, do
 """
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import re
 import sys
+import time
 from collections import Counter
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import yaml
-from starshade_msgs_py.topics import TOPIC_BY_NAME
 
-from starshade_sim.bag.reader import BagReader, decode_columns, open_bag
+from starshade_msgs_py.diagnostics import DiagMessage, is_rejection
+from starshade_msgs_py.requirements import (
+    CORRECTION_REASON,
+    NOMINAL_REASON,
+    classify_drifts,
+    lateral_met,
+    longitudinal_met,
+)
+from starshade_msgs_py.stamps import NS_PER_S as NS
+from starshade_msgs_py.topics import NODE_ALLOCATOR, NODE_CONTROLLER, NODE_ENV, NODE_RECORDER
+from starshade_sim.bag.metrics import NEEDED_TOPICS, TOPIC_TYPES, RunData, Status, estimation_errors, load
+from starshade_sim.bag.metrics import finite_or_none as _f
+from starshade_sim.bag.reader import BagError
 
-NS = 1_000_000_000
-LATERAL_LIMIT_M = 1.0
-LONGITUDINAL_LIMIT_M = 250e3
+# The analysis and its callers name the two data-side pieces through this module too.
+__all__ = ['NEEDED_TOPICS', 'TOPIC_TYPES', 'RunData', 'Status', 'analyze', 'estimation_errors', 'load', 'main',
+           'render_markdown', 'run']
 RADIUS_THRESHOLDS_M = (0.7, 0.9, 1.0)
 DEFAULT_TARGETING_RADIUS_M = 0.7
 # Without a summary.json or --distance, d is the first true z rounded to this step: the true
 # initial longitudinal dispersion is 150 km 3σ, so the guess can be off by up to half a step.
 DISTANCE_ROUNDING_M = 100e3
 LEVEL_NAMES = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
-REASON_NAMES = {'inner': 'nominal', 'outer': 'correction'}
+REASON_NAMES = {NOMINAL_REASON: 'nominal', CORRECTION_REASON: 'correction'}
 # How late after the next burn decision an executed burn may still belong to the previous one.
 EXEC_SLACK_S = 2.0
-
-# The topics the metrics read, with their contract types (starshade_msgs_py.topics).
-TOPIC_TYPES = {t: TOPIC_BY_NAME[t].type for t in (
-    '/truth/relative', '/truth/relative_accel', '/gnc/estimate', '/gnc/accel_estimate',
-    '/gnc/thruster_cmd', '/gnc/delta_v_cmd', '/diagnostics')}
-NEEDED_TOPICS = tuple(TOPIC_TYPES)
-
-
-def stamp_ns(header) -> int:
-    """builtin_interfaces/Time of a header → integer ns."""
-    return int(header.stamp.sec) * NS + int(header.stamp.nanosec)
-
-
-@dataclass
-class Status:
-    """One DiagnosticStatus with the stamp of its DiagnosticArray."""
-    t_ns: int
-    level: int
-    name: str
-    message: str
-    values: dict[str, str]
-
-
-@dataclass
-class RunData:
-    """The arrays the metrics need, sorted by stamp. Times in ns (int64)."""
-    bag: str
-    bag_kind: str
-    warning: str | None
-    counts: dict[str, int]
-    types: dict[str, str]
-    truth_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    truth_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    truth_vel: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    acc_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    acc: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    est_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    est_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    est_vel: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    est_pos_var: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    est_vel_var: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    aest_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    aest: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    aest_var: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    thr_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    thr: np.ndarray = field(default_factory=lambda: np.zeros((0, 16)))
-    dv_t: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    dv: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    statuses: list[Status] = field(default_factory=list)
-
-
-_DIAG3 = [0, 7, 14]     # x, y, z variances in a row-major 6×6 covariance
-
-
-def _sorted(t, *cols):
-    """Stamps and columns sorted by stamp (recovered bags come in file order)."""
-    t = np.asarray(t, dtype=np.int64)
-    order = np.argsort(t, kind='stable')
-    return (t[order], *[np.asarray(c, dtype=float)[order] for c in cols])
-
-
-def load(bag: BagReader | str | Path) -> RunData:
-    """Deserialise the topics the metrics need from `bag` (an open BagReader or a path)."""
-    if not isinstance(bag, BagReader):
-        with open_bag(bag) as reader:
-            return load(reader)
-    data = RunData(str(bag.path), bag.kind, bag.warning, dict(bag.counts), dict(bag.topics))
-    payloads: dict[str, list[bytes]] = {t: [] for t in NEEDED_TOPICS}
-    thr_log: list[int] = []
-    undecodable: dict[str, int] = {}
-    diag_messages = 0
-    for m in bag.messages(NEEDED_TOPICS):
-        if m.msgtype != TOPIC_TYPES[m.topic]:
-            continue                    # a foreign type on our topic name: not ours to analyse
-        if m.topic == '/diagnostics':
-            diag_messages += 1
-            try:
-                msg = bag.deserialize(m.data, m.msgtype)
-            except Exception:      # damaged payload (see decode_columns)
-                undecodable['/diagnostics'] = undecodable.get('/diagnostics', 0) + 1
-                continue
-            t = stamp_ns(msg.header)
-            for s in msg.status:
-                data.statuses.append(Status(t, int(s.level), s.name, s.message,
-                                            {kv.key: kv.value for kv in s.values}))
-            continue
-        payloads[m.topic].append(m.data)
-        if m.topic == '/gnc/thruster_cmd':
-            # Float64MultiArray has no header: the bag log time (the recorder's sim time of the
-            # latest /clock) is its only stamp.
-            thr_log.append(m.log_ns)
-
-    def cols(topic):
-        if not payloads[topic]:
-            return None
-        c, bad = decode_columns(TOPIC_TYPES[topic], payloads[topic])
-        if bad:
-            undecodable[topic] = bad
-        return c or None
-
-    if (c := cols('/truth/relative')) is not None:
-        data.truth_t, data.truth_pos, data.truth_vel = _sorted(c['stamp_ns'], c['pos'], c['vel'])
-    if (c := cols('/truth/relative_accel')) is not None:
-        data.acc_t, data.acc = _sorted(c['stamp_ns'], c['lin'])
-    if (c := cols('/gnc/estimate')) is not None:
-        data.est_t, data.est_pos, data.est_vel, data.est_pos_var, data.est_vel_var = _sorted(
-            c['stamp_ns'], c['pos'], c['vel'], c['pos_cov'][:, _DIAG3], c['vel_cov'][:, _DIAG3])
-    if (c := cols('/gnc/accel_estimate')) is not None:
-        data.aest_t, data.aest, data.aest_var = _sorted(c['stamp_ns'], c['lin'], c['cov'][:, _DIAG3])
-    if (c := cols('/gnc/delta_v_cmd')) is not None:
-        data.dv_t, data.dv = _sorted(c['stamp_ns'], c['vec'])
-    if (c := cols('/gnc/thruster_cmd')) is not None:
-        data.thr_t, data.thr = _sorted(thr_log, c['data'])
-    data.statuses.sort(key=lambda s: s.t_ns)
-    bag.check_counts({**{t: len(p) for t, p in payloads.items()}, '/diagnostics': diag_messages})
-    if undecodable:
-        bag.add_warning('undecodable (damaged) messages left out: '
-                         + ', '.join(f'{t} {n}' for t, n in sorted(undecodable.items())))
-    data.warning = bag.warning       # reading may have added to it
-    return data
 
 
 # ----------------------------------------------------------------------------- metrics
 
-def _f(x) -> float | None:
-    """JSON-safe float (None for NaN/inf/missing)."""
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
 def _stats(x: np.ndarray) -> dict:
     if len(x) == 0:
         return {'count': 0, 'mean': None, 'min': None, 'max': None}
-    return {'count': int(len(x)), 'mean': _f(np.mean(x)), 'min': _f(np.min(x)), 'max': _f(np.max(x))}
+    return {'count': len(x), 'mean': _f(np.mean(x)), 'min': _f(np.min(x)), 'max': _f(np.max(x))}
 
 
 def tick_period_s(t_ns: np.ndarray) -> float:
@@ -201,9 +85,9 @@ def _fval(values: dict, key: str) -> float | None:
 def burns_from(data: RunData) -> list[dict]:
     """Every burn decision with its executed realisation. Falls back on the non-zero thruster
     commands (reason 'unknown') when the bag has no controller burn statuses."""
-    decided = [s for s in data.statuses if s.name == 'deadband_controller' and s.message == 'burn']
-    executed = [s for s in data.statuses if s.name == 'starshade_env' and s.message == 'burn executed']
-    allocs = [s for s in data.statuses if s.name == 'thrust_allocator' and s.message == 'allocation']
+    decided = [s for s in data.statuses if s.name == NODE_CONTROLLER and s.message == DiagMessage.BURN]
+    executed = [s for s in data.statuses if s.name == NODE_ENV and s.message == DiagMessage.BURN_EXECUTED]
+    allocs = [s for s in data.statuses if s.name == NODE_ALLOCATOR and s.message == DiagMessage.ALLOCATION]
     burns = []
     if decided:
         for s in decided:
@@ -257,11 +141,8 @@ def _exec_start(s: Status) -> float:
 
 def drift_times(burns: list[dict]) -> dict:
     """Intervals between consecutive burn decisions, classified by their start and end burns."""
-    t = np.array([b['t_s'] for b in burns], dtype=float)
-    reasons = [b['reason'] for b in burns]
-    d = np.diff(t)
-    start_corr = np.array([r == 'correction' for r in reasons[:-1]], dtype=bool)
-    end_corr = np.array([r == 'correction' for r in reasons[1:]], dtype=bool)
+    drifts = classify_drifts([b['t_s'] for b in burns], [b['reason'] == 'correction' for b in burns])
+    d, start_corr, end_corr = drifts.duration_s, drifts.started_by_correction, drifts.ended_by_correction
     return {
         'all': _stats(d),
         'after_nominal': _stats(d[~start_corr]),
@@ -272,38 +153,6 @@ def drift_times(burns: list[dict]) -> dict:
         'ended_by_correction_flags': [bool(x) for x in end_corr],
         'started_by_correction_flags': [bool(x) for x in start_corr],
     }
-
-
-def estimation_errors(data: RunData) -> tuple[dict, dict]:
-    """Estimate − truth at identical stamps, per axis, with the filter's own 3σ. Returns the
-    statistics per quantity (None without data) and, for plotting, per quantity the common
-    stamps, errors and 3σ arrays."""
-    out = {}
-
-    def block(t_est, est, var, t_true, true):
-        common, ie, it = np.intersect1d(t_est, t_true, assume_unique=False, return_indices=True)
-        if len(common) == 0:
-            return None
-        err = est[ie] - true[it]
-        three_sigma = 3.0 * np.sqrt(np.clip(var[ie], 0.0, None))
-        res = {'samples': int(len(common))}
-        for a, name in enumerate('xyz'):
-            e, s3 = err[:, a], three_sigma[:, a]
-            res[name] = {'max_abs': _f(np.max(np.abs(e))), 'rms': _f(np.sqrt(np.mean(e ** 2))),
-                         'mean': _f(np.mean(e)), 'median_3sigma': _f(np.median(s3)),
-                         'final_3sigma': _f(s3[-1]),
-                         'fraction_within_3sigma': _f(np.mean(np.abs(e) <= s3))}
-        return res, common, err, three_sigma
-
-    series = {}
-    for key, args in (('position_m', (data.est_t, data.est_pos, data.est_pos_var, data.truth_t, data.truth_pos)),
-                      ('velocity_mps', (data.est_t, data.est_vel, data.est_vel_var, data.truth_t, data.truth_vel)),
-                      ('acceleration_mps2', (data.aest_t, data.aest, data.aest_var, data.acc_t, data.acc))):
-        r = block(*args)
-        out[key] = r[0] if r else None
-        if r:
-            series[key] = r[1:]
-    return out, series
 
 
 # Numbers in diagnostic texts ("innovation gate (NIS 12.3)") would make every status its own
@@ -317,8 +166,8 @@ def diagnostics_summary(data: RunData) -> dict:
     first_seen = {}
     for s in data.statuses:
         levels[LEVEL_NAMES.get(s.level, str(s.level))] += 1
-        if s.message.startswith('rejected '):
-            topic = s.values.get('topic') or s.message[len('rejected '):].split(':')[0]
+        if is_rejection(s.message):
+            topic = s.values.get('topic') or s.message[len(DiagMessage.REJECTED) + 1:].split(':')[0]
             reason = s.values.get('reason') or s.message.partition(': ')[2]
             rejected[f'{topic}: {_NUMBER.sub("#", reason)}'] += 1
         elif s.level >= 1:
@@ -385,7 +234,7 @@ def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_
     n_dv = int(np.sum(np.any(data.dv != 0, axis=1))) if len(data.dv) else 0
     n_bad = int(np.sum(~np.all(np.isfinite(data.thr), axis=1))) if len(data.thr) else 0
     burn_check = {'burns': len(burns), 'nonzero_thruster_cmds': n_nonzero, 'nonzero_delta_v_cmds': n_dv,
-                  'thruster_cmd_messages': int(len(data.thr)), 'nonfinite_thruster_cmds': n_bad,
+                  'thruster_cmd_messages': len(data.thr), 'nonfinite_thruster_cmds': n_bad,
                   'consistent': len(burns) == n_nonzero}
     if not burn_check['consistent']:
         notes.append(f'burn count mismatch: {len(burns)} burn decisions on /diagnostics but '
@@ -412,8 +261,8 @@ def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_
 
     est, _ = estimation_errors(data)
     diags = diagnostics_summary(data)
-    lat_ok = lateral['max_m'] is not None and lateral['max_m'] <= LATERAL_LIMIT_M
-    lon_ok = longitudinal['max_abs_error_m'] is not None and longitudinal['max_abs_error_m'] <= LONGITUDINAL_LIMIT_M
+    lat_ok = lateral['max_m'] is not None and lateral_met(lateral['max_m'])
+    lon_ok = longitudinal['max_abs_error_m'] is not None and longitudinal_met(longitudinal['max_abs_error_m'])
     # Verdicts over what could be read; `data_complete` says whether that is the whole run.
     verdicts = {'lateral_within_1m': bool(lat_ok), 'longitudinal_within_250km': bool(lon_ok),
                 'requirement_met': bool(lat_ok and lon_ok), 'data_complete': data.warning is None}
@@ -422,7 +271,7 @@ def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_
         'bag': {'path': data.bag, 'kind': data.bag_kind, 'warning': data.warning,
                 'messages': data.counts, 'types': data.types,
                 'start_s': t0 / NS, 'end_s': data.truth_t[-1] / NS,
-                'duration_s': (data.truth_t[-1] - t0) / NS + dt, 'ticks': int(len(data.truth_t))},
+                'duration_s': (data.truth_t[-1] - t0) / NS + dt, 'ticks': len(data.truth_t)},
         'verdicts': verdicts,
         'lateral_radius': lateral,
         'longitudinal': longitudinal,
@@ -478,7 +327,9 @@ def render_markdown(report: dict, plots: list[str]) -> str:
     """A person-readable summary of the report (the JSON has everything)."""
     b, v, lat, lon = report['bag'], report['verdicts'], report['lateral_radius'], report['longitudinal']
     dr, dv, bc = report['drift_times'], report['delta_v'], report['burn_count_check']
-    ok = lambda x: 'PASS' if x else 'FAIL'
+
+    def ok(x):
+        return 'PASS' if x else 'FAIL'
     lines = [f'# Formation run report: `{b["path"]}`', '',
              f'{b["ticks"]} ticks, {b["duration_s"]:.0f} s of sim time ({b["kind"]} bag).', '']
     if report['notes']:
@@ -533,7 +384,9 @@ def render_markdown(report: dict, plots: list[str]) -> str:
     lines += [f'- {f["status"]}: {f["count"]} (first at t = {f["first_t_s"]:.0f} s)' for f in d['faults']]
     if 'summary_check' in report:
         lines += ['', '## summary.json vs bag', '', '| key | summary | bag | agree |', '|---|---|---|---|']
-        cell = lambda x: _fmt(x, '.6g') if isinstance(x, float) else x
+
+        def cell(x):
+            return _fmt(x, '.6g') if isinstance(x, float) else x
         lines += [f'| {k} | {cell(c["summary"])} | {cell(c["bag"])} | {"yes" if c["agree"] else "**NO**"} |'
                   for k, c in report['summary_check'].items()]
     if plots:
@@ -563,7 +416,7 @@ def find_run_params(bag_path: str | Path) -> dict:
             except (OSError, yaml.YAMLError):
                 return {}
             out = {}
-            for section in ('/**', 'recorder'):
+            for section in ('/**', NODE_RECORDER):
                 params = (doc.get(section) or {}).get('ros__parameters') or {}
                 out.update({k: v for k, v in params.items() if not isinstance(v, dict)})
             return out
@@ -594,7 +447,8 @@ def run(bag_path: str | Path, out_dir: str | Path, *, distance_m: float | None =
                      summary=find_summary(bag_path), run_params=find_run_params(bag_path))
     pngs = []
     if plots:
-        from starshade_sim.bag.plots import make_plots    # matplotlib only when plotting
+        # Imported only when plotting: matplotlib costs more start-up time than the analysis.
+        from starshade_sim.bag.plots import make_plots  # noqa: PLC0415
         pngs = make_plots(data, report, out)
     report['plots'] = [Path(p).name for p in pngs]
     (out / 'report.json').write_text(json.dumps(_json_safe(report), indent=1, allow_nan=False))
@@ -604,10 +458,6 @@ def run(bag_path: str | Path, out_dir: str | Path, *, distance_m: float | None =
 
 def main(argv: list[str] | None = None) -> int:
     """Command line of scripts/analyze_bag.py (see its docstring)."""
-    import argparse
-    import time
-
-    from starshade_sim.bag.reader import BagError
     ap = argparse.ArgumentParser(prog='analyze_bag.py', description='Analyse a formation run bag.')
     ap.add_argument('bag', help='rosbag2 directory (mcap or sqlite3), or a .mcap / .db3 file')
     ap.add_argument('--out', required=True, help='output directory for report.json, report.md, PNGs')

@@ -23,6 +23,7 @@ and on the re-run estimates (the decisions a changed filter would have led to, o
 """
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from dataclasses import dataclass, field
@@ -31,62 +32,26 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from starshade_gnc.config import CONTROLLER_PARAMS, ESTIMATOR_PARAMS, ControllerConfig, EstimatorConfig
+from starshade_gnc.deadband import DeadbandController
+from starshade_gnc.estimator import Estimator
+from starshade_msgs_py.decode import (
+    delta_v_from_msg,
+    estimate_from_msgs,
+    measurement_frame_ok,
+    published_estimate,
+    range_from_msg,
+    shear_from_msg,
+)
+from starshade_msgs_py.diagnostics import is_rejection
+from starshade_msgs_py.params import COMMON_PARAMS, ParameterError, flatten, validate
+from starshade_msgs_py.stamps import NS_PER_S as NS
+from starshade_msgs_py.stamps import header_ns
+from starshade_msgs_py.topics import NODE_CONTROLLER, NODE_ESTIMATOR
+from starshade_msgs_py.types import DeltaVCommand, RangeMeasurement, ShearMeasurement, StateEstimate
 from starshade_sim.bag.reader import BagError, open_bag
 
-NS = 1_000_000_000
-NO_SAMPLE = -1.0
-FRAME_FORMATION = 'formation'
 TOPICS = ('/sensors/shear', '/sensors/range', '/gnc/delta_v_cmd', '/gnc/estimate', '/gnc/accel_estimate')
-
-
-def _stamp(header) -> int:
-    return int(header.stamp.sec) * NS + int(header.stamp.nanosec)
-
-
-def _xyz(v) -> np.ndarray:
-    return np.array([v.x, v.y, v.z], dtype=float)
-
-
-# ----------------------------------------------------------------------------- message → dataclass
-# Local conversions from rosbags-deserialised messages (starshade_ros.messages works on rclpy
-# classes; the analysis side must not need rclpy). Layout: docs/architecture.md and ros.py.
-
-def shear_from(msg):
-    """PoseWithCovarianceStamped → ShearMeasurement, None for the no-sample marker."""
-    from starshade_msgs_py.types import ShearMeasurement
-    c = msg.pose.covariance
-    if c[0] == NO_SAMPLE:
-        return None
-    p = msg.pose.pose.position
-    return ShearMeasurement(_stamp(msg.header), np.array([p.x, p.y], dtype=float),
-                            np.array([[c[0], c[1]], [c[6], c[7]]], dtype=float))
-
-
-def range_from(msg):
-    """PoseWithCovarianceStamped → RangeMeasurement (z, variance at [14]), None for the marker."""
-    from starshade_msgs_py.types import RangeMeasurement
-    c = msg.pose.covariance
-    if c[0] == NO_SAMPLE:
-        return None
-    return RangeMeasurement(_stamp(msg.header), float(msg.pose.pose.position.z), float(c[14]))
-
-
-def delta_v_from(msg):
-    from starshade_msgs_py.types import DeltaVCommand
-    return DeltaVCommand(_stamp(msg.header), _xyz(msg.vector))
-
-
-def estimate_from(odom, accel):
-    """Odometry + AccelWithCovarianceStamped → StateEstimate with the block-diagonal 9×9
-    covariance they carry (6×6 row-major (x, y, z, rotx, roty, rotz): the 3×3 top-left blocks)."""
-    from starshade_msgs_py.types import StateEstimate
-    c = np.zeros((9, 9))
-    c[0:3, 0:3] = np.asarray(odom.pose.covariance, dtype=float).reshape(6, 6)[:3, :3]
-    c[3:6, 3:6] = np.asarray(odom.twist.covariance, dtype=float).reshape(6, 6)[:3, :3]
-    if accel is not None:
-        c[6:9, 6:9] = np.asarray(accel.accel.covariance, dtype=float).reshape(6, 6)[:3, :3]
-    a = _xyz(accel.accel.accel.linear) if accel is not None else np.zeros(3)
-    return StateEstimate(_stamp(odom.header), _xyz(odom.pose.pose.position), _xyz(odom.twist.twist.linear), a, c)
 
 
 # ----------------------------------------------------------------------------- parameters
@@ -94,7 +59,6 @@ def estimate_from(odom, accel):
 def node_params(params_file: Path | None, node: str, specs) -> dict:
     """The raw parameters of `node` from a ROS params file (`/**` then the node's own section),
     restricted to the keys of `specs` (the file also holds the node shells' parameters)."""
-    from starshade_msgs_py.params import COMMON_PARAMS, flatten
     if params_file is None:
         return {}
     doc = yaml.safe_load(Path(params_file).read_text()) or {}
@@ -117,11 +81,12 @@ def find_params(bag_path: Path) -> Path | None:
 
 @dataclass
 class Recorded:
+    """What the re-run needs from a bag, by tick."""
     ticks: list[int]
-    shear: dict[int, list] = field(default_factory=dict)     # tick ns → converted samples
-    range: dict[int, list] = field(default_factory=dict)
-    commands: dict[int, object] = field(default_factory=dict)  # stamp ns → DeltaVCommand
-    estimates: dict[int, object] = field(default_factory=dict)  # stamp ns → StateEstimate
+    shear: dict[int, list[ShearMeasurement]] = field(default_factory=dict)     # tick ns → converted samples
+    range: dict[int, list[RangeMeasurement]] = field(default_factory=dict)
+    commands: dict[int, DeltaVCommand] = field(default_factory=dict)  # stamp ns
+    estimates: dict[int, StateEstimate] = field(default_factory=dict)  # stamp ns
     skipped_frame: int = 0
     warning: str | None = None
 
@@ -140,19 +105,19 @@ def load_recorded(bag_path) -> Recorded:
                 undecodable += 1
                 continue
             if m.topic in ('/sensors/shear', '/sensors/range'):
-                if msg.header.frame_id != FRAME_FORMATION:
+                if not measurement_frame_ok(msg):
                     skipped += 1
                     continue
-                conv = (shear_from if m.topic == '/sensors/shear' else range_from)(msg)
+                conv = (shear_from_msg if m.topic == '/sensors/shear' else range_from_msg)(msg)
                 if conv is not None:
                     (shear if m.topic == '/sensors/shear' else rng).setdefault(m.log_ns, []).append(conv)
             elif m.topic == '/gnc/delta_v_cmd':
-                c = delta_v_from(msg)
+                c = delta_v_from_msg(msg)
                 cmds[c.stamp_ns] = c
             elif m.topic == '/gnc/estimate':
-                odoms[_stamp(msg.header)] = msg
+                odoms[header_ns(msg.header)] = msg
             else:
-                accels[_stamp(msg.header)] = msg
+                accels[header_ns(msg.header)] = msg
         bag.check_counts(read)
         if undecodable:
             bag.add_warning(f'{undecodable} undecodable (damaged) messages left out')
@@ -160,7 +125,7 @@ def load_recorded(bag_path) -> Recorded:
     if not odoms:
         raise ValueError('the bag has no /gnc/estimate messages: nothing to compare with')
     ticks = sorted(odoms)
-    estimates = {t: estimate_from(odoms[t], accels.get(t)) for t in ticks}
+    estimates = {t: estimate_from_msgs(odoms[t], accels.get(t)) for t in ticks}
     # Recovered bags come in file order: keep each tick's samples in time-tag order.
     for d in (shear, rng):
         for v in d.values():
@@ -171,13 +136,6 @@ def load_recorded(bag_path) -> Recorded:
 def rerun(rec: Recorded, estimator_raw: dict, controller_raw: dict | None = None, *,
           from_start: bool = False) -> dict:
     """Run the estimator (and controller) over `rec`; the comparison report as a dict."""
-    from starshade_gnc.config import (CONTROLLER_PARAMS, ESTIMATOR_PARAMS, ControllerConfig,
-                                      EstimatorConfig)
-    from starshade_gnc.deadband import DeadbandController
-    from starshade_gnc.estimator import Estimator
-    from starshade_msgs_py.params import validate
-    from starshade_msgs_py.types import StateEstimate
-
     est = Estimator(EstimatorConfig.from_params(validate(ESTIMATOR_PARAMS, estimator_raw)))
     ticks = rec.ticks
     if not from_start:
@@ -198,7 +156,7 @@ def rerun(rec: Recorded, estimator_raw: dict, controller_raw: dict | None = None
         diags += d
         produced[t] = e
         for g in diags:
-            if g.message.startswith('rejected '):
+            if is_rejection(g.message):
                 key = f'{g.values.get("topic")}: {g.values.get("reason")}'
                 rejected[key] = rejected.get(key, 0) + 1
 
@@ -210,17 +168,8 @@ def rerun(rec: Recorded, estimator_raw: dict, controller_raw: dict | None = None
         report['controller_on_recorded_estimates'] = _controller_compare(
             DeadbandController(cfg), [rec.estimates[t] for t in rec.ticks], rec.commands)
         report['controller_on_rerun_estimates'] = _controller_compare(
-            DeadbandController(cfg), [_published(produced[t]) for t in ticks], rec.commands)
+            DeadbandController(cfg), [published_estimate(produced[t]) for t in ticks], rec.commands)
     return report
-
-
-def _published(e):
-    """What the controller sees of an estimate over DDS: block-diagonal covariance."""
-    from starshade_msgs_py.types import StateEstimate
-    c = np.zeros((9, 9))
-    for i in range(3):
-        c[3 * i:3 * i + 3, 3 * i:3 * i + 3] = e.covariance[3 * i:3 * i + 3, 3 * i:3 * i + 3]
-    return StateEstimate(e.stamp_ns, e.position, e.velocity, e.acceleration, c)
 
 
 def _differences(produced: dict, recorded: dict) -> dict:
@@ -267,6 +216,7 @@ def _controller_compare(ctrl, estimates: list, recorded_cmds: dict) -> dict:
 
 
 def render_markdown(rep: dict) -> str:
+    """The report as Markdown."""
     lines = ['# Offline GNC re-run', '', f'Mode: {rep["mode"]}; {rep["ticks_compared"]} ticks; '
              f'parameters: {rep.get("params_file") or "defaults"}.', '',
              '| quantity | axis | max \\|re-run − recorded\\| | rms | max, second half |', '|---|---|---|---|---|']
@@ -288,11 +238,10 @@ def render_markdown(rep: dict) -> str:
 
 def run(bag_path, out_dir=None, *, params_file=None, from_start: bool = False) -> dict:
     """Load, re-run, compare; writes OUT/offline.json and OUT/offline.md when out_dir is given."""
-    from starshade_gnc.config import CONTROLLER_PARAMS, ESTIMATOR_PARAMS
     params_file = Path(params_file) if params_file else find_params(Path(bag_path))
     rec = load_recorded(bag_path)
-    rep = rerun(rec, node_params(params_file, 'estimator', ESTIMATOR_PARAMS),
-                node_params(params_file, 'deadband_controller', CONTROLLER_PARAMS), from_start=from_start)
+    rep = rerun(rec, node_params(params_file, NODE_ESTIMATOR, ESTIMATOR_PARAMS),
+                node_params(params_file, NODE_CONTROLLER, CONTROLLER_PARAMS), from_start=from_start)
     rep['params_file'] = str(params_file) if params_file else None
     rep['bag_warning'] = rec.warning
     rep['skipped_wrong_frame'] = rec.skipped_frame
@@ -306,8 +255,6 @@ def run(bag_path, out_dir=None, *, params_file=None, from_start: bool = False) -
 
 def main(argv: list[str] | None = None) -> int:
     """Command line of scripts/rerun_gnc.py."""
-    import argparse
-    from starshade_msgs_py.params import ParameterError
     ap = argparse.ArgumentParser(prog='rerun_gnc.py', description='Re-run the estimator and controller over a bag.')
     ap.add_argument('bag')
     ap.add_argument('--out', default=None, help='write offline.json and offline.md here')

@@ -11,7 +11,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from starshade_sim.bag.analysis import LONGITUDINAL_LIMIT_M, NS, RunData, estimation_errors
+from starshade_msgs_py.requirements import LONGITUDINAL_REQUIREMENT_M
+from starshade_msgs_py.stamps import NS_PER_S as NS
+from starshade_sim.bag.metrics import RunData, estimation_errors
 
 DPI = 110
 THRESHOLD_STYLE = {0.7: ('tab:green', 'inner 0.7 m'), 0.9: ('tab:orange', 'outer 0.9 m'),
@@ -114,7 +116,7 @@ def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
     ax = fig.add_subplot()
     ax.plot(th, dz / 1e3, lw=0.8, color='tab:blue', label='z − d (true)')
     for s in (1, -1):
-        ax.axhline(s * LONGITUDINAL_LIMIT_M / 1e3, color='tab:red', lw=1, label='±250 km' if s > 0 else None)
+        ax.axhline(s * LONGITUDINAL_REQUIREMENT_M / 1e3, color='tab:red', lw=1, label='±250 km' if s > 0 else None)
     ax.set(xlabel=tlabel, ylabel='longitudinal error (km)',
            title=f'Longitudinal error (d = {lon["nominal_distance_m"] / 1e6:.4f} Mm, {lon["distance_source"]})')
     ax.grid(alpha=0.3)

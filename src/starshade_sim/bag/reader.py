@@ -17,15 +17,23 @@ metadata.yaml) so that every other tool, including `ros2 bag`, can open it again
 """
 from __future__ import annotations
 
+import argparse
+import contextlib
 import sqlite3
-import sys
 import struct
+import sys
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import numpy as np
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
+
+from starshade_msgs_py.stamps import NS_PER_S, header_ns
 
 # The project only uses standard Jazzy message types; one shared typestore is enough.
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -60,13 +68,14 @@ class BagReader:
     _mcap_files: list[Path] = field(default_factory=list)
     _db3_files: list[Path] = field(default_factory=list)
 
-    def __enter__(self) -> 'BagReader':
+    def __enter__(self) -> BagReader:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
     def close(self) -> None:
+        """Close the bag (idempotent)."""
         if self._any is not None:
             self._any.close()
             self._any = None
@@ -153,7 +162,6 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _open_rosbag2(path: Path) -> BagReader:
-    from rosbags.highlevel import AnyReader
     reader = AnyReader([path], default_typestore=TYPESTORE)
     reader.open()
     topics, counts = {}, {}
@@ -193,8 +201,6 @@ def _open_fallback(path: Path, mcaps: list[Path], db3s: list[Path], why: str) ->
 def _iter_mcap(files: list[Path], wanted: set[str] | None, stats: dict | None = None) -> Iterator[RawMessage]:
     """Messages of mcap files read front to back; a truncated tail ends the file quietly (the
     reason goes into stats['stop'])."""
-    from mcap.exceptions import EndOfFile
-    from mcap.reader import NonSeekingReader
     for f in files:
         with open(f, 'rb') as stream:
             reader = NonSeekingReader(stream, record_size_limit=1 << 31)
@@ -240,7 +246,6 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, str | None]:
     """Rewrite every readable message of `src` into a new rosbag2 mcap bag at `dst` (a directory
     that must not exist). Returns (messages written, warning of the source or None).
     Messages of types outside the Jazzy typestore are skipped (the project uses none)."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
     dst = Path(dst)
     if dst.exists():
         raise BagError(f'{dst}: already exists; choose a new output directory')
@@ -264,7 +269,6 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, str | None]:
 
 def main(argv: list[str] | None = None) -> int:
     """Command line of scripts/recover_bag.py (see its docstring)."""
-    import argparse
     ap = argparse.ArgumentParser(prog='recover_bag.py',
                                  description='Rewrite the readable part of a damaged bag into a new rosbag2 mcap bag.')
     ap.add_argument('src', help='damaged bag: directory (mcap/db3 without metadata.yaml) or .mcap/.db3 file')
@@ -365,7 +369,7 @@ def _fast_columns(msgtype: str, payloads: list[bytes]) -> dict[str, np.ndarray] 
     if msgtype != 'std_msgs/msg/Float64MultiArray':
         sec = body[:, 0:4].copy().view('<i4')[:, 0].astype(np.int64)
         nsec = body[:, 4:8].copy().view('<u4')[:, 0].astype(np.int64)
-        out['stamp_ns'] = sec * 1_000_000_000 + nsec
+        out['stamp_ns'] = sec * NS_PER_S + nsec
     for name, (off, n) in fields.items():
         out[name] = body[:, off:off + 8 * n].copy().view('<f8').reshape(len(payloads), n)
     return out
@@ -375,14 +379,15 @@ def _slow_columns(msgtype: str, payloads: list[bytes]) -> tuple[dict[str, np.nda
     """`decode_columns` by full deserialisation (any layout)."""
     msgs = []
     for p in payloads:
-        try:
+        # A damaged payload: rosbags raises whatever the garbage provokes.
+        with contextlib.suppress(Exception):
             msgs.append(TYPESTORE.deserialize_cdr(p, msgtype))
-        except Exception:      # damaged payload: rosbags raises whatever the garbage provokes
-            pass
     bad = len(payloads) - len(msgs)
     if not msgs:
         return {}, bad
-    xyz = lambda v: (v.x, v.y, v.z)
+
+    def xyz(v):
+        return (v.x, v.y, v.z)
     cols: dict[str, list] = {}
     if msgtype == 'std_msgs/msg/Float64MultiArray':
         width = max((len(m.data) for m in msgs), default=0)
@@ -391,7 +396,7 @@ def _slow_columns(msgtype: str, payloads: list[bytes]) -> tuple[dict[str, np.nda
             data[i, :len(m.data)] = m.data
         return {'data': data}, bad
     for m in msgs:
-        row = {'stamp_ns': int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)}
+        row = {'stamp_ns': header_ns(m.header)}
         if msgtype == 'nav_msgs/msg/Odometry':
             row.update(pos=xyz(m.pose.pose.position), pos_cov=m.pose.covariance,
                        vel=xyz(m.twist.twist.linear), vel_cov=m.twist.covariance)

@@ -32,15 +32,17 @@ class BagWriter:
         self._open = True
 
     def write(self, topic: str, t_ns: int, raw: bytes) -> None:
+        """Write one serialised message of `topic` at log time `t_ns`."""
         self._writer.write(self._connections[topic], int(t_ns), bytes(raw))
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def close(self) -> None:
+        """Close the bag (idempotent)."""
         if self._open:
             self._open = False
             self._writer.close()
 
-    def __enter__(self) -> 'BagWriter':
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc) -> None:

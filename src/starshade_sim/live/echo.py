@@ -27,7 +27,11 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
+import rclpy
 import yaml
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosidl_parser import definition as d
 
 DEFAULT_TRUNCATE_LENGTH = 128   # ros2 topic echo's default
 TOOL_NODE_NAME = 'starshade_topic_tool'
@@ -44,6 +48,7 @@ _Dumper.add_representer(OrderedDict, lambda d, data: d.represent_mapping('tag:ya
 
 
 def is_message(obj) -> bool:
+    """Whether `obj` is a ROS message instance (has its field introspection)."""
     return hasattr(obj, 'get_fields_and_field_types')
 
 
@@ -59,7 +64,6 @@ DEFAULT_FORMAT = Format()
 
 
 def _type_name(t) -> str:
-    from rosidl_parser import definition as d
     if isinstance(t, d.BasicType):
         return t.typename
     if isinstance(t, d.AbstractString):
@@ -75,7 +79,6 @@ def _type_name(t) -> str:
 
 def _array_info(value, field_type) -> str:
     """--no-arr placeholder, worded as the CLI's."""
-    from rosidl_parser import definition as d
     name = _type_name(field_type.value_type)
     if isinstance(field_type, d.Array):
         return f'<array type: {name}[{field_type.size}]>'
@@ -105,7 +108,7 @@ def _convert(value, fmt: Format, field_type=None):
         items = value.tolist() if isinstance(value, (np.ndarray, array.array)) else list(value)
         cut = truncate is not None and len(items) > truncate
         out = [_convert(v, fmt) for v in (items[:truncate] if cut else items)]
-        return out + ['...'] if cut else out
+        return [*out, '...'] if cut else out
     if is_message(value):
         return message_to_ordereddict(value, fmt)
     if isinstance(value, np.generic):
@@ -200,7 +203,6 @@ def _make_node(rclpy):
 def _adapted_qos(node, topic: str):
     """Reliable / transient-local only when every publisher offers it (the CLI's rule), so that
     the subscription is compatible with whatever publishes and lossless when it can be."""
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     infos = node.get_publishers_info_by_topic(topic)
     qos = QoSProfile(depth=100)
     if infos and any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos):
@@ -231,8 +233,6 @@ def echo(topic: str, *, msg_type: str | None = None, field: str | None = None, c
          wait_s: float = 10.0, out=sys.stdout) -> int:
     """Print messages of `topic` until `count` were printed (forever when None). Exit code."""
     set_domain(domain_id)
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
     rclpy.init()
     try:
         node = _make_node(rclpy)
@@ -298,7 +298,6 @@ def topic_list(*, show_types: bool = False, count_only: bool = False, verbose: b
                out=sys.stdout) -> int:
     """Print the graph's topics like `ros2 topic list [-t] [-c] [-v]`."""
     set_domain(domain_id)
-    import rclpy
     rclpy.init()
     try:
         node = _make_node(rclpy)

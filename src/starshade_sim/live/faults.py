@@ -16,7 +16,17 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
+from rclpy.executors import SingleThreadedExecutor
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from starshade_msgs_py.stamps import NS_PER_S, header_ns, s_to_ns, time_ns
 from starshade_msgs_py.topics import FRAME_FORMATION
+from starshade_ros.messages import to_time
+from starshade_ros.node import RELIABLE
 
 MEASUREMENT_TOPICS = ('/sensors/shear', '/sensors/range')
 DELTA_V_TOPIC = '/gnc/delta_v_cmd'
@@ -40,22 +50,17 @@ MEASUREMENT_REASON = {'nan': 'non-finite', 'inf': 'non-finite', 'neg_inf': 'non-
 
 
 class FaultError(ValueError):
+    """A fault cannot be built or injected as asked."""
     pass
 
 
-def _time(t_ns: int):
-    from builtin_interfaces.msg import Time
-    t_ns = max(int(t_ns), 0)
-    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
-
-
-def _stamp_ns(msg) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+def _time(t_ns: int) -> Time:
+    """A stamp clipped at sim time 0 (a 'past' tag cannot precede the run)."""
+    return to_time(max(int(t_ns), 0))
 
 
 def default_measurement(topic: str, tick_ns: int):
     """A plausible sample of `topic` at `tick_ns` (used when no real message has been seen)."""
-    from geometry_msgs.msg import PoseWithCovarianceStamped
     m = PoseWithCovarianceStamped()
     m.header.stamp = _time(tick_ns)
     m.header.frame_id = FRAME_FORMATION
@@ -95,20 +100,19 @@ def measurement_fault(kind: str, topic: str, tick_ns: int, template=None):
     elif kind == 'wrong_frame':
         m.header.frame_id = WRONG_FRAME
     elif kind == 'future':
-        m.header.stamp = _time(tick_ns + int(FAR_FUTURE_S * 1e9))
+        m.header.stamp = _time(tick_ns + s_to_ns(FAR_FUTURE_S))
     elif kind == 'past':
-        m.header.stamp = _time(tick_ns - int(FAR_PAST_S * 1e9))
+        m.header.stamp = _time(tick_ns - s_to_ns(FAR_PAST_S))
     return m
 
 
 def delta_v_fault(kind: str, tick_ns: int):
     """A rogue Vector3Stamped Δv command stamped `tick_ns` ('future': 1e6 s later, finite small Δv)."""
-    from geometry_msgs.msg import Vector3Stamped
     if kind not in DELTA_V_KINDS:
         raise FaultError(f'--kind {kind}: not a fault of {DELTA_V_TOPIC} ({", ".join(DELTA_V_KINDS)})')
     m = Vector3Stamped()
     m.header.frame_id = FRAME_FORMATION
-    m.header.stamp = _time(tick_ns + (int(FAR_FUTURE_S * 1e9) if kind == 'future' else 0))
+    m.header.stamp = _time(tick_ns + (s_to_ns(FAR_FUTURE_S) if kind == 'future' else 0))
     v = {'nan': math.nan, 'inf': math.inf, 'huge': HUGE, 'future': 0.001}[kind]
     m.vector.x, m.vector.y, m.vector.z = v, v, v
     return m
@@ -116,7 +120,6 @@ def delta_v_fault(kind: str, tick_ns: int):
 
 def thruster_fault(kind: str, n_thrusters: int = 16):
     """A rogue Float64MultiArray of on-times (s); only index 0 is bad, except `wrong_length`."""
-    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
     if kind not in THRUSTER_KINDS:
         raise FaultError(f'--kind {kind}: not a fault of {THRUSTER_TOPIC} ({", ".join(THRUSTER_KINDS)})')
     data = [0.0] * n_thrusters
@@ -131,6 +134,7 @@ def thruster_fault(kind: str, n_thrusters: int = 16):
 
 
 def build(topic: str, kind: str, tick_ns: int, template=None):
+    """The rogue message of `kind` for `topic` at `tick_ns` (`template`: a real message to copy)."""
     if topic in MEASUREMENT_TOPICS:
         return measurement_fault(kind, topic, tick_ns, template)
     if topic == DELTA_V_TOPIC:
@@ -141,12 +145,12 @@ def build(topic: str, kind: str, tick_ns: int, template=None):
 
 
 def message_type(topic: str):
-    from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
-    from std_msgs.msg import Float64MultiArray
+    """The message class published on `topic`."""
     return {DELTA_V_TOPIC: Vector3Stamped, THRUSTER_TOPIC: Float64MultiArray}.get(topic, PoseWithCovarianceStamped)
 
 
 def check_kinds(topic: str, kinds: list[str]) -> None:
+    """Raise FaultError unless every kind is a fault of `topic`."""
     if topic not in KINDS:
         raise FaultError(f'--topic {topic}: cannot inject on it (one of {", ".join(KINDS)})')
     bad = [k for k in kinds if k not in KINDS[topic]]
@@ -156,6 +160,7 @@ def check_kinds(topic: str, kinds: list[str]) -> None:
 
 @dataclass
 class Injection:
+    """One rogue message sent: the tick, the fault kind and the stamp it carried."""
     tick_ns: int
     kind: str
     stamp_ns: int | None = None       # stamp of the rogue message (measurements and Δv)
@@ -174,13 +179,8 @@ class RoguePublisher:
 
     def run(self, wait_s: float = 120.0, min_subscribers: int = 1) -> list[Injection]:
         """Block until every rogue message is out (or `wait_s` without a usable clock: FaultError)."""
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
         check_kinds(self.topic, self.kinds)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+        qos = RELIABLE
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=self.domain_id)
         node = rclpy.create_node('fault_injector', context=ctx, enable_rosout=False, start_parameter_services=False)
@@ -192,13 +192,13 @@ class RoguePublisher:
         plan = [k for _ in range(self.count) for k in self.kinds]
 
         def on_clock(msg):
-            state['tick_ns'] = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+            state['tick_ns'] = time_ns(msg.clock)
 
         ours: set = set()           # our own rogue messages come back on our subscription
 
         def signature(msg):
             p = msg.pose.pose.position
-            return (_stamp_ns(msg), msg.header.frame_id, repr(p.x), repr(p.y), repr(p.z))
+            return (header_ns(msg.header), msg.header.frame_id, repr(p.x), repr(p.y), repr(p.z))
 
         def on_real(msg):
             if signature(msg) in ours or msg.pose.covariance[0] < 0.0:      # rogue, or a no-sample marker
@@ -222,7 +222,7 @@ class RoguePublisher:
                 if last_tick is not None and t < last_tick:
                     break            # clock went backwards: a new run; stop
                 last_tick = t
-                tick = t // 1_000_000_000
+                tick = t // NS_PER_S
                 if tick < next_tick:
                     continue
                 kind = plan[0]
@@ -233,7 +233,7 @@ class RoguePublisher:
                     ours.add(signature(msg))
                 pub.publish(msg)
                 plan.pop(0)
-                stamp = _stamp_ns(msg) if hasattr(msg, 'header') else None
+                stamp = header_ns(msg.header) if hasattr(msg, 'header') else None
                 self.sent.append(Injection(t, kind, stamp))
                 next_tick = tick + self.every
             # let reliable delivery finish before the participant goes away

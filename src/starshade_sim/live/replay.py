@@ -17,28 +17,23 @@ import argparse
 import sys
 import time
 
-from starshade_msgs_py.topics import QOS_DEPTH
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
 
+from starshade_msgs_py.stamps import NS_PER_S
+from starshade_ros.messages import clock_msg
+from starshade_ros.node import RELIABLE
 from starshade_sim.bag.reader import BagError, open_bag
 from starshade_sim.live.echo import import_message, set_domain
 
 CLOCK_TOPIC = '/clock'
 
 
-def _qos():
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    # The project's QoS (reliable, deep keep-last): compatible with reliable and best-effort
-    # subscribers alike, and deep enough that a flat-out replay does not overrun a listener.
-    return QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-
-
 def _clock_bytes(t_ns: int) -> bytes:
-    from rclpy.serialization import serialize_message
-    from rosgraph_msgs.msg import Clock
-    msg = Clock()
-    msg.clock.sec, msg.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
-    return serialize_message(msg)
+    return serialize_message(clock_msg(t_ns))
 
 
 def replay(bag_path: str, *, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,
@@ -64,21 +59,18 @@ def replay(bag_path: str, *, rate: float = 1.0, topics: list[str] | None = None,
         bag.close()
         return 1
     set_domain(domain_id)
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
     rclpy.init()
     try:
         node = rclpy.create_node('starshade_bag_replay', enable_rosout=False, start_parameter_services=False)
         pubs = {}
         for topic, type_name in selected.items():
             try:
-                pubs[topic] = node.create_publisher(import_message(type_name), topic, _qos())
+                pubs[topic] = node.create_publisher(import_message(type_name), topic, RELIABLE)
             except ValueError as exc:
                 print(f'replay_bag: warning: skipping {topic}: {exc}', file=sys.stderr)
         synth_clock = CLOCK_TOPIC not in pubs
         if synth_clock:
-            from rosgraph_msgs.msg import Clock
-            pubs[CLOCK_TOPIC] = node.create_publisher(Clock, CLOCK_TOPIC, _qos())
+            pubs[CLOCK_TOPIC] = node.create_publisher(Clock, CLOCK_TOPIC, RELIABLE)
         if wait_subscribers:
             _wait_for_subscribers(node, rclpy, pubs, wait_subscribers, wait_s)
         sent = 0
@@ -108,11 +100,10 @@ def _wait_acked(pubs, timeout_s: float) -> None:
     sample. Measured here: a flat-out replay overruns a listener's receive buffers and the lost
     samples come back only through the reliable protocol's repairs (heartbeat period ~3 s), so
     exiting right after the last publish would lose them."""
-    from rclpy.duration import Duration
     deadline = time.monotonic() + timeout_s
     for topic, pub in pubs.items():
         left = max(deadline - time.monotonic(), 0.0)
-        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * NS_PER_S))):
             print(f'replay_bag: warning: {topic}: not every subscriber acknowledged every message '
                   f'within {timeout_s:g} s', file=sys.stderr)
 
@@ -144,7 +135,7 @@ def _play_once(bag, pubs, topics: set[str], rate: float, synth_clock: bool, ok) 
         if first_ns is None:
             first_ns = m.log_ns
         if rate > 0:
-            due = wall0 + (m.log_ns - first_ns) / 1e9 / rate
+            due = wall0 + (m.log_ns - first_ns) / NS_PER_S / rate
             while (delay := due - time.monotonic()) > 0 and ok():
                 time.sleep(min(delay, 0.1))      # short naps: a signal is noticed at once
         if not ok():

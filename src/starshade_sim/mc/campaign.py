@@ -24,21 +24,30 @@ import sys
 import time
 import traceback
 import zlib
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
+import yaml
+from distributed import Client, LocalCluster, as_completed, get_worker
+from tqdm import tqdm
 
+from starshade_msgs_py.jsonio import json_default
 from starshade_sim.run import dispersions
+from starshade_sim.run.graph import DomainBusy, GraphRun
+from starshade_sim.run.inprocess import run_inprocess
+from starshade_sim.run.orchestrator import run_summary
 from starshade_sim.run.scenario import DEFAULT_SCENARIO, DISPERSIONS, Scenario, load_scenario
+from starshade_sim.run.setup import prepare_run
+from starshade_sim.run.summary import write_summary
 
 BASELINE = 'baseline'
 NO_DISPERSIONS = 'no_dispersions'
 MODES = ('inprocess', 'dds')
 CONFIG_FILE = 'campaign_config.json'
 SESSIONS_FILE = 'sessions.jsonl'     # one line per run_campaign call: command and timing
-RUN_FORMATION = Path(__file__).resolve().parents[3] / 'scripts' / 'run_formation.py'
 
 Override = tuple[str, str, Any]     # (node or 'dispersions', key, value)
 
@@ -85,7 +94,6 @@ def scenario_with(path: str | None, overrides: tuple[Override, ...]) -> Scenario
 
 def parse_override(text: str) -> Override:
     """`NODE.KEY=VALUE` (VALUE as YAML), as run_formation.py's --set."""
-    import yaml
     key, sep, value = text.partition('=')
     node, dot, name = key.partition('.')
     if not sep or not dot or not name:
@@ -111,8 +119,8 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
         if spec.mode == 'inprocess':
             record['run_info'], record['summary'] = _run_inprocess(scenario, spec)
         else:
-            record['run_info'], record['summary'] = _run_dds(spec)
-    except Exception as e:   # noqa: BLE001 — any failure of a run is a result to record
+            record['run_info'], record['summary'] = _run_dds(scenario, spec)
+    except Exception as e:
         record.update(error=f'{type(e).__name__}: {e}', traceback=traceback.format_exc())
     record['worker'] = _worker_name()
     record['wall_s'] = time.perf_counter() - t0
@@ -123,44 +131,39 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
 
 
 def _run_inprocess(scenario: Scenario, spec: RunSpec) -> tuple[dict, dict]:
-    from starshade_sim.run.inprocess import prepare_run, run_inprocess
     setup = prepare_run(scenario, spec.seed, spec.duration_s)
-    info = setup.run_info()
-    return info, run_inprocess(setup)
+    return setup.run_info(), run_inprocess(setup)
 
 
-def _run_dds(spec: RunSpec) -> tuple[dict, dict]:
-    """The real node graph, through run_formation.py, on a ROS domain of this worker's own. If the
-    domain is taken (exit 3: another campaign or an engineer's run), try two others."""
+def _run_dds(scenario: Scenario, spec: RunSpec) -> tuple[dict, dict]:
+    """The real node graph, on a ROS domain of this worker's own. If the domain is taken
+    (another campaign or an engineer's run), try two others."""
     if spec.dds_dir is None:
         raise CampaignError('DDS mode needs RunSpec.dds_dir')
     out = Path(spec.dds_dir)
-    cmd = [sys.executable, str(RUN_FORMATION), '--duration', repr(spec.duration_s), '--seed', str(spec.seed),
-           '--out', str(out), '--no-progress', '--no-bag']
-    if spec.scenario is not None:
-        cmd += ['--scenario', spec.scenario]
-    for node, key, value in spec.overrides:
-        cmd += ['--set', f'{node}.{key}={json.dumps(value)}']
+    out.mkdir(parents=True, exist_ok=True)
+    setup = prepare_run(scenario, spec.seed, spec.duration_s)
     slot = _worker_slot()
+    busy = None
     for attempt in range(3):
         domain = (spec.domain_base + slot + 64 * attempt) % 233
-        proc = subprocess.run([*cmd, '--domain-id', str(domain)], capture_output=True, text=True)
-        if proc.returncode != 3:
+        try:
+            stats, completed, interrupted = GraphRun(setup, out, None, 'mcap', False, domain).run()
             break
-    summary_path = out / 'summary.json'
-    if proc.returncode != 0 or not summary_path.is_file():
-        tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
-        raise RuntimeError(f'run_formation.py exited with code {proc.returncode} (domain {domain}): '
-                           + ' | '.join(tail))
-    summary = json.loads(summary_path.read_text())
+        except DomainBusy as e:
+            busy = e
+    else:
+        raise RuntimeError(f'no free ROS domain: {busy}')
+    summary = run_summary(setup, stats, completed, interrupted, scenario, None)
+    write_summary(out / 'summary.json', summary)
+    if not completed:
+        raise RuntimeError(f'the DDS run did not complete (domain {domain}); see {out / "logs"}')
     info_keys = ('seed', 'duration_s', 'epoch_tdb_jd', 'formation_frame_icrf', 'dispersions')
-    info = {k: summary.pop(k) for k in info_keys if k in summary}
-    return info, summary
+    return {k: summary.pop(k) for k in info_keys if k in summary}, summary
 
 
 def _worker_name() -> str | None:
     try:
-        from distributed import get_worker
         return str(get_worker().name)
     except (ImportError, ValueError):
         return None
@@ -191,15 +194,18 @@ class CampaignConfig:
     domain_base: int = 40
 
     def scenario_sha256(self) -> str:
+        """SHA-256 of the scenario file (the packaged default when none is given)."""
         path = Path(self.scenario) if self.scenario is not None else DEFAULT_SCENARIO
         return hashlib.sha256(path.read_bytes()).hexdigest()
 
     def identity(self) -> dict[str, Any]:
+        """What makes two campaigns the same (resume refuses a different one)."""
         return {'seed': self.seed, 'duration_s': float(self.duration_s), 'mode': self.mode,
                 'scenario_sha256': self.scenario_sha256(),
                 'overrides': [list(o) for o in self.overrides]}
 
     def to_json(self) -> dict[str, Any]:
+        """The configuration as plain JSON data."""
         return {**asdict(self), 'overrides': [list(o) for o in self.overrides],
                 'scenario_sha256': self.scenario_sha256()}
 
@@ -254,6 +260,7 @@ def load_record(path: Path) -> dict[str, Any] | None:
 
 
 def is_complete(record: dict[str, Any] | None) -> bool:
+    """Whether a run record exists and holds a summary (no error)."""
     return bool(record) and record.get('error') is None and 'summary' in record
 
 
@@ -265,15 +272,6 @@ def write_record(out: Path, record: dict[str, Any]) -> Path:
     tmp.write_text(json.dumps(record, indent=1, default=json_default) + '\n')
     os.replace(tmp, path)
     return path
-
-
-def json_default(x: Any) -> Any:
-    """numpy scalars and arrays as plain JSON."""
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(type(x))
 
 
 def check_resume(config: CampaignConfig, out: Path) -> None:
@@ -295,7 +293,6 @@ def dask_client(workers: int = 2, scheduler: str | None = None, memory_limit: st
     """A Client of an existing scheduler, or of a LocalCluster of single-threaded processes (the
     cores are single-threaded Python: processes, not threads, give parallelism). The dashboard
     takes a random free port, so that several campaigns on one machine do not fight over 8787."""
-    from distributed import Client, LocalCluster
     if scheduler is not None:
         with Client(scheduler) as client:
             yield client
@@ -311,9 +308,6 @@ def run_campaign(config: CampaignConfig, out: Path, client: Any,
     """Execute every run of `config` not yet completed in `out` on `client`; return the timing of
     this session, also appended (with `command`) to DIR/sessions.jsonl for the report. `run_fn` is
     the per-run function shipped to the workers (tests substitute one)."""
-    from distributed import as_completed
-    from tqdm import tqdm
-
     check_resume(config, out)
     specs = plan(config, out)
     todo = [s for s in specs if not is_complete(load_record(run_path(out, s)))]
@@ -328,7 +322,7 @@ def run_campaign(config: CampaignConfig, out: Path, client: Any,
             spec = futures[future]
             try:
                 record = future.result()
-            except Exception as e:   # noqa: BLE001 — e.g. the worker died (KilledWorker)
+            except Exception as e:
                 record = {'index': spec.index, 'seed': spec.seed, 'variant': spec.variant, 'mode': spec.mode,
                           'duration_s': spec.duration_s, 'error': f'{type(e).__name__}: {e}',
                           'traceback': traceback.format_exc()}

@@ -24,8 +24,15 @@ from typing import Any
 
 import numpy as np
 
-from starshade_sim.mc.campaign import BASELINE, NO_DISPERSIONS, CampaignConfig, is_complete, json_default, load_sessions
-from starshade_sim.run.summary import LATERAL_REQUIREMENT_M, LONGITUDINAL_REQUIREMENT_M
+from starshade_msgs_py.jsonio import json_default
+from starshade_msgs_py.requirements import (
+    CORRECTION_REASON,
+    LATERAL_REQUIREMENT_M,
+    LONGITUDINAL_REQUIREMENT_M,
+    classify_drifts,
+)
+from starshade_msgs_py.topics import NODE_ENV, NODE_RANGE, NODE_SHEAR
+from starshade_sim.mc.campaign import BASELINE, NO_DISPERSIONS, CampaignConfig, is_complete, load_sessions
 
 SETTLE_S = 1800.0    # drifts starting later than this are past the start-up transient (see above)
 PLOTS = {
@@ -39,19 +46,19 @@ PLOTS = {
 }
 
 
+def _drifts(summary: dict[str, Any]):
+    return classify_drifts(summary['burn_times_s'], [r == CORRECTION_REASON for r in summary['burn_reasons']])
+
+
 def split_drifts(summary: dict[str, Any]) -> tuple[list[float], list[float]]:
     """(nominal drifts, drifts ended by a correction burn) of one run, from its burn list."""
-    times, reasons = summary['burn_times_s'], summary['burn_reasons']
-    nominal, corrected = [], []
-    for t0, t1, end in zip(times, times[1:], reasons[1:]):
-        (nominal if end == 'inner' else corrected).append(t1 - t0)
-    return nominal, corrected
+    drifts = _drifts(summary)
+    return [float(x) for x in drifts.nominal_s], [float(x) for x in drifts.corrected_s]
 
 
 def steady_drifts(summary: dict[str, Any]) -> list[float]:
     """Nominal drifts of one run that start after SETTLE_S."""
-    times, reasons = summary['burn_times_s'], summary['burn_reasons']
-    return [t1 - t0 for t0, t1, end in zip(times, times[1:], reasons[1:]) if end == 'inner' and t0 >= SETTLE_S]
+    return [float(x) for x in _drifts(summary).steady_nominal_s(SETTLE_S)]
 
 
 def mean_drifts(summary: dict[str, Any]) -> dict[str, float]:
@@ -70,7 +77,7 @@ def run_features(record: dict[str, Any]) -> list[tuple[str, str, float]]:
     the drift: lateral norms, the mean unknown thrust bias (a net Δv scale error; per-thruster noise
     averages out over the 16 thrusters), RMS tilts."""
     d = record['run_info']['dispersions']
-    env, shear, range_ = d['starshade_env'], d['shear_sensor'], d['range_sensor']
+    env, shear, range_ = d[NODE_ENV], d[NODE_SHEAR], d[NODE_RANGE]
     pos, vel = np.array(env['dispersion.initial_position_offset_m']), np.array(env['dispersion.initial_velocity_offset_mps'])
     mag = np.array(env['dispersion.thrust_magnitude_bias_unknown'])
     tilt = np.array(env['dispersion.thrust_angle_bias_unknown_rad'])
@@ -303,6 +310,7 @@ def results_table(report: dict[str, Any]) -> str:
 
 
 def markdown(report: dict[str, Any]) -> str:
+    """The report as Markdown."""
     c = report['config']
     lines = [f"# Monte Carlo campaign: {c['runs']} × {c['duration_s']:.0f} s, seed {c['seed']}", '',
              f"Scenario: `{c['scenario'] or 'worst_case.yaml (packaged)'}`, mode {c['mode']}"
@@ -377,9 +385,11 @@ def _code_note(code: dict[str, Any] | None) -> str:
 # ----------------------------------------------------------------------------- plots
 
 def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]], folder: Path) -> None:
-    import matplotlib
+    # Imported only when plotting (matplotlib is the slowest import of the campaign tools); the
+    # backend must be chosen before pyplot is imported.
+    import matplotlib  # noqa: PLC0415
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415
 
     ok = [r for r in by_variant.get(BASELINE, []) if is_complete(r)]
     idx = [r['index'] for r in ok]

@@ -72,6 +72,7 @@ class RunDraw:
     estimate_error: np.ndarray      # (9,) [position, velocity, acceleration] in F
 
     def initial_estimate_params(self, truth: Truth) -> dict[str, list[float]]:
+        """The estimator's initial-estimate parameters: the truth plus the drawn error."""
         e = self.estimate_error
         return {
             'initial.position_m': (truth.relative.position + e[0:3]).tolist(),

@@ -3,6 +3,7 @@ small monitor node in the orchestrator's process that follows the run (progress,
 published estimate for restarts). Crashed nodes other than the environment are restarted."""
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import os
@@ -13,11 +14,21 @@ import time
 from pathlib import Path
 from typing import Any
 
-from starshade_msgs_py.topics import (GRAPH_NODES, NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER,
-                                      NODE_ENV, NODE_ESTIMATOR, NODE_RANGE, NODE_RECORDER, NODE_SHEAR)
-
-from starshade_sim.run.inprocess import RunSetup
+from starshade_msgs_py.decode import estimate_from_msgs
+from starshade_msgs_py.stamps import header_ns, ns_to_s
+from starshade_msgs_py.topics import (
+    GRAPH_NODES,
+    NODE_ALLOCATOR,
+    NODE_ATTITUDE,
+    NODE_CONTROLLER,
+    NODE_ENV,
+    NODE_ESTIMATOR,
+    NODE_RANGE,
+    NODE_RECORDER,
+    NODE_SHEAR,
+)
 from starshade_sim.run.scenario import write_params_file
+from starshade_sim.run.setup import RunSetup
 
 # Same entry points as the console scripts in pyproject.toml.
 ENTRY_POINTS = {
@@ -43,6 +54,7 @@ class DomainBusy(Exception):
 
 
 def node_command(node: str, params_file: Path) -> list[str]:
+    """The command line that starts `node` with `params_file`."""
     module, func = ENTRY_POINTS[node]
     return [sys.executable, '-c', f'from {module} import {func}; raise SystemExit({func}())',
             '--ros-args', '--params-file', str(params_file)]
@@ -86,13 +98,14 @@ class GraphRun:
 
     # ----------------------------------------------------------------- monitor node
     def _make_monitor(self):
-        import rclpy
-        from geometry_msgs.msg import AccelWithCovarianceStamped
-        from nav_msgs.msg import Odometry
-        from rclpy.signals import SignalHandlerOptions
+        # rclpy is imported here, not at the top, so that importing this module (the orchestrator
+        # and the campaign code do, for an in-process run too) does not need ROS.
+        import rclpy  # noqa: PLC0415
+        from geometry_msgs.msg import AccelWithCovarianceStamped  # noqa: PLC0415
+        from nav_msgs.msg import Odometry  # noqa: PLC0415
+        from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
-        from starshade_ros import messages as ros
-        from starshade_ros.node import RELIABLE
+        from starshade_ros.node import RELIABLE  # noqa: PLC0415
 
         os.environ['ROS_DOMAIN_ID'] = str(self.domain)
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)   # our own SIGINT/SIGTERM handling
@@ -102,7 +115,7 @@ class GraphRun:
             if self._first_tick_wall is None:
                 self._first_tick_wall = time.perf_counter()
             p = msg.pose.pose.position
-            self.sim_time_s = ros.from_time(msg.header.stamp) / 1e9
+            self.sim_time_s = ns_to_s(header_ns(msg.header))
             self.lateral_m = float((p.x ** 2 + p.y ** 2) ** 0.5)
 
         def on_odom(msg):
@@ -117,11 +130,10 @@ class GraphRun:
 
     def _last_estimate(self):
         """The last complete published estimate (position/velocity and acceleration of one stamp)."""
-        from starshade_ros import messages as ros
         odom, accel = self._odom, self._accel
         if odom is None or accel is None or odom.header.stamp != accel.header.stamp:
             return None
-        return ros.estimate_from_msgs(odom, accel)
+        return estimate_from_msgs(odom, accel)
 
     def _our_nodes_in_domain(self, rclpy, node, wait_s: float = 1.0) -> list[str]:
         deadline = time.monotonic() + wait_s
@@ -131,9 +143,12 @@ class GraphRun:
 
     # ----------------------------------------------------------------- processes
     def _start(self, node: str, params_file: Path) -> None:
-        log = open(self.logs / f'{node}.log', 'ab')
-        self.procs[node] = subprocess.Popen(node_command(node, params_file), env=self.child_env, stdout=log,
-                                            stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
+        # The child holds its own copy of the log's descriptor; ours can close at once. preexec_fn
+        # only calls prctl (async-signal-safe), the one way to tie a child's life to ours.
+        with open(self.logs / f'{node}.log', 'ab') as log:
+            self.procs[node] = subprocess.Popen(node_command(node, params_file), env=self.child_env, stdout=log,
+                                                stderr=subprocess.STDOUT,
+                                                preexec_fn=_die_with_parent)  # noqa: PLW1509
 
     def _restart(self, node: str) -> None:
         """A crashed node comes back with its parameters (the estimator also with its last
@@ -208,10 +223,8 @@ class GraphRun:
                 for node in dead:
                     self._restart(node)
             if completed:
-                try:
+                with contextlib.suppress(subprocess.TimeoutExpired):
                     self.procs[NODE_RECORDER].wait(30.0)
-                except subprocess.TimeoutExpired:
-                    pass
         except Interrupted:
             interrupted = True
         finally:
@@ -240,10 +253,8 @@ def restore_params(estimate) -> dict[str, Any]:
 
 def _die_with_parent() -> None:
     """Children get SIGTERM (and close cleanly) if the orchestrator itself is killed."""
-    try:
+    with contextlib.suppress(OSError):
         ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 def _rss_mb(pid: int) -> float:

@@ -1,86 +1,43 @@
-"""Setting up one run (scenario + seed → every node's parameters) and running it in-process: the
-same cores the nodes wrap, stepped by a plain loop in the lockstep order, exchanging the same
-dataclasses the nodes convert to and from messages."""
+"""Running one run in-process: the same cores the nodes wrap, stepped by a plain loop in the
+lockstep order, exchanging the same dataclasses the nodes convert to and from messages."""
 from __future__ import annotations
 
-import json
 import math
 import resource
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-import numpy as np
-
-from starshade_msgs_py.params import component_rng, validate
-from starshade_msgs_py.topics import (GRAPH_NODES, NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER,
-                                      NODE_ENV, NODE_ESTIMATOR, NODE_RANGE, NODE_SHEAR)
+from starshade_gnc.allocator import ThrustAllocator
+from starshade_gnc.config import AllocatorConfig, ControllerConfig, EstimatorConfig
+from starshade_gnc.deadband import DeadbandController
+from starshade_gnc.estimator import Estimator
+from starshade_msgs_py.decode import published_estimate
+from starshade_msgs_py.params import component_rng
+from starshade_msgs_py.topics import (
+    NODE_ALLOCATOR,
+    NODE_ATTITUDE,
+    NODE_CONTROLLER,
+    NODE_ENV,
+    NODE_ESTIMATOR,
+    NODE_RANGE,
+    NODE_SHEAR,
+)
 from starshade_msgs_py.types import Diagnostic
-
-from starshade_sim.run import dispersions
-from starshade_sim.run.scenario import Scenario, node_specs
+from starshade_sensing.attitude import AttitudeSensor
+from starshade_sensing.config import AttitudeSensorConfig, RangeConfig, ShearConfig
+from starshade_sensing.range import RangeSensor
+from starshade_sensing.shear import ShearSensor
+from starshade_sim.bag.writer import BagWriter
+from starshade_sim.run.setup import RunSetup
 from starshade_sim.run.summary import RunStats
-
-
-@dataclass
-class RunSetup:
-    """Everything that defines a run: resolved, validated parameters of every node (including the
-    drawn per-run dispersions and the seed) and the environment core built from them at t = 0."""
-    seed: int
-    duration_s: float
-    node_params: dict[str, dict[str, Any]]
-    drawn: dict[str, dict[str, Any]]    # the per-run values drawn for this seed, by node
-    environment: Any            # starshade_env.environment.Environment, not yet stepped
-
-    @property
-    def ticks(self) -> int:
-        return int(round(self.duration_s))
-
-    def run_info(self) -> dict[str, Any]:
-        env = self.environment
-        return {
-            'seed': self.seed,
-            'duration_s': self.duration_s,
-            'epoch_tdb_jd': float(env.epoch_tdb_jd),
-            'formation_frame_icrf': {axis: [float(x) for x in row]
-                                     for axis, row in zip('xyz', np.asarray(env.formation_frame_icrf))},
-            'dispersions': self.drawn,
-        }
-
-
-def prepare_run(scenario: Scenario, seed: int, duration_s: float) -> RunSetup:
-    from starshade_env.config import EnvConfig
-    from starshade_env.environment import Environment
-
-    params = {node: scenario.params(node) for node in GRAPH_NODES}
-    draw = dispersions.draw(scenario.dispersions(), seed)
-    for node, values in draw.node_params.items():
-        params[node].update(values)
-    for node in GRAPH_NODES:
-        params[node]['seed'] = int(seed)
-    params[NODE_ENV]['duration_s'] = float(duration_s)
-    env = Environment(EnvConfig.from_params(params[NODE_ENV]), component_rng(seed, NODE_ENV))
-    drawn = {**draw.node_params, NODE_ESTIMATOR: draw.initial_estimate_params(env.truth())}
-    params[NODE_ESTIMATOR].update(drawn[NODE_ESTIMATOR])
-    params = {node: validate(node_specs(node), p, where=node) for node, p in params.items()}
-    return RunSetup(int(seed), float(duration_s), params, drawn, env)
 
 
 def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 'mcap',
                   progress: Callable[[float, float], None] | None = None) -> dict[str, Any]:
     """Run the lockstep loop without DDS. With `bag_path`, every message the nodes would publish
     is serialised with rclpy and written to a rosbag2 bag. Returns the run's statistics."""
-    from starshade_gnc.allocator import ThrustAllocator
-    from starshade_ros.messages import published_estimate
-    from starshade_gnc.config import AllocatorConfig, ControllerConfig, EstimatorConfig
-    from starshade_gnc.deadband import DeadbandController
-    from starshade_gnc.estimator import Estimator
-    from starshade_sensing.attitude import AttitudeSensor
-    from starshade_sensing.config import AttitudeSensorConfig, RangeConfig, ShearConfig
-    from starshade_sensing.range import RangeSensor
-    from starshade_sensing.shear import ShearSensor
-
     p, seed = setup.node_params, setup.seed
     env = setup.environment
     shear_sensor = ShearSensor(ShearConfig.from_params(p[NODE_SHEAR]), component_rng(seed, NODE_SHEAR))
@@ -134,11 +91,11 @@ class _InProcessRecorder:
     """Serialises exactly what each node would publish at this tick, in the order they would."""
 
     def __init__(self, path: Path, storage: str):
-        from rclpy.serialization import serialize_message
+        # Imported here, not at the top: an in-process run without a bag (every Monte Carlo
+        # run) needs no ROS at all.
+        from rclpy.serialization import serialize_message  # noqa: PLC0415
 
-        from starshade_ros import messages as ros
-
-        from starshade_sim.bag.writer import BagWriter
+        from starshade_ros import messages as ros  # noqa: PLC0415
         self.ros = ros
         self.serialize = serialize_message
         self.writer = BagWriter(path, storage)
@@ -168,15 +125,3 @@ class _InProcessRecorder:
 
     def close(self) -> None:
         self.writer.close()
-
-
-def write_summary(path: Path, summary: dict[str, Any]) -> None:
-    path.write_text(json.dumps(summary, indent=2, default=_json_default) + '\n')
-
-
-def _json_default(x):
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(type(x))

@@ -16,16 +16,20 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from tqdm import tqdm
 
 from starshade_sim.bag.writer import BagWriter
 from starshade_sim.run.graph import DomainBusy, GraphRun, Interrupted
-from starshade_sim.run.inprocess import prepare_run, run_inprocess, write_summary
-from starshade_sim.run.scenario import ScenarioError, load_scenario, write_params_file
+from starshade_sim.run.inprocess import run_inprocess
+from starshade_sim.run.scenario import Scenario, ScenarioError, load_scenario, write_params_file
+from starshade_sim.run.setup import RunSetup, prepare_run
+from starshade_sim.run.summary import write_summary
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_DOMAIN_BUSY = 0, 1, 2, 3
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command-line parser of scripts/run_formation.py."""
     p = argparse.ArgumentParser(prog='run_formation.py', description=__doc__.split('\n\n')[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument('--duration', type=float, default=3600.0, help='sim time to run (s)')
@@ -56,6 +60,7 @@ def _apply_sets(scenario, sets: list[str]):
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Command line entry point; returns the exit code."""
     args = build_parser().parse_args(argv)
     if args.duration < 1 or args.duration > 30 * 86400:
         print(f'error: --duration {args.duration}: must be between 1 s and 30 days', file=sys.stderr)
@@ -107,11 +112,17 @@ def main(argv: list[str] | None = None) -> int:
         if bag_path is not None and not bag_path.exists():
             BagWriter(bag_path, args.storage).close()    # interrupted before the recorder opened it
         print('\ninterrupted: nodes stopped, bag closed', file=sys.stderr)
-    summary = {**setup.run_info(), **stats, 'completed': completed, 'interrupted': interrupted,
-               'scenario': scenario.source, 'bag': str(bag_path) if bag_path is not None else None}
+    summary = run_summary(setup, stats, completed, interrupted, scenario, bag_path)
     write_summary(out / 'summary.json', summary)
     _print_summary(summary, out)
     return EXIT_OK if completed else EXIT_FAILED
+
+
+def run_summary(setup: RunSetup, stats: dict[str, Any], completed: bool, interrupted: bool, scenario: Scenario,
+                bag_path: Path | None) -> dict[str, Any]:
+    """What summary.json holds: the run's set-up, its statistics and how it ended."""
+    return {**setup.run_info(), **stats, 'completed': completed, 'interrupted': interrupted,
+            'scenario': scenario.source, 'bag': str(bag_path) if bag_path is not None else None}
 
 
 def _print_summary(s: dict[str, Any], out: Path) -> None:
@@ -132,7 +143,6 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
 
 class _Progress:
     def __init__(self, duration_s: float):
-        from tqdm import tqdm
         self.bar = tqdm(total=int(round(duration_s)), unit='s', desc='sim time', dynamic_ncols=True,
                         file=sys.stderr, mininterval=0.5)
 

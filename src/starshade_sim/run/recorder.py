@@ -8,20 +8,20 @@ from pathlib import Path
 
 from rclpy.serialization import deserialize_message
 
-from starshade_ros import messages as ros
-from starshade_ros.node import STEADY, GraphNode, message_class, run_node, wall_time
+from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import ALL_TOPICS, DIAGNOSTICS, NODE_ENV, NODE_RECORDER, SUBSCRIBERS
-
+from starshade_ros import messages as ros
+from starshade_ros.node import STEADY, GraphNode, message_class, run_node, wall_time
 from starshade_sim.bag.writer import BagWriter
-from starshade_sim.run.inprocess import write_summary
-from starshade_sim.run.summary import RunStats
+from starshade_sim.run.summary import RunStats, write_summary
 
 PER_TICK = tuple(t.name for t in ALL_TOPICS if t.name != DIAGNOSTICS.name)
 _DRAIN_TIMEOUT_S = 5.0
 
 
 class RecorderNode(GraphNode):
+    """The recorder node: every topic to the bag, and the run statistics from the same messages."""
     defer_inputs = False     # it starts the chain (see GraphNode)
 
     def __init__(self):
@@ -63,7 +63,7 @@ class RecorderNode(GraphNode):
             diags = ros.diagnostics_from_msg(deserialize_message(raw, cls))
             self.stats.add_diagnostics(diags)
             for d in diags:
-                if d.name == NODE_ENV and d.message == 'run complete':
+                if d.name == NODE_ENV and d.message == DiagMessage.RUN_COMPLETE:
                     self._complete_ticks = int(d.values.get('ticks', '0'))
                     self._complete_since = wall_time()
         if self._pending_relative is not None and self._pending_accel is not None:
@@ -71,6 +71,7 @@ class RecorderNode(GraphNode):
             self._pending_relative = self._pending_accel = None
 
     def extra_ready_condition(self) -> bool:
+        """A node-specific condition for reporting ready (True by default)."""
         # Every topic must have its publisher matched before tick 0, or its first messages are lost.
         return all(sub.get_publisher_count() > 0 for sub in self.subscriptions
                    if sub.topic_name in SUBSCRIBERS and sub.topic_name != DIAGNOSTICS.name)
@@ -84,6 +85,7 @@ class RecorderNode(GraphNode):
             self.finished = True
 
     def close(self) -> None:
+        """Close the bag (idempotent)."""
         if self._closed:
             return
         self._closed = True
@@ -96,6 +98,7 @@ class RecorderNode(GraphNode):
 
 
 def main(args=None) -> int:
+    """Command line entry point; returns the exit code."""
     # rclpy turns SIGINT and SIGTERM into a shutdown of spin; run_node then calls close().
     return run_node(RecorderNode, args)
 

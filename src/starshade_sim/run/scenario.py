@@ -9,17 +9,43 @@ dispersions, read by the orchestrator only).
 from __future__ import annotations
 
 import copy
-import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from starshade_env.config import PARAMS as ENV_PARAMS
+from starshade_env.config import EnvConfig
+from starshade_gnc.config import (
+    ALLOCATOR_PARAMS,
+    CONTROLLER_PARAMS,
+    ESTIMATOR_PARAMS,
+    AllocatorConfig,
+    ControllerConfig,
+    EstimatorConfig,
+)
 from starshade_msgs_py.params import ParameterError, ParamSpec, flatten, validate
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
-from starshade_msgs_py.topics import (NODE_ALLOCATOR, NODE_ATTITUDE, NODE_CONTROLLER, NODE_ENV,
-                                      NODE_ESTIMATOR, NODE_RANGE, NODE_RECORDER, NODE_SHEAR)
+from starshade_msgs_py.topics import (
+    NODE_ALLOCATOR,
+    NODE_ATTITUDE,
+    NODE_CONTROLLER,
+    NODE_ENV,
+    NODE_ESTIMATOR,
+    NODE_RANGE,
+    NODE_RECORDER,
+    NODE_SHEAR,
+)
+from starshade_sensing.config import (
+    ATTITUDE_PARAMS,
+    RANGE_PARAMS,
+    SHEAR_PARAMS,
+    AttitudeSensorConfig,
+    RangeConfig,
+    ShearConfig,
+)
+from starshade_sim.run.dispersions import DISPERSION_PARAMS
 
 WILDCARD = '/**'
 DISPERSIONS = 'dispersions'
@@ -31,27 +57,26 @@ class ScenarioError(ValueError):
     """A scenario cannot be used; the message names the file and the key."""
 
 
-@functools.cache
-def core_specs() -> dict[str, tuple[ParamSpec, ...]]:
-    """Each node's core parameters (imported lazily: the cores are heavier than this module)."""
-    from starshade_env.config import PARAMS as ENV_PARAMS
-    from starshade_gnc.config import ALLOCATOR_PARAMS, CONTROLLER_PARAMS, ESTIMATOR_PARAMS
-    from starshade_sensing.config import ATTITUDE_PARAMS, RANGE_PARAMS, SHEAR_PARAMS
-    return {
-        NODE_ENV: tuple(ENV_PARAMS), NODE_SHEAR: tuple(SHEAR_PARAMS), NODE_RANGE: tuple(RANGE_PARAMS),
-        NODE_ATTITUDE: tuple(ATTITUDE_PARAMS), NODE_ESTIMATOR: tuple(ESTIMATOR_PARAMS),
-        NODE_CONTROLLER: tuple(CONTROLLER_PARAMS), NODE_ALLOCATOR: tuple(ALLOCATOR_PARAMS),
-        NODE_RECORDER: (),
-    }
+# Each node's core parameters and the core configuration whose `from_params` cross-checks them.
+CORE_SPECS: dict[str, tuple[ParamSpec, ...]] = {
+    NODE_ENV: tuple(ENV_PARAMS), NODE_SHEAR: tuple(SHEAR_PARAMS), NODE_RANGE: tuple(RANGE_PARAMS),
+    NODE_ATTITUDE: tuple(ATTITUDE_PARAMS), NODE_ESTIMATOR: tuple(ESTIMATOR_PARAMS),
+    NODE_CONTROLLER: tuple(CONTROLLER_PARAMS), NODE_ALLOCATOR: tuple(ALLOCATOR_PARAMS),
+    NODE_RECORDER: (),
+}
+CORE_CONFIGS: dict[str, Any] = {
+    NODE_ENV: EnvConfig, NODE_SHEAR: ShearConfig, NODE_RANGE: RangeConfig, NODE_ATTITUDE: AttitudeSensorConfig,
+    NODE_ESTIMATOR: EstimatorConfig, NODE_CONTROLLER: ControllerConfig, NODE_ALLOCATOR: AllocatorConfig,
+}
 
 
 def node_specs(node: str) -> tuple[ParamSpec, ...]:
     """Everything a node declares: its core's parameters and its shell's."""
-    return (*core_specs()[node], *NODE_SHELL_PARAMS.get(node, ()))
+    return (*CORE_SPECS[node], *NODE_SHELL_PARAMS.get(node, ()))
 
 
 def dispersion_specs() -> tuple[ParamSpec, ...]:
-    from starshade_sim.run.dispersions import DISPERSION_PARAMS
+    """The parameters of the scenario's `dispersions` section."""
     return DISPERSION_PARAMS
 
 
@@ -63,15 +88,17 @@ class Scenario:
     raw: dict[str, dict[str, Any]]
 
     def params(self, node: str) -> dict[str, Any]:
+        """The resolved parameters of `node` (wildcard section, then the node's own)."""
         return validate(node_specs(node), self.raw.get(node, {}), where=node)
 
     def dispersions(self) -> dict[str, Any]:
+        """The scenario's `dispersions` section (3σ values and switches)."""
         return validate(dispersion_specs(), self.raw.get(DISPERSIONS, {}), where=DISPERSIONS)
 
-    def with_params(self, node: str, **values: Any) -> 'Scenario':
+    def with_params(self, node: str, **values: Any) -> Scenario:
         """A copy with some parameters of one node (or of `dispersions`) replaced, revalidated."""
-        if node not in core_specs() and node != DISPERSIONS:
-            raise ScenarioError(f'{self.source}: {node}: unknown node (known: {", ".join(sorted(core_specs()))}, '
+        if node not in CORE_SPECS and node != DISPERSIONS:
+            raise ScenarioError(f'{self.source}: {node}: unknown node (known: {", ".join(sorted(CORE_SPECS))}, '
                                 f'{DISPERSIONS})')
         raw = copy.deepcopy(self.raw)
         raw.setdefault(node, {}).update(values)
@@ -80,7 +107,7 @@ class Scenario:
 
 def _checked(s: Scenario) -> Scenario:
     try:
-        for node in core_specs():
+        for node in CORE_SPECS:
             params = s.params(node)
             _cross_checks(node, params)
         s.dispersions()
@@ -91,21 +118,8 @@ def _checked(s: Scenario) -> Scenario:
 
 def _cross_checks(node: str, params: dict[str, Any]) -> None:
     """Run each core's own consistency checks (from_params raises ParameterError)."""
-    if node == NODE_ENV:
-        from starshade_env.config import EnvConfig as Config
-    elif node == NODE_SHEAR:
-        from starshade_sensing.config import ShearConfig as Config
-    elif node == NODE_RANGE:
-        from starshade_sensing.config import RangeConfig as Config
-    elif node == NODE_ATTITUDE:
-        from starshade_sensing.config import AttitudeSensorConfig as Config
-    elif node == NODE_ESTIMATOR:
-        from starshade_gnc.config import EstimatorConfig as Config
-    elif node == NODE_CONTROLLER:
-        from starshade_gnc.config import ControllerConfig as Config
-    elif node == NODE_ALLOCATOR:
-        from starshade_gnc.config import AllocatorConfig as Config
-    else:
+    Config = CORE_CONFIGS.get(node)
+    if Config is None:
         return
     try:
         Config.from_params(params)
@@ -119,7 +133,7 @@ def parse_scenario(data: Any, source: str = '<scenario>') -> Scenario:
         data = {}
     if not isinstance(data, dict):
         raise ScenarioError(f'{source}: expected a mapping of node names to ros__parameters')
-    known_nodes = set(core_specs())
+    known_nodes = set(CORE_SPECS)
     raw: dict[str, dict[str, Any]] = {}
     wildcard: dict[str, Any] = {}
     for node, section in data.items():

@@ -4,19 +4,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from starshade_msgs_py.diagnostics import DiagMessage, is_rejection
+from starshade_msgs_py.jsonio import write_json
+from starshade_msgs_py.requirements import CORRECTION_REASON, classify_drifts, lateral_met, longitudinal_met
+from starshade_msgs_py.stamps import ns_to_s
 from starshade_msgs_py.topics import NODE_CONTROLLER, NODE_ENV
-from starshade_msgs_py.types import (Diagnostic, Level, RelativeAcceleration, RelativeState,
-                                     ThrusterCommand, ns_to_s)
-
-LATERAL_REQUIREMENT_M = 1.0
-LONGITUDINAL_REQUIREMENT_M = 250e3
+from starshade_msgs_py.types import Diagnostic, Level, RelativeAcceleration, RelativeState, ThrusterCommand
 
 
 @dataclass
 class Burn:
+    """One burn decision of the controller as the summary counts it."""
     t_s: float
     reason: str                 # 'inner' (nominal) or 'outer' (correction)
     lateral_dv_mps: float
@@ -42,6 +45,7 @@ class RunStats:
     last_t_s: float = 0.0
 
     def add_truth(self, relative: RelativeState, accel: RelativeAcceleration) -> None:
+        """Account one tick of truth."""
         p = relative.position
         self.ticks += 1
         self.last_lateral_m = math.hypot(p[0], p[1])
@@ -51,51 +55,51 @@ class RunStats:
         self.lateral_accel_sum += math.hypot(accel.acceleration[0], accel.acceleration[1])
 
     def add_thruster_command(self, cmd: ThrusterCommand) -> None:
+        """Account one thruster command."""
         if cmd.is_burn:
             self.thruster_burns += 1
 
     def add_diagnostics(self, diags: list[Diagnostic]) -> None:
+        """Account the diagnostics of one tick (burns, rejections, faults)."""
         for d in diags:
-            if d.name == NODE_CONTROLLER and d.message == 'burn':
+            if d.name == NODE_CONTROLLER and d.message == DiagMessage.BURN:
                 self.burns.append(Burn(ns_to_s(d.stamp_ns), d.values.get('reason', '?'),
                                        float(d.values.get('lateral_dv_mps', 'nan')),
                                        float(d.values.get('longitudinal_dv_mps', 'nan'))))
-            elif d.name == NODE_ENV and d.message == 'burn executed':
+            elif d.name == NODE_ENV and d.message == DiagMessage.BURN_EXECUTED:
                 dv = [float(d.values.get(k, 0.0)) for k in ('delta_v_x_mps', 'delta_v_y_mps', 'delta_v_z_mps')]
                 self.delta_v_total_mps += float(np.linalg.norm(dv))
                 self.propellant_used_kg += float(d.values.get('propellant_kg', 0.0))
-            elif d.message.startswith('rejected'):
+            elif is_rejection(d.message):
                 key = f"{d.name}: {d.values.get('reason', d.message)}"
                 self.rejected[key] = self.rejected.get(key, 0) + 1
             elif d.level >= Level.ERROR:
                 self.faults.append(f'{ns_to_s(d.stamp_ns):.0f} s {d.name}: {d.message}')
 
     def summary(self) -> dict:
+        """The statistics of summary.json."""
         mean_accel = self.lateral_accel_sum / self.ticks if self.ticks else float('nan')
         ideal = 4.0 * math.sqrt(self.targeting_radius_m / mean_accel) if mean_accel > 0 else float('nan')
         times = [b.t_s for b in self.burns]
-        drifts = np.diff(times)     # the drift before the first burn starts from the dispersed state
-        ends = [b.reason for b in self.burns[1:]]
-        nominal = [d for d, r in zip(drifts, ends) if r == 'inner']
-        corrected = [d for d, r in zip(drifts, ends) if r != 'inner']
+        drifts = classify_drifts(times, [b.reason == CORRECTION_REASON for b in self.burns])
 
         def mean(x):
             return float(np.mean(x)) if len(x) else float('nan')
-        lateral_ok = bool(self.max_lateral_m <= LATERAL_REQUIREMENT_M)
-        longitudinal_ok = bool(self.max_abs_longitudinal_m <= LONGITUDINAL_REQUIREMENT_M)
+        lateral_ok = lateral_met(self.max_lateral_m)
+        longitudinal_ok = longitudinal_met(self.max_abs_longitudinal_m)
         return {
             'ticks': self.ticks,
             'max_lateral_m': float(self.max_lateral_m),
             'max_abs_longitudinal_m': float(self.max_abs_longitudinal_m),
             'burns': len(self.burns),
-            'correction_burns': sum(1 for b in self.burns if b.reason == 'outer'),
+            'correction_burns': sum(1 for b in self.burns if b.reason == CORRECTION_REASON),
             'thruster_burns': self.thruster_burns,
             'burn_times_s': times,
             'burn_reasons': [b.reason for b in self.burns],
-            'drift_times_s': [float(x) for x in drifts],
-            'mean_drift_s': mean(drifts),
-            'mean_nominal_drift_s': mean(nominal),
-            'mean_drift_after_correction_s': mean(corrected),
+            'drift_times_s': [float(x) for x in drifts.duration_s],
+            'mean_drift_s': mean(drifts.duration_s),
+            'mean_nominal_drift_s': mean(drifts.nominal_s),
+            'mean_drift_after_correction_s': mean(drifts.corrected_s),
             'ideal_drift_s': ideal,
             'mean_lateral_accel_mps2': mean_accel,
             'targeting_radius_m': self.targeting_radius_m,
@@ -110,3 +114,8 @@ class RunStats:
             'longitudinal_requirement_met': longitudinal_ok,
             'requirement_met': lateral_ok and longitudinal_ok,
         }
+
+
+def write_summary(path: Path, summary: dict[str, Any]) -> None:
+    """Write a run's summary.json."""
+    write_json(path, summary)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 import synthbag
+
 from starshade_sim.bag import analysis
 
 ROOT = Path(__file__).resolve().parents[3]

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 import synthbag
+
 from starshade_sim.bag.reader import BagError, open_bag, recover
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -183,6 +183,7 @@ def test_damaged_chunk_keeps_what_is_readable(bag, tmp_path):
     """Random bytes over the middle of an intact bag (bit rot, a bad copy): the analysis keeps
     what can be read, says so, and marks its verdicts as covering only that part."""
     import random
+
     from starshade_sim.bag import analysis
     d = tmp_path / 'damaged'
     shutil.copytree(bag, d)

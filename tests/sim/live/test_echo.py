@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from ros_helpers import domain_for, ros_node
+
 from starshade_sim.live.echo import Format, get_field, import_message, to_csv, to_yaml
 
 ROOT = Path(__file__).resolve().parents[3]

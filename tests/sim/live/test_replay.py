@@ -4,10 +4,9 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
-
 import synthbag
 from ros_helpers import domain_for, ros_node
+
 from starshade_sim.bag.reader import open_bag
 from starshade_sim.live.echo import import_message
 

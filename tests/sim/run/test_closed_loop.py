@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sim_helpers import read_bag, read_diagnostics
 
 from starshade_msgs_py.topics import ALL_TOPICS
-from starshade_sim.run.inprocess import prepare_run, run_inprocess
+from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.scenario import load_scenario
-
-from sim_helpers import read_bag, read_diagnostics
+from starshade_sim.run.setup import prepare_run
 
 ROOT = Path(__file__).resolve().parents[3]
 PER_TICK = [t.name for t in ALL_TOPICS if t.name != '/diagnostics']
