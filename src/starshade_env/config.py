@@ -110,6 +110,12 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('dispersion.thrust_angle_bias_unknown_rad', [0.0] * (2 * N_THRUSTERS),
               'per-run thrust direction bias unknown on board, 16 × (e1, e2) tilts (rad)',
               length=2 * N_THRUSTERS, minimum=-0.5, maximum=0.5),
+    ParamSpec('dispersion.spin_phase_deg', 0.0,
+              'per-run spin angle added to attitude.spin_phase_deg (deg): the phase of the prescribed '
+              'worst-case attitude motion, which no one controls', minimum=0.0, maximum=360.0),
+    ParamSpec('dispersion.precession_phase_deg', 0.0,
+              'per-run precession angle added to attitude.precession_phase_deg (deg)',
+              minimum=0.0, maximum=360.0),
 )
 
 
@@ -195,8 +201,8 @@ class EnvConfig:
             spin_rate_rad_s=rad(p['attitude.spin_rate_deg_s']),
             axis_offset_rad=rad(p['attitude.axis_offset_deg']),
             precession_rate_rad_s=rad(p['attitude.precession_rate_deg_s']),
-            spin_phase_rad=rad(p['attitude.spin_phase_deg']),
-            precession_phase_rad=rad(p['attitude.precession_phase_deg']),
+            spin_phase_rad=rad(p['attitude.spin_phase_deg'] + p['dispersion.spin_phase_deg']),
+            precession_phase_rad=rad(p['attitude.precession_phase_deg'] + p['dispersion.precession_phase_deg']),
             layout=layout,
             dry_mass_kg=p['mass.dry_kg'],
             propellant_kg=propellant,

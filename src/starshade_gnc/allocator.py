@@ -9,13 +9,19 @@ has commanded so far), w = `torque_weight_m` and c = `propellant_weight` (small:
 chooses among exact solutions, e.g. never fires opposing thrusters). P is constant for a run, so
 the problem is set up once and only q and the bounds change (warm-started).
 
-Attitude: the reference body frame is the attitude at thrust start (command stamp + command
-delay), predicted from the measured attitude by propagating it with the measured body rate
-(constant in B); Δv_B = R(t_start)ᵀ Δv_F. The spin (2°/s) turns the body by ~2° over the delay,
-and by up to ~1° more during a burn, by a different amount for each thruster: thruster i's impulse
-is F_i ∫_0^{t_i} exp([ω×]s) d_i ds ≈ F_i t_i exp([ω×] t_i/2) d_i in that frame. Its difference δ(t)
-from the non-rotating model is compensated by re-solving with the target m·Δv_B − δ(t) a few
-times (fixed point; P stays constant, δ is ~1 % of the target).
+Attitude, the seeds' way (default): like QPCAP, which "assumes (constant) attitude during burns
+despite spin and thruster delay", the reference body frame is the attitude measured at the
+command's tick, held through the delay and the burn; Δv_B = R(t_cmd)ᵀ Δv_F. The spin (2°/s) turns
+the body by ~2° over the 1 s delay, so the realised Δv points ~2° off the command (~3 % of it
+sideways), and by up to ~1° more during a burn.
+
+With `predict_attitude` (an addition beyond the seeds) the reference frame is the attitude at
+thrust start (command stamp + command delay), predicted by propagating the measured attitude with
+the measured body rate (constant in B); and the turn during the burn, different for each thruster
+(thruster i's impulse is F_i ∫_0^{t_i} exp([ω×]s) d_i ds ≈ F_i t_i exp([ω×] t_i/2) d_i in that
+frame), is compensated: its difference δ(t) from the non-rotating model is removed by re-solving
+with the target m·Δv_B − δ(t) a few times (fixed point; P stays constant, δ is ~1 % of the
+target).
 
 On-board limits: thrusters that came out with 0 < t < min_on_time are removed (upper bound 0)
 and the QP re-solved until none is left; then on-times are quantized by choosing, for every
@@ -49,8 +55,21 @@ _RESIDUAL_WARN = 0.01       # relative impulse residual above which the allocati
 
 
 def predict_attitude(attitude: Attitude, t_ns: int) -> Rotation:
-    """Rotation body→F at t_ns, propagated from the measured attitude with its body rate held
-    constant in B (right-multiplied: the rate is expressed in the body frame)."""
+    """Rotation body→F at a later time, from a measured attitude.
+
+    Parameters
+    ----------
+    attitude : Attitude
+        Measured quaternion body→F and body rate in B, at attitude.stamp_ns.
+    t_ns : int
+        Time to predict to (sim time, ns).
+
+    Returns
+    -------
+    scipy.spatial.transform.Rotation
+        The measured attitude propagated with its body rate held constant in B (right-multiplied:
+        the rate is expressed in the body frame).
+    """
     dt = (t_ns - attitude.stamp_ns) / NS_PER_S
     q = np.asarray(attitude.quaternion, dtype=float)
     return Rotation.from_quat(q) * Rotation.from_rotvec(np.asarray(attitude.body_rate, dtype=float) * dt)
@@ -110,10 +129,16 @@ class ThrustAllocator:
         if not (np.isfinite(quat).all() and np.isfinite(rate).all()) or abs(np.linalg.norm(quat) - 1.0) > 1e-3:
             return zero, [self._reject(stamp, ATTITUDE_TOPIC, 'invalid attitude')]
 
-        t_start = stamp + int(round(self.config.command_delay_s * NS_PER_S))
-        target = predict_attitude(attitude, t_start).inv().apply(self.mass_kg * dv)   # N·s in B
+        if self.config.predict_attitude:
+            t_start = stamp + int(round(self.config.command_delay_s * NS_PER_S))
+            body_to_f = predict_attitude(attitude, t_start)
+        else:
+            # The seeds' allocator: the body is assumed not to turn, so no in-burn compensation.
+            body_to_f = Rotation.from_quat(quat)
+            rate = np.zeros(3)
+        target = body_to_f.inv().apply(self.mass_kg * dv)   # N·s in B
         t, ok = np.zeros(N_THRUSTERS), True
-        for _ in range(_SPIN_ITERATIONS):
+        for _ in range(_SPIN_ITERATIONS if self.config.predict_attitude else 1):
             t, ok = self._solve(target - self._spin_correction(t, rate), self._zeros, self._u_max)
             if not ok:
                 break

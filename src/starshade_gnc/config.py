@@ -28,6 +28,18 @@ _DELAY = ParamSpec('command_delay_s', 1.0,
 
 ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _DELAY,
+    ParamSpec('estimate_delta_v_scale', False,
+              'addition beyond the seeds: carry a hidden 10th state, the Δv scale k = realised / '
+              'commanded Δv (mainly the on-board mass error, the seeds\' driving error source), '
+              'learnt from the velocity change of every burn; false = the seeds\' 9-state filter, '
+              'which counts the mass error as per-burn Δv magnitude noise'),
+    ParamSpec('sensor_delay_compensation.enabled', False,
+              'addition beyond the seeds: subtract sensor_delay_compensation.delay_s from every '
+              'shear and range time tag (a ground-calibrated sensor delay); false = the seeds\' '
+              '"systematic delay, unknown": samples are processed at their tags, 1 s late'),
+    ParamSpec('sensor_delay_compensation.delay_s', 1.0,
+              'calibrated shear/range delay from the true sample instant to the tag (s), used only '
+              'with sensor_delay_compensation.enabled', minimum=0.0, maximum=30.0),
     ParamSpec('initial.position_m', [0.0, 0.0, 38.8e6],
               'initial position estimate in F (m): truth + the drawn initial error', length=3,
               minimum=-1e10, maximum=1e10),
@@ -57,8 +69,9 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
               'commanded Δv above this norm (m/s) is implausible: not applied, reported', minimum=1e-6,
               maximum=100.0),
     ParamSpec('burn.mass_knowledge_3sigma_kg', 50.0,
-              'on-board mass knowledge error, 3σ (kg): prior uncertainty of the estimated Δv scale '
-              '(realised / commanded), a per-run bias', minimum=0.0, maximum=1e4),
+              'on-board mass knowledge error, 3σ (kg), a per-run bias: part of the Δv magnitude noise '
+              'of every burn in the 9-state filter; the prior uncertainty of the Δv scale with '
+              'estimate_delta_v_scale', minimum=0.0, maximum=1e4),
     ParamSpec('burn.nominal_mass_kg', 1300.0,
               'spacecraft mass used to turn the mass error into a Δv fraction (kg)', minimum=1.0, maximum=1e6),
     ParamSpec('burn.magnitude_3sigma_fraction', 0.0224,
@@ -101,6 +114,10 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
               'a measurement tagged up to this much before the filter time is processed at the filter '
               'time (error ≤ speed × tolerance, negligible); older ones are rejected (s)',
               minimum=0.0, maximum=10.0),
+    ParamSpec('gate.future_tolerance_s', 0.25,
+              'a measurement tagged up to this much after the tick time (the per-run time-tag bias, '
+              '100 ms 3σ, can put a tag ahead of the flight software\'s clock) is processed at the '
+              'tick time; later ones are rejected (s)', minimum=0.0, maximum=10.0),
     ParamSpec('gate.max_age_s', 10.0,
               'measurements tagged more than this before the current tick are stale and rejected (s)',
               minimum=0.1, maximum=1e4),
@@ -111,6 +128,9 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
 class EstimatorConfig:
     """Estimator configuration; see ESTIMATOR_PARAMS for meanings and units."""
     command_delay_s: float
+    estimate_delta_v_scale: bool
+    compensate_sensor_delay: bool
+    sensor_delay_s: float
     initial_position: np.ndarray        # (3,) m, F
     initial_velocity: np.ndarray        # (3,) m/s, F
     initial_acceleration: np.ndarray    # (3,) m/s², F
@@ -133,6 +153,7 @@ class EstimatorConfig:
     nis_range: float
     reopen_after: int
     late_tolerance_s: float
+    future_tolerance_s: float
     max_age_s: float
 
     @classmethod
@@ -149,6 +170,9 @@ class EstimatorConfig:
         sig = np.array([lat_p, lat_p, lon_p, lat_v, lat_v, lon_v, acc, acc, acc])
         return cls(
             command_delay_s=p['command_delay_s'],
+            estimate_delta_v_scale=p['estimate_delta_v_scale'],
+            compensate_sensor_delay=p['sensor_delay_compensation.enabled'],
+            sensor_delay_s=p['sensor_delay_compensation.delay_s'],
             initial_position=np.array(p['initial.position_m'], dtype=float),
             initial_velocity=np.array(p['initial.velocity_mps'], dtype=float),
             initial_acceleration=np.array(p['initial.acceleration_mps2'], dtype=float),
@@ -171,6 +195,7 @@ class EstimatorConfig:
             nis_range=p['gate.nis_range'],
             reopen_after=p['gate.reopen_after'],
             late_tolerance_s=p['gate.late_tolerance_s'],
+            future_tolerance_s=p['gate.future_tolerance_s'],
             max_age_s=p['gate.max_age_s'],
         )
 
@@ -195,7 +220,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('min_burn_interval_s', 10.0,
               'no burn within this time (s) after the previous one; must exceed command_delay_s (the '
               'estimate at the thrust start is still pre-burn)', minimum=0.0, maximum=1e4),
-    ParamSpec('calibration.enabled', True,
+    ParamSpec('calibration.enabled', False,
+              'addition beyond the seeds (their "readily addressed with calibration", future work): '
               'learn the ratio realised/commanded lateral Δv (mainly the on-board mass error, the '
               'driving error source) from the estimated velocity after each burn, and divide later '
               'commands by it'),
@@ -252,6 +278,12 @@ class ControllerConfig:
 ALLOCATOR_PARAMS: tuple[ParamSpec, ...] = (
     _DELAY,
     *THRUSTER_PARAMS,
+    ParamSpec('predict_attitude', False,
+              'addition beyond the seeds: allocate in the body frame predicted at thrust start (the '
+              'measured attitude propagated with the measured rate through the command delay) and '
+              'correct each thruster for the spin during its own firing; false = the seeds\' QPCAP, '
+              'which "assumes (constant) attitude during burns despite spin and thruster delay": the '
+              'attitude measured at command time, held through delay and burn'),
     ParamSpec('min_on_time_s', 0.00525, 'shortest on-time the flight software commands (s)', minimum=0.0,
               maximum=1.0),
     ParamSpec('quantization_s', 0.0005, 'on-time quantum (s); commanded on-times are multiples of it',
@@ -282,6 +314,7 @@ ALLOCATOR_PARAMS: tuple[ParamSpec, ...] = (
 class AllocatorConfig:
     """Thrust allocator configuration; see ALLOCATOR_PARAMS for meanings and units."""
     command_delay_s: float
+    predict_attitude: bool
     layout: ThrusterLayout
     dry_mass_kg: float
     propellant_kg: float
@@ -302,6 +335,7 @@ class AllocatorConfig:
             raise ParameterError('quantization_s', 'must not exceed max_on_time_s')
         return cls(
             command_delay_s=p['command_delay_s'],
+            predict_attitude=p['predict_attitude'],
             layout=layout_from_params(p),
             dry_mass_kg=p['mass.dry_kg'],
             propellant_kg=p['mass.propellant_kg'],

@@ -156,7 +156,8 @@ def trajectory_nd(p0_nd, v0_nd, t_nd) -> np.ndarray:
 class DeadbandController:
     """Lateral disk deadband + longitudinal rate damping. One `step` per 1 s tick.
 
-    Δv calibration: the realised Δv differs from the command mostly by a per-run factor (on-board
+    Δv calibration (`calibration.enabled`, an addition beyond the seeds, off by default; the seeds
+    call it future work): the realised Δv differs from the command mostly by a per-run factor (on-board
     mass knowledge 50 kg 3σ ≈ 4 %, plus thrust magnitude biases), which makes every drift too
     long or too short by the same amount. `calibration.delay_s` after a burn's thrust start the
     realised lateral Δv is measured from the estimate, v(t) − a·(t − t_b) − v_before, and the

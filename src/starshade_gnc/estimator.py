@@ -1,13 +1,19 @@
 """Kalman filter on the starshade's relative position, velocity and non-thrust acceleration in
-frame F, with a constant-acceleration model (DESIGN.md section 6), augmented internally with one
-more state: the Δv scale k = realised / commanded Δv. State order [p, v, a, k]; the published
-estimate is the 9-state [p, v, a] with its 9×9 covariance.
+frame F, with a constant-acceleration model (DESIGN.md section 6): the seeds' 9 states [p, v, a].
+With `estimate_delta_v_scale` (an addition beyond the seeds, off by default) it carries one more,
+hidden state: the Δv scale k = realised / commanded Δv (state order [p, v, a, k]); the published
+estimate is always the 9-state [p, v, a] with its 9×9 covariance.
 
-Time handling. Measurements describe the state ~1 s before they are delivered (systematic delay,
-unknown to the flight software) and carry the sensor's time tag; they are processed at their
-tags. The filter state therefore lives at the time of the last processed measurement (the "filter
-time"), and each `step` returns a prediction of it to the tick time. A measurement tagged
-- after the tick time is rejected ("time tag in the future"),
+Time handling. Measurements describe the state some time before they are delivered, and carry the
+sensor's time tag; they are processed at their tags. The sensors tag a sample at the end of their
+systematic delay (1 s, unknown to the flight software), so by default the filter believes each
+sample 1 s younger than it is; with `sensor_delay_compensation.enabled` (an addition) it subtracts
+a calibrated `sensor_delay_compensation.delay_s` from every tag first. The filter state lives at
+the time of the last processed measurement (the "filter time"), and each `step` returns a
+prediction of it to the tick time. A measurement tagged
+- up to `future_tolerance_s` after the tick time (the per-run tag bias can put a tag a little
+  ahead of the flight software's clock) is processed at the tick time; later ones are rejected
+  ("time tag in the future"),
 - more than `max_age_s` before the tick is rejected ("stale time tag"),
 - at or before the last tag processed from the same sensor is rejected ("duplicate" / "out of
   order"),
@@ -19,15 +25,16 @@ time"), and each `step` returns a prediction of it to the tick time. A measureme
 Measurements of one tick are processed in tag order.
 
 Burns. The controller's command of the previous tick is given to `step`; it acts at its stamp +
-the nominal command delay (thrust start t_b). It is applied to the velocity as an impulse k·Δv
-just after t_b: the estimate at t_b itself (the tick after the command) is still the pre-burn
-state, like the truth at that instant, and includes the burn from the next tick on (the
-controller's minimum burn interval, > the command delay, keeps it from commanding again
-meanwhile). The on-board mass-knowledge error (50 kg 3σ, the seeds' driving error source) is a
-per-run bias, the same for every burn, so it is not burn noise but the prior of k (1 ± σ_mass);
-the filter learns k from the velocity change each burn really caused. The per-burn execution
-errors enter as an added velocity covariance (the seeds' "different Q matrix"): along the Δv,
-σ_magnitude²|Δv|²; across, σ_angle²|Δv|²; plus a floor. Measurements tagged within
+the nominal command delay (thrust start t_b). It is applied to the velocity as an impulse just
+after t_b: the estimate at t_b itself (the tick after the command) is still the pre-burn state,
+like the truth at that instant, and includes the burn from the next tick on (the controller's
+minimum burn interval, > the command delay, keeps it from commanding again meanwhile). The
+execution errors enter as an added velocity covariance (the seeds' "different Q matrix"): along
+the Δv, σ_along²|Δv|²; across, σ_angle²|Δv|²; plus a floor. In the seeds' 9-state filter σ_along
+combines the per-burn magnitude error and the on-board mass-knowledge error (50 kg 3σ, the seeds'
+driving error source). With the Δv-scale state the mass error, a per-run bias the same for every
+burn, is not burn noise but the prior of k (1 ± σ_mass); the burn is applied as k·Δv and the
+filter learns k from the velocity change each burn really caused. Measurements tagged within
 [t_b − margin, t_b + window + margin] are not used (the burn is < 1 s; the margin covers the
 unknown delay variation and time-tag errors); they are counted in `skipped_during_burn`, not
 reported as faults.
@@ -38,11 +45,13 @@ squared innovation exceeds the χ² gate are rejected, counted per topic and rep
 diagnostics. A sensor rejected by the χ² gate `reopen_after` times in a row means the filter,
 not the sensor, has diverged: the filter resets that sensor's axes to the initial uncertainty and
 accepts the sample. The output is checked finite every tick; a non-finite result (impossible with
-validated inputs) undoes that tick's updates and is reported.
+validated inputs) undoes that tick's updates and is reported. The normalised innovation squared
+of each sample used in the last step is in `last_nis` (for consistency checks).
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -57,25 +66,27 @@ RANGE_TOPIC = '/sensors/range'
 COMMAND_TOPIC = '/gnc/delta_v_cmd'
 
 _I3 = np.eye(3)
-_N = 10          # filter states: p, v, a (F) and the Δv scale k (realised / commanded)
-_K = 9           # index of k
+_N9 = 9          # the seeds' states: p, v, a (F)
+_K = 9           # index of the Δv scale k when it is estimated (10 states)
+_SHEAR_AXES = slice(0, 2)
+_RANGE_AXES = slice(2, 3)
 
 
-def _transition_stack() -> np.ndarray:
-    """(11, 200) basis B such that c @ B = [F(dt).ravel(), Q(dt).ravel()] with
+def _transition_stack(n: int) -> np.ndarray:
+    """(11, 2n²) basis B such that c @ B = [F(dt).ravel(), Q(dt).ravel()] with
     c = [1, dt, ½dt², J·dt, J·dt², J·dt³, J·dt⁴, J·dt⁵, W·dt, W·dt², W·dt³]: one small product
     instead of building F and Q element by element (numpy call overhead dominates the
-    estimator's 50 µs budget). F is the constant-acceleration transition (k constant); Q the
-    discrete noise of white jerk (psd J) and white acceleration (psd W), per axis
+    estimator's 50 µs budget). F is the constant-acceleration transition (k, if present,
+    constant); Q the discrete noise of white jerk (psd J) and white acceleration (psd W), per axis
     Q = J[dt⁵/20, dt⁴/8, dt³/6; ·, dt³/3, dt²/2; ·, ·, dt] + W[dt³/3, dt²/2, 0; ·, dt, 0; ·, ·, 0]."""
     def embed(m9: np.ndarray) -> np.ndarray:
-        m = np.zeros((_N, _N))
-        m[:9, :9] = m9
+        m = np.zeros((n, n))
+        m[:_N9, :_N9] = m9
         return m.ravel()
 
-    n2 = _N * _N
+    n2 = n * n
     stack = np.zeros((11, 2 * n2))
-    stack[0, :n2] = np.eye(_N).ravel()
+    stack[0, :n2] = np.eye(n).ravel()
     stack[1, :n2] = embed(np.kron(np.eye(3, k=1), _I3))
     stack[2, :n2] = embed(np.kron(np.eye(3, k=2), _I3))
     # (row of c, block entry (i, j) of the per-axis 3×3, coefficient)
@@ -89,26 +100,58 @@ def _transition_stack() -> np.ndarray:
     return stack
 
 
-_STACK = _transition_stack()
+_STACKS = {n: _transition_stack(n) for n in (_N9, _N9 + 1)}
 
 
-def transition(dt: float, jerk_psd: float, vel_psd: float) -> tuple[np.ndarray, np.ndarray]:
-    """(F, Q) of the filter model over dt (s), each (10, 10): states [p, v, a, k]."""
+def transition(dt: float, jerk_psd: float, vel_psd: float, n: int = _N9) -> tuple[np.ndarray, np.ndarray]:
+    """Transition and process noise of the filter model over dt.
+
+    Parameters
+    ----------
+    dt : float
+        Time step (s); negative steps give the exact inverse transition (use zero noise then).
+    jerk_psd, vel_psd : float
+        White jerk (m²/s⁵) and white acceleration (m²/s³) power spectral densities per axis.
+    n : int
+        9 (states [p, v, a]) or 10 (with the Δv scale k, held constant).
+
+    Returns
+    -------
+    F, Q : numpy.ndarray
+        Each (n, n).
+    """
     dt2 = dt * dt
     dt3 = dt2 * dt
     j, w = jerk_psd, vel_psd
     c = np.array([1.0, dt, 0.5 * dt2, j * dt, j * dt2, j * dt3, j * dt2 * dt2, j * dt2 * dt3,
                   w * dt, w * dt2, w * dt3])
-    fq = c @ _STACK
-    n2 = _N * _N
-    return fq[:n2].reshape(_N, _N), fq[n2:].reshape(_N, _N)
+    fq = c @ _STACKS[n]
+    n2 = n * n
+    return fq[:n2].reshape(n, n), fq[n2:].reshape(n, n)
+
+
+class _Sample(NamedTuple):
+    """One shear or range sample in the filter's terms: measured axes of the position, values,
+    covariance, and the tag at which it is processed (after any delay compensation)."""
+    topic: str
+    axes: slice
+    z: np.ndarray           # (d,) m
+    R: np.ndarray           # (d, d) m²
+    tag_ns: int
 
 
 class Estimator:
-    """Relative navigation filter. Call `step` once per 1 s tick."""
+    """Relative navigation filter. Call `step` once per 1 s tick.
+
+    Parameters
+    ----------
+    config : EstimatorConfig
+        Initial estimate, noise model, gates and the additions' switches.
+    """
 
     def __init__(self, config: EstimatorConfig):
         self.config = config
+        self.n_states = _N9 + 1 if config.estimate_delta_v_scale else _N9
         self.x, self.P = self._augment(np.concatenate([config.initial_position, config.initial_velocity,
                                                        config.initial_acceleration]),
                                        config.initial_covariance)
@@ -121,30 +164,47 @@ class Estimator:
         self.rejected = {SHEAR_TOPIC: 0, RANGE_TOPIC: 0, COMMAND_TOPIC: 0}
         self.skipped_during_burn = 0
         self.updates = {SHEAR_TOPIC: 0, RANGE_TOPIC: 0}
+        self.last_nis: dict[str, float] = {}   # topic -> NIS of its sample used in the last step
         self._max_age_ns = int(config.max_age_s * NS_PER_S)
         self._late_ns = int(config.late_tolerance_s * NS_PER_S)
+        self._future_ns = int(config.future_tolerance_s * NS_PER_S)
+        self._tag_shift_ns = (int(round(config.sensor_delay_s * NS_PER_S))
+                              if config.compensate_sensor_delay else 0)
 
     # ------------------------------------------------------------------------- public API
 
     def step(self, t_ns: int, shear: ShearMeasurement | None, range_: RangeMeasurement | None,
              burn: DeltaVCommand | None) -> tuple[StateEstimate, list[Diagnostic]]:
-        """Advance with this tick's inputs and return the estimate at t_ns (frame F).
+        """Advance with this tick's inputs and return the estimate at the tick.
 
-        shear, range_: this tick's samples (None = no sample), processed at their time tags.
-        burn: the controller's command of the previous tick (None or zero Δv = no burn); it acts
-        at burn.stamp_ns + command_delay_s."""
+        Parameters
+        ----------
+        t_ns : int
+            Tick time (sim time, ns).
+        shear, range_ : ShearMeasurement or RangeMeasurement or None
+            This tick's samples (None = no sample), processed at their time tags.
+        burn : DeltaVCommand or None
+            The controller's command of the previous tick (None or zero Δv = no burn); it acts at
+            burn.stamp_ns + command_delay_s.
+
+        Returns
+        -------
+        estimate : StateEstimate
+            [p, v, a] at t_ns in frame F with its 9×9 covariance.
+        diagnostics : list of Diagnostic
+            Rejected inputs, gate resets, a discarded tick.
+        """
         diags: list[Diagnostic] = []
+        self.last_nis = {}
         if self.t_ns is None:
-            self._start(t_ns, [m.stamp_ns for m in (shear, range_) if m is not None])
+            self._start(t_ns, [m.stamp_ns - self._tag_shift_ns for m in (shear, range_) if m is not None])
         if burn is not None and burn.is_burn:
             self._register_burn(t_ns, burn, diags)
-        if shear is not None and range_ is not None:
-            meas = (shear, range_) if shear.stamp_ns <= range_.stamp_ns else (range_, shear)
-        else:
-            meas = (shear,) if shear is not None else (range_,) if range_ is not None else ()
+        samples = [s for s in (shear, range_) if s is not None]
+        samples.sort(key=lambda m: m.stamp_ns)
         saved = (self.x, self.P, self.t_ns, self._pending[:])
         updated = False
-        for m in meas:
+        for m in samples:
             updated |= self._process(t_ns, m, diags)
         if updated:
             # Once per tick rather than per update: the update keeps P symmetric to rounding.
@@ -162,16 +222,54 @@ class Estimator:
 
     @property
     def dv_scale(self) -> tuple[float, float]:
-        """Estimated ratio realised / commanded Δv (mainly the on-board mass error) and its 1σ."""
+        """Estimated ratio realised / commanded Δv (mainly the on-board mass error) and its 1σ;
+        (1, 0) when the scale is not estimated (the seeds' filter assumes the commanded Δv)."""
+        if self.n_states == _N9:
+            return 1.0, 0.0
         return float(self.x[_K]), math.sqrt(float(self.P[_K, _K]))
 
+    def restore(self, estimate: StateEstimate) -> None:
+        """Restart from a published estimate (after a node crash).
+
+        Its state and covariance at its stamp become the filter state; the Δv scale, if estimated
+        (it is not published), restarts at its prior. Pending burns, burn windows and per-sensor
+        tag history are forgotten (the burn of the tick before the crash is given again by the
+        caller if it has not acted yet).
+
+        Parameters
+        ----------
+        estimate : StateEstimate
+            A published estimate; its 9×9 covariance may hold only the diagonal blocks.
+
+        Raises
+        ------
+        ValueError
+            If the estimate is not finite.
+        """
+        x = np.concatenate([estimate.position, estimate.velocity, estimate.acceleration]).astype(float)
+        P = np.asarray(estimate.covariance, dtype=float).reshape(9, 9)
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+            raise ValueError('cannot restore from a non-finite estimate')
+        self.x, self.P = self._augment(x, 0.5 * (P + P.T))
+        self.t_ns = int(estimate.stamp_ns)
+        self._pending.clear()
+        self._windows.clear()
+        self._last_burn_stamp = None
+        self._last_tag = {k: None for k in self._last_tag}
+        self._consecutive_gate = {k: 0 for k in self._consecutive_gate}
+
+    # ------------------------------------------------------------------------- state and time
+
     def _augment(self, x9: np.ndarray, P9: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """[p, v, a] and their covariance with the Δv scale k appended at its prior: 1 ± the
-        on-board mass-knowledge error (fraction)."""
-        P = np.zeros((_N, _N))
+        """[p, v, a] and their covariance, with the Δv scale k appended at its prior (1 ± the
+        on-board mass-knowledge error, fraction) when it is estimated."""
+        x9 = np.asarray(x9, dtype=float)
+        if self.n_states == _N9:
+            return x9.copy(), np.array(P9, dtype=float)
+        P = np.zeros((self.n_states, self.n_states))
         P[:9, :9] = P9
         P[_K, _K] = self.config.mass_fraction_sigma ** 2
-        return np.append(np.asarray(x9, dtype=float), 1.0), P
+        return np.append(x9, 1.0), P
 
     def _output(self, t_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """Prediction of the filter state to the tick time, with the burns due by then."""
@@ -187,35 +285,9 @@ class Estimator:
         self.t_ns = t_ns
         if earlier:
             t0 = min(earlier)
-            F, _ = transition((t0 - t_ns) / NS_PER_S, 0.0, 0.0)
+            F, _ = transition((t0 - t_ns) / NS_PER_S, 0.0, 0.0, self.n_states)
             self.x, self.P = F @ self.x, F @ self.P @ F.T
             self.t_ns = t0
-
-    def restore(self, estimate: StateEstimate) -> None:
-        """Restart from a published estimate (after a node crash): its state and covariance at
-        its stamp become the filter state; the Δv scale (not published) restarts at its prior.
-        Pending burns, burn windows and per-sensor tag history are forgotten (the burn of the tick
-        before the crash is given again by the caller if it has not acted yet)."""
-        x = np.concatenate([estimate.position, estimate.velocity, estimate.acceleration]).astype(float)
-        P = np.asarray(estimate.covariance, dtype=float).reshape(9, 9)
-        if not (np.isfinite(x).all() and np.isfinite(P).all()):
-            raise ValueError('cannot restore from a non-finite estimate')
-        self.x, self.P = self._augment(x, 0.5 * (P + P.T))
-        self.t_ns = int(estimate.stamp_ns)
-        self._pending.clear()
-        self._windows.clear()
-        self._last_burn_stamp = None
-        self._last_tag = {k: None for k in self._last_tag}
-        self._consecutive_gate = {k: 0 for k in self._consecutive_gate}
-
-    # ------------------------------------------------------------------------- internals
-
-    def _reject(self, t_ns: int, topic: str, reason: str, diags: list[Diagnostic]) -> bool:
-        """Count and report a rejected input; False (the filter state was not updated)."""
-        self.rejected[topic] += 1
-        diags.append(Diagnostic(t_ns, Level.WARN, NAME, f'rejected {topic}: {reason}',
-                                {'topic': topic, 'reason': reason, 'rejected_total': str(self.rejected[topic])}))
-        return False
 
     def _register_burn(self, t_ns: int, burn: DeltaVCommand, diags: list[Diagnostic]) -> None:
         cfg = self.config
@@ -233,8 +305,9 @@ class Estimator:
         t_b = burn.stamp_ns + int(round(cfg.command_delay_s * NS_PER_S))
         u = dv / mag
         uu = np.outer(u, u)
-        # The mass part of the magnitude error is the estimated scale k, not burn noise.
-        along = cfg.magnitude_sigma ** 2 * mag * mag
+        # With the Δv-scale state the mass part of the magnitude error is k, not burn noise.
+        mass_var = 0.0 if self.n_states > _N9 else cfg.mass_fraction_sigma ** 2
+        along = (cfg.magnitude_sigma ** 2 + mass_var) * mag * mag
         across = (cfg.angle_sigma_rad * mag) ** 2
         qb = along * uu + across * (_I3 - uu) + cfg.velocity_floor_sigma ** 2 * _I3
         self._pending.append((t_b, dv.copy(), qb))
@@ -246,26 +319,34 @@ class Estimator:
                  burns: list[tuple[int, np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
         """Propagate (x, P) from t0 to t1 (t1 ≥ t0) applying the burns in the list (sorted, t_b <
         t1). A burn with t_b ≤ t0 (known only after the filter passed it) is applied at t0 with
-        the position shift it would have caused since t_b."""
+        the position shift (and its uncertainty) it would have caused since t_b."""
         t = t0_ns
         for t_b, dv, qb in burns:
             if t_b > t:
                 x, P = self._propagate(x, P, (t_b - t) / NS_PER_S)
                 t = t_b
-            # Realised Δv = k·dv: linear in the state, Jacobian G = ∂[p, v]/∂k.
-            g = np.zeros(_N)
-            g[0:3] = dv * ((t - t_b) / NS_PER_S)
+            since = (t - t_b) / NS_PER_S
+            # Realised Δv = k·dv (k ≡ 1 in the 9-state filter): G = ∂[p, v]/∂(realised Δv scale).
+            g = np.zeros(self.n_states)
+            g[0:3] = dv * since
             g[3:6] = dv
-            x = x + g * float(x[_K])
-            Pk = P[:, _K]
-            P = P + np.outer(g, Pk) + np.outer(Pk, g) + float(P[_K, _K]) * np.outer(g, g)
+            if self.n_states == _N9:
+                x, P = x + g, P.copy()      # never in place: step() may need the previous P back
+            else:
+                x = x + g * float(x[_K])
+                Pk = P[:, _K]
+                P = P + np.outer(g, Pk) + np.outer(Pk, g) + float(P[_K, _K]) * np.outer(g, g)
+            if since > 0.0:
+                P[0:3, 0:3] += qb * since * since
+                P[0:3, 3:6] += qb * since
+                P[3:6, 0:3] += qb * since
             P[3:6, 3:6] += qb
         if t1_ns > t:
             x, P = self._propagate(x, P, (t1_ns - t) / NS_PER_S)
         return x, P
 
     def _propagate(self, x: np.ndarray, P: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        F, Q = transition(dt, self.config.jerk_psd, self.config.velocity_psd)
+        F, Q = transition(dt, self.config.jerk_psd, self.config.velocity_psd, self.n_states)
         return F @ x, F @ P @ F.T + Q
 
     def _advance_filter(self, t_tag: int) -> None:
@@ -278,106 +359,131 @@ class Estimator:
         self.x, self.P = self._predict(self.x, self.P, self.t_ns, max(t_tag, self.t_ns), due)
         self.t_ns = max(t_tag, self.t_ns)
 
-    def _process(self, t_ns: int, m, diags: list[Diagnostic]) -> bool:
+    # ------------------------------------------------------------------------- one measurement
+
+    def _process(self, t_ns: int, m: ShearMeasurement | RangeMeasurement, diags: list[Diagnostic]) -> bool:
         """Validate, gate and use one sample; True if the filter state was updated."""
-        cfg = self.config
-        is_shear = isinstance(m, ShearMeasurement)
-        topic = SHEAR_TOPIC if is_shear else RANGE_TOPIC
-        tag = int(m.stamp_ns)
-        # Plain floats: this runs twice per tick and numpy scalar overhead dominates at this size.
-        if is_shear:
-            z = [float(m.shear[0]), float(m.shear[1])]
-            c = m.covariance
-            r00, r01, r11 = float(c[0][0]), 0.5 * (float(c[0][1]) + float(c[1][0])), float(c[1][1])
-            values = (*z, r00, r01, r11)
-        else:
-            z = [float(m.range_m)]
-            r00 = float(m.variance)
-            values = (z[0], r00)
-        # --- plausibility of the sample itself
-        if not all(map(math.isfinite, values)):
-            return self._reject(t_ns, topic, 'non-finite', diags)
-        if not (r00 > 0.0 and (not is_shear or (r11 > 0.0 and r00 * r11 - r01 * r01 > 0.0))):
-            return self._reject(t_ns, topic, 'covariance not positive definite', diags)
-        if is_shear:
-            if max(r00, r11) > cfg.max_sigma_shear_m ** 2:
-                return self._reject(t_ns, topic, 'covariance implausibly large', diags)
-            if max(abs(z[0]), abs(z[1])) > cfg.max_shear_m:
-                return self._reject(t_ns, topic, 'absurd value', diags)
-        else:
-            if r00 > cfg.max_sigma_range_m ** 2:
-                return self._reject(t_ns, topic, 'covariance implausibly large', diags)
-            if not cfg.min_range_m <= z[0] <= cfg.max_range_m:
-                return self._reject(t_ns, topic, 'absurd value', diags)
-        # --- time tag
-        if tag > t_ns:
-            return self._reject(t_ns, topic, 'time tag in the future', diags)
-        if tag < t_ns - self._max_age_ns:
-            return self._reject(t_ns, topic, 'stale time tag', diags)
-        last = self._last_tag[topic]
-        if last is not None and tag <= last:
-            return self._reject(t_ns, topic, 'duplicate time tag' if tag == last else 'out-of-order time tag',
-                                diags)
-        if tag < self.t_ns - self._late_ns:
-            return self._reject(t_ns, topic, 'older than filter time', diags)
-        self._last_tag[topic] = tag
-        if self._windows and any(w0 <= tag <= w1 for w0, w1 in self._windows):
+        sample = self._read(m)
+        reason = self._implausible(sample) or self._bad_tag(t_ns, sample)
+        if reason is not None:
+            return self._reject(t_ns, sample.topic, reason, diags)
+        self._last_tag[sample.topic] = sample.tag_ns
+        if self._windows and any(w0 <= sample.tag_ns <= w1 for w0, w1 in self._windows):
             self.skipped_during_burn += 1
             return False
-        # --- χ² gate at the tag
-        self._advance_filter(tag)
-        P0 = self.P
-        if is_shear:
-            s00, s01, s11 = float(P0[0, 0]) + r00, float(P0[0, 1]) + r01, float(P0[1, 1]) + r11
-            e0, e1 = z[0] - float(self.x[0]), z[1] - float(self.x[1])
-            det = s00 * s11 - s01 * s01
-            nis = (s11 * e0 * e0 - 2.0 * s01 * e0 * e1 + s00 * e1 * e1) / det
-        else:
-            s_r = float(P0[2, 2]) + r00
-            e0 = z[0] - float(self.x[2])
-            nis = e0 * e0 / s_r
-        if not nis <= (cfg.nis_shear if is_shear else cfg.nis_range):
-            self._consecutive_gate[topic] += 1
-            if self._consecutive_gate[topic] < cfg.reopen_after:
-                return self._reject(t_ns, topic, f'innovation gate (NIS {nis:.3g})', diags)
-            self._reset_axes((0, 1) if is_shear else (2,), z)
-            diags.append(Diagnostic(t_ns, Level.WARN, NAME, f'{topic}: gate reopened, axes reset', {
-                'topic': topic, 'consecutive_rejections': str(self._consecutive_gate[topic])}))
-            P0 = self.P
-            if is_shear:
-                s00, s01, s11 = float(P0[0, 0]) + r00, float(P0[0, 1]) + r01, float(P0[1, 1]) + r11
-                e0, e1 = z[0] - float(self.x[0]), z[1] - float(self.x[1])
-                det = s00 * s11 - s01 * s01
-            else:
-                s_r = float(P0[2, 2]) + r00
-                e0 = z[0] - float(self.x[2])
-        self._consecutive_gate[topic] = 0
-        # --- Kalman update in covariance form P − K H P (symmetrised once per tick in step);
-        # explicit 2×2 inverse (numpy's generic inverse costs more than the whole update here).
-        if is_shear:
-            PHt = P0[:, 0:2]
-            K = PHt @ np.array([[s11 / det, -s01 / det], [-s01 / det, s00 / det]])
-            x = self.x + K @ np.array([e0, e1])
-            P = P0 - K @ PHt.T
-        else:
-            ph = P0[:, 2]
-            k = ph / s_r
-            x = self.x + k * e0
-            P = P0 - k[:, None] * ph[None, :]
-        self.x, self.P = x, P
-        self.updates[topic] += 1
+        self._advance_filter(min(sample.tag_ns, t_ns))
+        innovation = self._gated_innovation(t_ns, sample, diags)
+        if innovation is None:
+            return False
+        self._update(sample, *innovation)
         return True
 
-    def _reset_axes(self, axes: tuple[int, ...], z: list[float]) -> None:
-        """Reset the uncertainty of the measured `axes` (cross-terms with them cleared): velocity
+    def _read(self, m: ShearMeasurement | RangeMeasurement) -> _Sample:
+        """The sample as measured axes, values and covariance (symmetrised), at its tag minus the
+        compensated sensor delay."""
+        tag = int(m.stamp_ns) - self._tag_shift_ns
+        if isinstance(m, ShearMeasurement):
+            c = np.asarray(m.covariance, dtype=float)
+            return _Sample(SHEAR_TOPIC, _SHEAR_AXES, np.asarray(m.shear, dtype=float)[:2],
+                           0.5 * (c + c.T), tag)
+        return _Sample(RANGE_TOPIC, _RANGE_AXES, np.array([float(m.range_m)]),
+                       np.array([[float(m.variance)]]), tag)
+
+    def _implausible(self, s: _Sample) -> str | None:
+        """Why the sample itself cannot be used (None if it can)."""
+        cfg = self.config
+        if not (np.isfinite(s.z).all() and np.isfinite(s.R).all()):
+            return 'non-finite'
+        r00 = float(s.R[0, 0])
+        if not (r00 > 0.0 and (s.R.shape[0] == 1 or (s.R[1, 1] > 0.0 and float(np.linalg.det(s.R)) > 0.0))):
+            return 'covariance not positive definite'
+        if s.topic == SHEAR_TOPIC:
+            if float(np.diag(s.R).max()) > cfg.max_sigma_shear_m ** 2:
+                return 'covariance implausibly large'
+            if float(np.abs(s.z).max()) > cfg.max_shear_m:
+                return 'absurd value'
+        else:
+            if r00 > cfg.max_sigma_range_m ** 2:
+                return 'covariance implausibly large'
+            if not cfg.min_range_m <= float(s.z[0]) <= cfg.max_range_m:
+                return 'absurd value'
+        return None
+
+    def _bad_tag(self, t_ns: int, s: _Sample) -> str | None:
+        """Why the sample's time tag cannot be used (None if it can)."""
+        tag = s.tag_ns
+        if tag > t_ns + self._future_ns:
+            return 'time tag in the future'
+        if tag < t_ns - self._max_age_ns:
+            return 'stale time tag'
+        last = self._last_tag[s.topic]
+        if last is not None and tag <= last:
+            return 'duplicate time tag' if tag == last else 'out-of-order time tag'
+        if tag < self.t_ns - self._late_ns:
+            return 'older than filter time'
+        return None
+
+    def _innovation(self, s: _Sample) -> tuple[np.ndarray, np.ndarray, float]:
+        """Innovation e, its inverse covariance S⁻¹ (explicit 1×1 / 2×2 inverse: numpy's generic
+        one costs more than the whole update at this size) and the NIS eᵀS⁻¹e."""
+        e = s.z - self.x[s.axes]
+        S = self.P[s.axes, s.axes] + s.R
+        if S.shape[0] == 1:
+            S_inv = 1.0 / S
+        else:
+            det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
+            S_inv = np.array([[S[1, 1], -S[0, 1]], [-S[1, 0], S[0, 0]]]) / det
+        return e, S_inv, float(e @ S_inv @ e)
+
+    def _gated_innovation(self, t_ns: int, s: _Sample,
+                          diags: list[Diagnostic]) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """The sample's innovation if it passes the χ² gate, else None (rejected and reported).
+        After `reopen_after` consecutive rejections of one sensor the filter resets that sensor's
+        axes and lets the sample through, with the innovation against the reset covariance."""
+        cfg = self.config
+        innovation = self._innovation(s)
+        nis = innovation[2]
+        if nis <= (cfg.nis_shear if s.topic == SHEAR_TOPIC else cfg.nis_range):
+            self._consecutive_gate[s.topic] = 0
+            return innovation
+        self._consecutive_gate[s.topic] += 1
+        if self._consecutive_gate[s.topic] < cfg.reopen_after:
+            self._reject(t_ns, s.topic, f'innovation gate (NIS {nis:.3g})', diags)
+            return None
+        self._reset_axes(s)
+        diags.append(Diagnostic(t_ns, Level.WARN, NAME, f'{s.topic}: gate reopened, axes reset', {
+            'topic': s.topic, 'consecutive_rejections': str(self._consecutive_gate[s.topic])}))
+        self._consecutive_gate[s.topic] = 0
+        return self._innovation(s)
+
+    def _update(self, s: _Sample, e: np.ndarray, S_inv: np.ndarray, nis: float) -> None:
+        """Kalman update in covariance form P − K H P (symmetrised once per tick in step), with
+        the innovation e and its inverse covariance S⁻¹ from `_innovation`."""
+        PHt = self.P[:, s.axes]
+        K = PHt @ S_inv
+        self.x = self.x + K @ e
+        self.P = self.P - K @ PHt.T
+        self.updates[s.topic] += 1
+        self.last_nis[s.topic] = nis
+
+    def _reset_axes(self, s: _Sample) -> None:
+        """Reset the uncertainty of the measured axes (cross-terms with them cleared): velocity
         and acceleration to the initial covariance, position to at least the squared innovation
-        of the sample `z` that is about to be used, so that the filter snaps to it."""
+        of the sample that is about to be used, so that the filter snaps to it."""
         init = self.config.initial_covariance
+        axes = range(s.axes.start, s.axes.stop)
         states = [k + 3 * j for j in range(3) for k in axes]
         self.P = self.P.copy()          # never in place: step() may need the previous P back
         self.P[states, :] = 0.0
         self.P[:, states] = 0.0
-        for s in states:
-            self.P[s, s] = init[s, s]
-        for k, zk in zip(axes, z):
-            self.P[k, k] = max(init[k, k], (zk - float(self.x[k])) ** 2)
+        for i in states:
+            self.P[i, i] = init[i, i]
+        for k, zk in zip(axes, s.z):
+            self.P[k, k] = max(init[k, k], (float(zk) - float(self.x[k])) ** 2)
+
+    def _reject(self, t_ns: int, topic: str, reason: str, diags: list[Diagnostic]) -> bool:
+        """Count and report a rejected input; False (the filter state was not updated)."""
+        self.rejected[topic] += 1
+        diags.append(Diagnostic(t_ns, Level.WARN, NAME, f'rejected {topic}: {reason}',
+                                {'topic': topic, 'reason': reason, 'rejected_total': str(self.rejected[topic])}))
+        return False

@@ -17,8 +17,8 @@ class RangeSensor:
 
     def __init__(self, config: RangeConfig, rng: np.random.Generator):
         self.config = config
-        self._rng = rng
-        self._timer = SampleTimer(config.timing, rng)
+        timing_rng, self._rng = rng.spawn(2)     # jitter and range error: independent child streams
+        self._timer = SampleTimer(config.timing, timing_rng)
         t = config.timing
         self._history = TruthHistory(span_s=t.systematic_delay_s + 3 * (t.sample_period_s + 1.0))
 

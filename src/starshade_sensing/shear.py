@@ -48,11 +48,27 @@ class ConservativeShearModel:
         self.curve = load_conservative_curve(config.best_sigma_3_m)
 
     def measure(self, true_xy: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
-        """Noisy (x, y), m, and the reported covariance σ²·I, m², σ being the curve at the true
-        offset. (Evaluating it at the measured offset instead, as a flight sensor would have to,
-        under-reports near the centre, where the curve has its local maximum: by 12 % at 0 m.)"""
+        """One noisy sample.
+
+        Parameters
+        ----------
+        true_xy : numpy.ndarray
+            True lateral offset (x, y) at the sample instant, m.
+        rng : numpy.random.Generator
+            Draws the error (two standard normals per sample).
+
+        Returns
+        -------
+        (numpy.ndarray, numpy.ndarray)
+            Measured (x, y), m, with an error of the curve's σ at the true offset; and the
+            reported covariance σ_r²·I, m², σ_r being the curve at the measured offset: the sensor
+            can only know where it measured the starshade. Near the centre, where the curve has
+            its local maximum, that under-reports the error (by 12 % at 0 m).
+        """
         sigma = self.curve.sigma_3_at(float(np.hypot(*true_xy))) / 3.0
-        return true_xy + rng.normal(0.0, sigma, 2), np.eye(2) * sigma ** 2
+        measured = true_xy + sigma * rng.standard_normal(2)
+        reported = self.curve.sigma_3_at(float(np.hypot(*measured))) / 3.0
+        return measured, np.eye(2) * reported ** 2
 
 
 class ShearSensor:
@@ -62,8 +78,10 @@ class ShearSensor:
 
     def __init__(self, config: ShearConfig, rng: np.random.Generator):
         self.config = config
-        self._rng = rng
-        self._timer = SampleTimer(config.timing, rng)
+        # Separate child streams for the sample-time jitter and the measurement error, so that a
+        # model drawing more numbers per sample (the image chain) leaves the timing draws unchanged.
+        timing_rng, self._rng = rng.spawn(2)
+        self._timer = SampleTimer(config.timing, timing_rng)
         t = config.timing
         self._history = TruthHistory(span_s=t.systematic_delay_s + 3 * (t.sample_period_s + 1.0))
         if config.sensor_model == 'conservative':

@@ -14,14 +14,19 @@ flight software). All times are sim time, seconds unless suffixed `_ns`.
   a run with any δ ≠ 0, whose drift sweeps the phase through all values).
 - True sample instant: t_n = s_n + ε_n, ε_n ~ N(0, σ_ε²) drawn per sample from the sensor's rng,
   σ_ε = `sample_time_noise_3sigma_s` / 3 (seeds: 3 ms 3σ).
-- Time tag the flight software receives: τ_n = s_n + b = t_n − ε_n + b, b =
-  `dispersion.time_tag_bias_s` (per run; seeds: 100 ms 3σ). The tag follows the sensor's schedule
-  and cannot see the jitter; it is rounded to integer ns.
-- Delivery: sample n is delivered at the first tick t_k ≥ t_n + D, D = `systematic_delay_s`
-  (seeds: 1 s). At most one sample is delivered per tick, the newest deliverable one; older
-  undelivered ones are dropped (counted). When the clock runs slow a tick gets no new sample.
+- Time tag the flight software receives: τ_n = s_n + D + b = t_n + D + b − ε_n, D =
+  `systematic_delay_s` (seeds: 1 s, "systematic delay, unknown" on board), b =
+  `dispersion.time_tag_bias_s` (per run; seeds: 100 ms 3σ). The sensor stamps a sample when it
+  hands it over, after its processing delay, so the flight software, which does not know D,
+  believes every sample D younger than it is. The tag follows the sensor's schedule and cannot
+  see the jitter; it is rounded to integer ns.
+- Delivery: sample n is delivered at the first tick t_k ≥ t_n + D. So (D = 1 s) the sample
+  delivered at tick k was taken 1 to 2 s before it (1.5 s on average) and is tagged between t_k − 1 s and t_k,
+  plus b: with b > 0 a tag can be up to b after the tick that delivers it. At most one sample
+  is delivered per tick, the newest deliverable one; older undelivered ones are dropped
+  (counted). When the clock runs slow a tick gets no new sample.
 - A sample whose tag would be before sim time 0 is never taken (the sensor cannot tag before the
-  epoch; only possible for the first sample with a negative tag bias).
+  epoch; only possible for the first sample with a tag bias below −(φ + D)).
 
 The measured state is the truth at t_n, not at a tick (see `TruthHistory`).
 """
@@ -51,6 +56,7 @@ class SampleTimer:
     """The sensor's sample schedule; `poll(t_k)` returns the sample to deliver at tick t_k."""
 
     def __init__(self, config: TimingConfig, rng: np.random.Generator):
+        """`rng` draws only the sample-time jitter (one normal per sample)."""
         self._cfg = config
         self._rng = rng
         self._t_first: float | None = None
@@ -67,7 +73,8 @@ class SampleTimer:
         self._next_index += 1
         scheduled = self._t_first + n * self.true_period_s
         jitter = self._rng.normal(0.0, self._cfg.sample_time_noise_sigma_s)
-        return Sample(n, scheduled + jitter, s_to_ns(scheduled + self._cfg.time_tag_bias_s))
+        cfg = self._cfg
+        return Sample(n, scheduled + jitter, s_to_ns(scheduled + cfg.systematic_delay_s + cfg.time_tag_bias_s))
 
     def poll(self, t_k_s: float) -> Sample | None:
         """The newest not-yet-delivered sample with t_n + D ≤ t_k, or None."""

@@ -66,12 +66,14 @@ DIRECTIONS = [np.array([math.cos(a), math.sin(a), z]) for a in np.radians([0, 20
 
 
 @pytest.mark.parametrize('biases', [False, True])
-def test_realised_delta_v_over_spin_phases(biases):
-    overrides = {}
+def test_realised_delta_v_over_spin_phases_with_attitude_prediction(biases):
+    """`predict_attitude` (beyond the seeds): the Δv realised on the turning body matches the
+    command to < 1 % and < 0.5°."""
+    overrides = {'predict_attitude': True}
     if biases:
         rng = np.random.default_rng(2)
-        overrides = {'dispersion.thrust_magnitude_bias_known': rng.normal(0, 0.01 / 3, 16).tolist(),
-                     'dispersion.thrust_angle_bias_known_rad': rng.normal(0, math.radians(1.0) / 3, 32).tolist()}
+        overrides.update({'dispersion.thrust_magnitude_bias_known': rng.normal(0, 0.01 / 3, 16).tolist(),
+                          'dispersion.thrust_angle_bias_known_rad': rng.normal(0, math.radians(1.0) / 3, 32).tolist()})
     alloc = allocator(**overrides)
     worst_mag, worst_ang, worst_torque = 0.0, 0.0, 0.0
     delay = alloc.config.command_delay_s
@@ -105,18 +107,33 @@ def test_realised_delta_v_over_spin_phases(biases):
     assert worst_torque < 0.06
 
 
-def test_spin_prediction_matters():
-    """Without predicting the spin over the delay (constant attitude, the seeds' assumption), a
-    lateral burn would point ~2.4° off: the test setup does see the rotation."""
+def test_seeds_allocator_holds_the_attitude_measured_at_command_time():
+    """Default (the seeds' QPCAP, constant attitude despite spin and delay): the on-times realise
+    the command exactly in the body frame measured at the command tick, so on the turning body the
+    realised Δv is the command turned by the body's rotation from the command to the middle of the
+    burn (closed form, to 0.3°), about 1 s × ~6°/s of this test's attitude motion."""
     alloc = allocator()
+    assert alloc.config.predict_attitude is False
     att = measured_attitude(0.0, 0.3, 0.0)
-    still = Attitude(att.stamp_ns, att.quaternion, np.zeros(3))
     dv = np.array([0.01, 0.0, 0.0])
     mass = alloc.mass_kg
-    cmd, _ = alloc.step(DeltaVCommand(0, dv), still)
-    real = realised_dv(alloc, cmd.on_times, 1.0, 0.3, 0.0, mass)
-    ang = math.degrees(math.acos(real @ dv / (np.linalg.norm(real) * 0.01)))
-    assert ang > 1.5
+    cmd, _ = alloc.step(DeltaVCommand(0, dv), att)
+    t = cmd.on_times
+    held = Rotation.from_quat(att.quaternion).apply(alloc.force_cols @ t) / mass
+    assert np.linalg.norm(held - dv) < 0.01 * 0.01
+    delay = alloc.config.command_delay_s
+    real = realised_dv(alloc, t, delay, 0.3, 0.0, mass)
+    impulse = alloc.force_cols.T * t[:, None]                   # per thruster, body frame
+    mid = float(np.linalg.norm(impulse, axis=1) @ (0.5 * t) / np.linalg.norm(impulse, axis=1).sum())
+    turned = true_rotation(delay + mid, 0.3, 0.0).apply(true_rotation(0.0, 0.3, 0.0).inv().apply(dv))
+
+    def angle(a, b):
+        return math.degrees(math.acos(min(1.0, a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))))
+    assert angle(real, turned) < 0.3
+    assert angle(real, dv) > 5.0
+    predicted = allocator(predict_attitude=True)
+    cmd2, _ = predicted.step(DeltaVCommand(0, dv), att)
+    assert angle(realised_dv(predicted, cmd2.on_times, delay, 0.3, 0.0, mass), dv) < 0.5
 
 
 def test_no_burn_and_rejections():

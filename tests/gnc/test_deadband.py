@@ -227,14 +227,16 @@ def simulate_ideal(ctl, hours=6.0, dv_factor=1.0, seed=11):
 
 
 def test_calibration_learns_the_delta_v_scale():
-    """Every burn realises 4 % more than commanded (a 50 kg mass error): without calibration the
-    throws overshoot, here into a cycle of correction burns at the outer threshold; with it the
-    scale is learnt and the drifts return to 4√(R/a), all nominal."""
-    burns, ideal = simulate_ideal(controller(**{'calibration.enabled': False}), dv_factor=1.04)
+    """Every burn realises 4 % more than commanded (a 50 kg mass error): without calibration (the
+    seeds' controller, the default) the throws overshoot, here into a cycle of correction burns at
+    the outer threshold; with `calibration.enabled` (beyond the seeds) the scale is learnt and the
+    drifts return to 4√(R/a), all nominal."""
+    assert controller().config.calibration_enabled is False
+    burns, ideal = simulate_ideal(controller(), dv_factor=1.04)
     drifts = np.diff([b[0] for b in burns])
     assert not np.all(np.abs(drifts[-5:] - ideal) / ideal < 0.02)
     assert any(b[1] == BurnReason.OUTER for b in burns[-10:])
-    ctl = controller()
+    ctl = controller(**{'calibration.enabled': True})
     burns, ideal = simulate_ideal(ctl, dv_factor=1.04)
     drifts = np.diff([b[0] for b in burns])
     assert ctl.dv_scale == pytest.approx(1.04, abs=0.002)

@@ -127,8 +127,10 @@ def test_nees_within_chi2_bounds():
         assert lo <= m <= hi, (c, m, lo, hi)
 
 
-def test_nees_with_burns():
-    """Burns every 150 s with execution errors: the burn process noise keeps the filter
+@pytest.mark.parametrize('scale_state', [False, True])
+def test_nees_with_burns(scale_state):
+    """Burns every 150 s with execution errors and a per-run mass error: the burn process noise
+    (the seeds' 9-state filter) or the Δv-scale state (`estimate_delta_v_scale`) keeps the filter
     consistent right after the burns and later."""
     rng = np.random.default_rng(4242)
     runs = 40
@@ -136,7 +138,9 @@ def test_nees_with_burns():
     checks = (102, 110, 160, 252, 300, 402, 500)
     values = {c: [] for c in checks}
     for _ in range(runs):
-        out, est = run(rng, 500, burn_ticks=burns, record=checks)
+        out, est = run(rng, 500, burn_ticks=burns, record=checks,
+                       params={'estimate_delta_v_scale': scale_state})
+        assert est.n_states == 9 + scale_state
         assert est.skipped_during_burn >= len(burns)
         for c in checks:
             values[c].append(nees(*out[c]))
@@ -152,7 +156,8 @@ def test_delta_v_scale_is_learnt():
     rng = np.random.default_rng(31)
     burns = tuple(range(100, 3000, 300))
     # No controller here: the starshade drifts tens of metres, so the plausibility bound is opened.
-    _, est = run(rng, 3000, burn_ticks=burns, dv_scale=1.03, params={'gate.max_shear_m': 1e4})
+    _, est = run(rng, 3000, burn_ticks=burns, dv_scale=1.03,
+                 params={'gate.max_shear_m': 1e4, 'estimate_delta_v_scale': True})
     k, sig = est.dv_scale
     assert sig < 0.5 * est.config.mass_fraction_sigma
     assert abs(k - 1.03) < 3.0 * sig, (k, sig)

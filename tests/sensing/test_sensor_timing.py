@@ -26,25 +26,31 @@ def run_timer(cfg: TimingConfig, n_ticks: int, seed: int = 0):
 
 
 def test_tags_show_bias_jitter_drift_and_delay():
-    period_err, bias, jitter3 = 0.004, -0.08, 0.003
+    """The tag is the true sample instant + the 1 s systematic delay + the per-run bias − the
+    jitter: the flight software, which does not know the delay, sees every sample 1 s young."""
+    period_err, bias, jitter3, delay = 0.004, -0.08, 0.003, 1.0
     cfg = timing(**{'dispersion.clock_period_error_s': period_err, 'dispersion.time_tag_bias_s': bias,
                     'sample_time_noise_3sigma_s': jitter3})
+    assert cfg.systematic_delay_s == delay
     timer, out = run_timer(cfg, 5000)
     ticks = np.array([k for k, _ in out])
     true_t = np.array([s.true_time_s for _, s in out])
     tags = np.array([s.tag_ns for _, s in out]) / NS_PER_S
     idx = np.array([s.index for _, s in out])
-    err = tags - true_t                                  # = bias − ε_n
+    err = tags - true_t                                  # = delay + bias − ε_n
     n = err.size
     sigma = jitter3 / 3
-    assert abs(err.mean() - bias) < 5 * sigma / np.sqrt(n)
+    assert abs(err.mean() - (delay + bias)) < 5 * sigma / np.sqrt(n)
     assert abs(err.std() / sigma - 1.0) < 5 / np.sqrt(2 * n)
     # drift: the tags advance by the true (wrong) period, exactly (tags are the schedule + bias)
     slope = np.polyfit(idx, tags, 1)[0]
     assert slope == pytest.approx(1.0 + period_err, abs=1e-9)
-    # delay: delivered at the first tick at or after true time + 1 s
+    # delay: delivered at the first tick at or after true time + 1 s, so tagged within the tick
+    # before the delivering one, shifted by the bias
     lag = ticks - true_t
     assert np.all(lag >= 1.0 - 1e-9) and np.all(lag < 2.0)
+    ahead = tags - ticks
+    assert np.all(ahead <= bias + 5 * sigma) and np.all(ahead > -1.0 + bias - 5 * sigma)
     # a slow clock (period > tick) makes ticks without a new sample, ~ one per 1/period_err ticks
     n_none = 5000 - n
     assert abs(n_none - 5000 * period_err / (1 + period_err)) <= 3
@@ -73,7 +79,7 @@ def test_half_hz_variant_and_deterministic_for_a_seed():
 
 
 def test_negative_tags_are_never_produced():
-    cfg = timing(**{'dispersion.time_tag_bias_s': -0.6})
+    cfg = timing(**{'dispersion.time_tag_bias_s': -1.6})
     _, out = run_timer(cfg, 10)
     assert all(s.tag_ns >= 0 for _, s in out) and out[0][1].index == 1
 
@@ -108,8 +114,8 @@ def test_hermite_interpolation_exact_for_cubic_motion():
 
 
 def test_range_is_truth_at_the_true_sample_instant():
-    """With a zero-noise range sensor the measured z reveals the sample instant: z(τ − b) differs
-    from it by v_z·ε, so (range − z(τ − b))/v_z reproduces the jitter statistics."""
+    """With a zero-noise range sensor the measured z reveals the sample instant: z(τ − D − b)
+    differs from it by v_z·ε, so (range − z(τ − b))/v_z reproduces the jitter statistics."""
     vz, bias, jitter3 = 3.0, 0.05, 0.003
     params = validate(RANGE_PARAMS, {'sigma_3_m': 0.0, 'sample_time_noise_3sigma_s': jitter3,
                                      'dispersion.time_tag_bias_s': bias,
@@ -122,8 +128,35 @@ def test_range_is_truth_at_the_true_sample_instant():
         m = sensor.observe(rel, RelativeAcceleration(k * NS_PER_S, np.zeros(3)))
         if m is not None:
             assert m.variance == 0.0
-            eps.append((m.range_m - (z0 + vz * (m.stamp_ns / NS_PER_S - bias))) / vz)
+            eps.append((m.range_m - (z0 + vz * (m.stamp_ns / NS_PER_S - 1.0 - bias))) / vz)
     eps = np.array(eps)
     sigma = jitter3 / 3
     assert abs(eps.mean()) < 5 * sigma / np.sqrt(eps.size) + 1e-9
     assert abs(eps.std() / sigma - 1.0) < 5 / np.sqrt(2 * eps.size)
+
+
+def test_timing_draws_do_not_depend_on_the_error_model():
+    """Common random numbers: the jitter and the measurement error come from separate child
+    streams, so a shear model that draws many numbers per sample (like the image chain) leaves
+    every tag and true sample instant as they are with the conservative model."""
+    from starshade_sensing.config import SHEAR_PARAMS, ShearConfig
+    from starshade_sensing.shear import ShearSensor
+
+    class Greedy:
+        def measure(self, true_xy, rng):
+            rng.standard_normal(1000)
+            return true_xy, np.eye(2)
+
+    def tags(model):
+        cfg = ShearConfig.from_params(validate(SHEAR_PARAMS, {'dispersion.clock_period_error_s': 0.003}))
+        sensor = ShearSensor(cfg, np.random.default_rng(12))
+        if model is not None:
+            sensor.model = model
+        out = []
+        for k in range(300):
+            m = sensor.observe(RelativeState(k * NS_PER_S, np.array([0.1, 0.0, 38.8e6]), np.zeros(3)),
+                               RelativeAcceleration(k * NS_PER_S, np.zeros(3)))
+            out.append(None if m is None else m.stamp_ns)
+        return out, sensor._timer._pending.true_time_s
+
+    assert tags(None) == tags(Greedy())
