@@ -81,6 +81,13 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('burn.angle_3sigma_rad', 0.75 * DEG_TO_RAD + 0.1 * DEG_TO_RAD,
               'Δv direction execution error, 3σ (rad): unknown 0.75° bias + 0.1° variation', minimum=0.0,
               maximum=1.0),
+    ParamSpec('burn.attitude_hold_3sigma_deg', 7.5,
+              'Δv direction error from the seeds\' allocator holding the attitude measured at command '
+              'time while the body spins (2°/s, known) through the 1 s delay and half a burn: a turn '
+              'of ~2.5° about the spin axis at every burn. Counted as across-track burn noise whose σ '
+              'equals that turn (3σ = 7.5°), the smallest zero-mean noise that covers a bias; '
+              'set 0 with thrust_allocator.predict_attitude, which removes the turn', minimum=0.0,
+              maximum=90.0),
     ParamSpec('burn.velocity_floor_3sigma_mps', 2e-5,
               'Δv error floor per axis, 3σ (m/s): minimum on-time and quantization residuals', minimum=0.0,
               maximum=1.0),
@@ -141,6 +148,7 @@ class EstimatorConfig:
     mass_fraction_sigma: float          # 1σ prior of the Δv scale (mass knowledge, fraction)
     magnitude_sigma: float              # 1σ Δv magnitude execution fraction
     angle_sigma_rad: float              # 1σ Δv direction error
+    attitude_hold_sigma_rad: float      # 1σ Δv direction error of the attitude-holding allocator
     velocity_floor_sigma: float         # 1σ per axis, m/s
     burn_window_s: float
     burn_margin_s: float
@@ -183,6 +191,7 @@ class EstimatorConfig:
             mass_fraction_sigma=p['burn.mass_knowledge_3sigma_kg'] / 3.0 / p['burn.nominal_mass_kg'],
             magnitude_sigma=p['burn.magnitude_3sigma_fraction'] / 3.0,
             angle_sigma_rad=p['burn.angle_3sigma_rad'] / 3.0,
+            attitude_hold_sigma_rad=p['burn.attitude_hold_3sigma_deg'] / 3.0 * DEG_TO_RAD,
             velocity_floor_sigma=p['burn.velocity_floor_3sigma_mps'] / 3.0,
             burn_window_s=p['burn.window_s'],
             burn_margin_s=p['burn.margin_s'],

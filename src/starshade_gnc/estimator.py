@@ -30,7 +30,8 @@ after t_b: the estimate at t_b itself (the tick after the command) is still the 
 like the truth at that instant, and includes the burn from the next tick on (the controller's
 minimum burn interval, > the command delay, keeps it from commanding again meanwhile). The
 execution errors enter as an added velocity covariance (the seeds' "different Q matrix"): along
-the Δv, σ_along²|Δv|²; across, σ_angle²|Δv|²; plus a floor. In the seeds' 9-state filter σ_along
+the Δv, σ_along²|Δv|²; across, (σ_angle² + σ_hold²)|Δv|², σ_hold covering the turn of the body
+between the command and the burn that the seeds' allocator ignores; plus a floor. In the seeds' 9-state filter σ_along
 combines the per-burn magnitude error and the on-board mass-knowledge error (50 kg 3σ, the seeds'
 driving error source). With the Δv-scale state the mass error, a per-run bias the same for every
 burn, is not burn noise but the prior of k (1 ± σ_mass); the burn is applied as k·Δv and the
@@ -308,7 +309,7 @@ class Estimator:
         # With the Δv-scale state the mass part of the magnitude error is k, not burn noise.
         mass_var = 0.0 if self.n_states > _N9 else cfg.mass_fraction_sigma ** 2
         along = (cfg.magnitude_sigma ** 2 + mass_var) * mag * mag
-        across = (cfg.angle_sigma_rad * mag) ** 2
+        across = (cfg.angle_sigma_rad ** 2 + cfg.attitude_hold_sigma_rad ** 2) * mag * mag
         qb = along * uu + across * (_I3 - uu) + cfg.velocity_floor_sigma ** 2 * _I3
         self._pending.append((t_b, dv.copy(), qb))
         self._pending.sort(key=lambda b: b[0])
