@@ -98,7 +98,7 @@ def run(rng, n_ticks, burn_ticks=(), range_offset_s=-0.37, record=(), dv_scale=N
             previous_cmd = cmd
             # Execution errors drawn from the filter's own burn error model (1σ values).
             u = dv / np.linalg.norm(dv)
-            perp = rng.normal(0, cfg.angle_sigma_rad, 3)
+            perp = rng.normal(0, math.hypot(cfg.angle_sigma_rad, cfg.attitude_hold_sigma_rad), 3)
             perp -= (perp @ u) * u
             real = dv * (dv_scale + rng.normal(0, cfg.magnitude_sigma)) + np.linalg.norm(dv) * perp
             truth.burns.append((k + cfg.command_delay_s + rng.normal(0, 0.05 / 3), real))
@@ -278,6 +278,41 @@ def test_time_tag_rejections():
     _, diags = est.step(k * NS_PER_S, None, near, None)
     assert diags == [] and est.updates['/sensors/range'] == n0 + 1
     assert est.rejected['/sensors/shear'] == 4
+
+
+def test_tag_a_little_ahead_of_the_tick_is_processed_at_the_tick():
+    """A positive tag bias can put a tag up to ~0.1 s after the tick that delivers it: within
+    `gate.future_tolerance_s` it is used exactly as a sample tagged at the tick."""
+    a, b = estimator_at_rest(), estimator_at_rest()
+    for k in range(1, 21):
+        a.step(k * NS_PER_S, good_shear(k), good_range(k), None)
+        b.step(k * NS_PER_S, good_shear(k), good_range(k), None)
+    ahead, at_tick = good_shear(21, (0.05, 0.0)), good_shear(21, (0.05, 0.0))
+    ahead.stamp_ns = 21 * NS_PER_S + 100_000_000
+    at_tick.stamp_ns = 21 * NS_PER_S
+    ea, da = a.step(21 * NS_PER_S, ahead, None, None)
+    eb, _ = b.step(21 * NS_PER_S, at_tick, None, None)
+    assert da == [] and a.updates['/sensors/shear'] == 21
+    assert np.array_equal(ea.position, eb.position) and np.array_equal(ea.covariance, eb.covariance)
+
+
+def test_sensor_delay_compensation_subtracts_the_calibrated_delay():
+    """`sensor_delay_compensation` (beyond the seeds): samples tagged 1 s late are processed
+    exactly as the same samples tagged at their true instants by the seeds' filter."""
+    rng = np.random.default_rng(3)
+    seeds_filter = estimator_at_rest()
+    compensating = Estimator(config(**{'initial.position_m': [0.0, 0.0, D],
+                                       'sensor_delay_compensation.enabled': True}))
+    assert not seeds_filter.config.compensate_sensor_delay
+    for k in range(1, 200):
+        shear, rng_m = good_shear(k, rng.normal(0, SHEAR_SIGMA, 2)), good_range(k)
+        late_shear = ShearMeasurement(shear.stamp_ns + NS_PER_S, shear.shear, shear.covariance)
+        late_range = RangeMeasurement(rng_m.stamp_ns + NS_PER_S, rng_m.range_m, rng_m.variance)
+        burn = DeltaVCommand((k - 1) * NS_PER_S, np.array([2e-3, 0.0, 0.0])) if k == 100 else None
+        e1, d1 = seeds_filter.step(k * NS_PER_S, shear, rng_m, burn)
+        e2, d2 = compensating.step(k * NS_PER_S, late_shear, late_range, burn)
+        assert d1 == d2 == []
+        assert np.array_equal(e1.position, e2.position) and np.array_equal(e1.covariance, e2.covariance)
 
 
 def test_never_outputs_nan_under_garbage():
