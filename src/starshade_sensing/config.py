@@ -54,6 +54,11 @@ SHEAR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('conservative.best_sigma_3_m', 0.30,
               'conservative model: the curve is scaled so that its best (smallest) 3σ error is this, m',
               minimum=1e-4, maximum=10.0),
+    ParamSpec('conservative.sigma_reported_at', 'measured',
+              "conservative model: where the reported σ is read off the curve: 'measured' offset (what "
+              "the flight software can know, the default) or 'true' offset (a truth-model diagnostic: "
+              "the noise-dependent weights of 'measured' bias the filter's acceleration estimate, see "
+              "docs/estimator_consistency.md)", choices=('measured', 'true')),
     ParamSpec('image.band', 'blue', 'LOWFS image model: starshade science band (sets geometry)',
               choices=('blue', 'green', 'red')),
     ParamSpec('image.star_magnitude', 8.0,
@@ -129,6 +134,7 @@ class ShearConfig:
     sensor_model: str
     timing: TimingConfig
     best_sigma_3_m: float           # conservative model, m
+    sigma_reported_at: str          # conservative model: 'measured' or 'true' offset
     band: str                       # image model
     star_magnitude: float
     spot_snr: float                 # 0 = from the star magnitude
@@ -146,6 +152,7 @@ class ShearConfig:
         return cls(sensor_model=p['sensor_model'],
                    timing=TimingConfig.from_params(p),
                    best_sigma_3_m=p['conservative.best_sigma_3_m'],
+                   sigma_reported_at=p['conservative.sigma_reported_at'],
                    band=p['image.band'],
                    star_magnitude=p['image.star_magnitude'],
                    spot_snr=p['image.spot_snr'],
