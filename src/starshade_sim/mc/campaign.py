@@ -5,7 +5,8 @@ and collected into `DIR/runs/run_NNNN.json`; `campaign_report` turns those files
 Reproducibility: run i of a campaign with seed S uses the run seed `run_seed(S, i)`, derived from
 (S, i) alone, so a run's result does not depend on the number of workers, on which worker ran it or
 in which order runs finished. A sensitivity variant reruns the same run seeds with one factor's 3σ
-zeroed; because `dispersions.draw` scales fixed standard normals, every other draw stays the same.
+zeroed; because `dispersions.draw` gives every quantity a stream of its own, every other draw stays
+the same.
 
 Resume: each finished run is written as soon as it arrives; re-running the same campaign into the
 same directory skips runs that completed and retries those that failed. `DIR/campaign_config.json`
@@ -63,8 +64,9 @@ def run_seed(campaign_seed: int, index: int) -> int:
 
 
 def sensitivity_variants() -> dict[str, tuple[Override, ...]]:
-    """One-factor-at-a-time variants: each dispersion factor zeroed alone, then all of them."""
-    out = {f'no_{factor}': tuple((DISPERSIONS, key, 0.0) for key in keys)
+    """One-factor-at-a-time variants: each dispersion factor zeroed (or switched off) alone, then
+    all of them."""
+    out = {f'no_{factor}': tuple((DISPERSIONS, key, dispersions.off_value(key)) for key in keys)
            for factor, keys in dispersions.FACTORS.items()}
     out[NO_DISPERSIONS] = ((DISPERSIONS, 'enabled', False),)
     return out

@@ -24,7 +24,7 @@ from starshade_msgs_py.topics import (
     NODE_RANGE,
     NODE_SHEAR,
 )
-from starshade_msgs_py.types import Diagnostic
+from starshade_msgs_py.types import DeltaVCommand, Diagnostic, StateEstimate, Truth
 from starshade_sensing.attitude import AttitudeSensor
 from starshade_sensing.config import AttitudeSensorConfig, RangeConfig, ShearConfig
 from starshade_sensing.range import RangeSensor
@@ -35,9 +35,14 @@ from starshade_sim.run.summary import RunStats
 
 
 def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 'mcap',
-                  progress: Callable[[float, float], None] | None = None) -> dict[str, Any]:
+                  progress: Callable[[float, float], None] | None = None,
+                  observer: Callable[[Truth, StateEstimate, DeltaVCommand, Estimator], None] | None = None,
+                  ) -> dict[str, Any]:
     """Run the lockstep loop without DDS. With `bag_path`, every message the nodes would publish
-    is serialised with rclpy and written to a rosbag2 bag. Returns the run's statistics."""
+    is serialised with rclpy and written to a rosbag2 bag. `observer(truth, estimate, command,
+    estimator)` is called every tick with the truth at the tick, the published estimate, the
+    controller's command and the estimator core (e.g. its `last_nis`), for analyses that need more
+    than the summary; it must not change them. Returns the run's statistics."""
     p, seed = setup.node_params, setup.seed
     env = setup.environment
     shear_sensor = ShearSensor(ShearConfig.from_params(p[NODE_SHEAR]), component_rng(seed, NODE_SHEAR))
@@ -62,6 +67,8 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
             estimate, d_est = estimator.step(t_ns, shear, range_, previous_command)
             estimate = published_estimate(estimate)
             command, _reason, d_ctl = controller.step(estimate)
+            if observer is not None:
+                observer(truth, estimate, command, estimator)
             thrusters, d_alloc = allocator.step(command, attitude)
             d_env = env.step(thrusters)
             stats.add_truth(truth.relative, truth.relative_accel)

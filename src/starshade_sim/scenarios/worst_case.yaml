@@ -1,4 +1,6 @@
 # Worst-case WFIRST/Roman starshade scenario (seeds: AAS GNC 2019 paper tables; DESIGN.md section 9).
+# This is the seeds' system and nothing more: every addition beyond the seeds is a named switch,
+# listed below with its seeds' value (false); improved.yaml is this file with every one of them on.
 # ROS 2 params file: every section is a node name; `/**` applies to every node that declares the key;
 # `dispersions` holds the per-run Monte Carlo 3-sigma values (read by the orchestrator only).
 # Values not listed take the documented defaults of each node (python scripts/run_formation.py --help,
@@ -73,6 +75,8 @@ starshade_env:
 shear_sensor:
   ros__parameters:
     sensor_model: conservative    # blue band 8th mag curve scaled to 0.30 m best 3-sigma; 'image' = full LOWFS chain
+    conservative:
+      sigma_reported_at: measured # the reported sigma is the curve at the measured offset (what the FSW can know)
     sample_period_s: 1.0
     systematic_delay_s: 1.0
 
@@ -87,8 +91,18 @@ attitude_sensor:
     attitude_sigma_3_arcsec: 20.0
     rate_sigma_3_deg_s: 0.01
 
+estimator:
+  ros__parameters:
+    estimate_delta_v_scale: false # addition: hidden 10th state, the realised/commanded dv scale
+    sensor_delay_compensation:
+      enabled: false              # addition: subtract a calibrated 1 s from every shear/range tag
+    burn:
+      attitude_hold_3sigma_deg: 7.5  # burn noise covering the ~2.5 deg turn the attitude-holding allocator ignores
+
 deadband_controller:
   ros__parameters:
+    calibration:
+      enabled: false              # addition: learn the dv scale from the velocity after each burn
     control_radius_m: 1.0
     inner_threshold_m: 0.7
     outer_threshold_m: 0.9
@@ -98,6 +112,7 @@ deadband_controller:
 
 thrust_allocator:
   ros__parameters:
+    predict_attitude: false       # addition: predict the spin through the delay and the burn (QPCAP holds the attitude)
     min_on_time_s: 0.00525        # minimum on-time assumed on board
     quantization_s: 0.0005
 
@@ -120,3 +135,4 @@ dispersions:
     estimate_lateral_velocity_3sigma_mps: 0.0003
     estimate_longitudinal_velocity_3sigma_mps: 0.2
     estimate_acceleration_3sigma_mps2: 3.0e-6
+    attitude_phases_uniform: true # spin and precession phases uniform on [0, 360) deg per run

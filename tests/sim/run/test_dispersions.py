@@ -36,6 +36,7 @@ def test_disabled_means_nominal():
     assert env['dispersion.propellant_mass_error_kg'] == 0.0
     assert not np.any(env['dispersion.thrust_magnitude_bias_unknown'])
     assert not np.any(d.estimate_error)
+    assert env['dispersion.spin_phase_deg'] == 0.0 == env['dispersion.precession_phase_deg']
 
 
 def test_sample_statistics_match_the_seeds_three_sigma():
@@ -62,3 +63,31 @@ def test_sample_statistics_match_the_seeds_three_sigma():
     for d in draws[:5]:
         assert (d.node_params['thrust_allocator']['dispersion.thrust_magnitude_bias_known']
                 == d.node_params['starshade_env']['dispersion.thrust_magnitude_bias_known'])
+
+
+def test_switching_a_dispersion_off_shifts_no_other_draw():
+    """Common random numbers: every drawn quantity has its own stream, so switching the attitude
+    phases off (one draw fewer) leaves every other value of the run exactly as it was."""
+    on, off = draw(_disp(), 8), draw(_disp(attitude_phases_uniform=False), 8)
+    env_on, env_off = on.node_params['starshade_env'], off.node_params['starshade_env']
+    assert env_off['dispersion.spin_phase_deg'] == 0.0 == env_off['dispersion.precession_phase_deg']
+    assert env_on['dispersion.spin_phase_deg'] != 0.0
+    phases = ('dispersion.spin_phase_deg', 'dispersion.precession_phase_deg')
+    assert {k: v for k, v in env_on.items() if k not in phases} == {k: v for k, v in env_off.items() if k not in phases}
+    assert {n: p for n, p in on.node_params.items() if n != 'starshade_env'} == \
+        {n: p for n, p in off.node_params.items() if n != 'starshade_env'}
+    np.testing.assert_array_equal(on.estimate_error, off.estimate_error)
+
+
+def test_attitude_phases_are_uniform_and_independent():
+    """Kolmogorov–Smirnov against U(0°, 360°) for both phases over 2000 runs (p > 0.001), and no
+    correlation between them beyond 4/√n."""
+    from scipy import stats
+    n = 2000
+    draws = [draw(_disp(), s).node_params['starshade_env'] for s in range(n)]
+    spin = np.array([d['dispersion.spin_phase_deg'] for d in draws])
+    prec = np.array([d['dispersion.precession_phase_deg'] for d in draws])
+    for phase in (spin, prec):
+        assert np.all((phase >= 0.0) & (phase < 360.0))
+        assert stats.kstest(phase, stats.uniform(0.0, 360.0).cdf).pvalue > 1e-3
+    assert abs(np.corrcoef(spin, prec)[0, 1]) < 4 / np.sqrt(n)

@@ -25,6 +25,29 @@ def test_default_scenario_loads_and_fills_defaults():
     assert 'thrusters.force_n' not in s.raw.get('shear_sensor', {})
 
 
+# Every addition beyond the seeds: (node, key) of its switch (README "Beyond the seeds").
+ADDITIONS = (('thrust_allocator', 'predict_attitude'), ('deadband_controller', 'calibration.enabled'),
+             ('estimator', 'estimate_delta_v_scale'), ('estimator', 'sensor_delay_compensation.enabled'))
+
+
+def test_default_is_the_seeds_system_and_improved_turns_every_addition_on():
+    """The default scenario has every addition off, whether written out or not (the node defaults
+    are off too); improved.yaml is the same scenario with every addition on, plus the one
+    companion setting (the filter's burn noise no longer covering the turn the allocator now
+    predicts), and nothing else."""
+    from starshade_gnc.config import ALLOCATOR_PARAMS, CONTROLLER_PARAMS, ESTIMATOR_PARAMS
+    defaults = {s.name: s.default for s in (*ALLOCATOR_PARAMS, *CONTROLLER_PARAMS, *ESTIMATOR_PARAMS)}
+    seeds, improved = load_scenario(), load_scenario(DEFAULT_SCENARIO.parent / 'improved.yaml')
+    for node, key in ADDITIONS:
+        assert defaults[key] is False, key
+        assert seeds.params(node)[key] is False, (node, key)
+        assert improved.params(node)[key] is True, (node, key)
+    changed = {(node, key) for node in seeds.raw if node != 'dispersions' for key in seeds.params(node)
+               if seeds.params(node)[key] != improved.params(node)[key]}
+    assert changed == {*ADDITIONS, ('estimator', 'burn.attitude_hold_3sigma_deg')}
+    assert seeds.dispersions() == improved.dispersions()
+
+
 @pytest.mark.parametrize('edit,key', [
     (lambda d: d['estimator']['ros__parameters'].update(bogus=1) if 'estimator' in d else d.update(
         estimator={'ros__parameters': {'bogus': 1}}), 'estimator.bogus'),
