@@ -1,4 +1,6 @@
-"""LOWFS image-matching shear sensor: `optics` (Fresnel–Hankel shadow), `pupil` (camera
-geometry), `library` (rendering and the cached image library), `photometry` (photon budget,
-EMCCD), `matcher` (least squares, refinement, error estimate), `sensor` (the model behind
-`ShearSensor`), `performance` (Monte Carlo used by scripts/lowfs_performance.py)."""
+"""LOWFS image-matching shear sensor (docs/lowfs.md): `bands` (science and sensing bands),
+`occulter` (the optimised occulter per band by linear programming, cached profiles), `optics`
+(its sensed out-of-band shadow), `pupil` (camera geometry), `library` (rendering and the cached
+image library), `photometry` (photon budget, EMCCD), `matcher` (least squares, refinement, error
+estimate), `sensor` (the model behind `ShearSensor`), `performance` (Monte Carlo and analytic
+precision used by scripts/lowfs_performance.py)."""

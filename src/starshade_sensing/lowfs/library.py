@@ -2,16 +2,17 @@
 
 Image model: a starshade at lateral offset s = (x, y) in F casts its shadow centred at s on the
 pupil, so the intensity at pupil point p is I(|p − s|) with I the radial profile of
-`optics.intensity_profile`. Images here are in units of the central spot's peak intensity (a fully
-open pixel at the spot centre = 1); photometry scales them to electrons.
+`optics.intensity_profile` (the optimised occulter's shadow in the sensing band). Images here
+are in units of the central spot's peak intensity (a fully open pixel at the spot centre = 1);
+photometry scales them to electrons.
 
 The radial profile is tabulated once against q = ρ² on a uniform grid, so that rendering needs no
 square root: q = (px − x)² + (py − y)² indexes the table directly (nearest entry; with 2²⁰ entries
 the spacing is ~1e-5 m², a relative intensity error ~1e-5, far below the photon noise).
 
 The library (grid of offsets ±extent at `step`) is built once per configuration and cached on disk
-under a key that hashes every parameter shaping it (band geometry, optics constants, pupil, grid,
-format version); a changed parameter gives a new key, hence a rebuild.
+under a key that hashes every parameter shaping it (band geometry, the occulter profile's digest,
+the sensing wavelengths and their electron weights, pupil, grid, format version); a changed parameter gives a new key, hence a rebuild.
 """
 from __future__ import annotations
 
@@ -19,14 +20,16 @@ import hashlib
 import json
 import os
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
-from . import optics
+from . import occulter, optics
+from ._types import FloatArray
 from .pupil import PupilGeometry, PupilSampling, sample_pupil
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 _PROFILE_STEP_M = 1e-3      # tabulation step of the Hankel integral, m
 _Q_TABLE_SIZE = 1 << 20
 COARSE_STRIDE = 2           # matcher's global search uses every 2nd grid point per axis
@@ -50,18 +53,26 @@ class LibrarySpec:
         return np.arange(-half, half + 1) * self.step_m
 
     def key(self) -> str:
+        band = optics.BANDS[self.band]
         shaping = {
             'format': FORMAT_VERSION,
-            'band': asdict(optics.BANDS[self.band]),
-            'optics': {'n_wavelengths': optics.N_WAVELENGTHS,
-                       'wavelength_factor': optics.SENSING_WAVELENGTH_FACTOR,
-                       'fractional_bandwidth': optics.SENSING_FRACTIONAL_BANDWIDTH,
-                       'panel_m': optics._PANEL_M, 'nodes': optics._NODES,
+            'band': asdict(band),
+            'occulter': occulter.load_profile(self.band).digest(),
+            'optics': {'wavelengths_m': band.sensing_wavelengths_m().tolist(),
+                       'weights': [round(float(w), 12) for w in optics.sensing_weights(band)],
+                       'nodes_per_cell': optics.SENSING_NODES_PER_CELL,
                        'profile_step_m': _PROFILE_STEP_M, 'q_table': _Q_TABLE_SIZE},
             'pupil': self.pupil.as_dict(),
             'extent_m': self.extent_m, 'step_m': self.step_m,
         }
         return hashlib.sha256(json.dumps(shaping, sort_keys=True).encode()).hexdigest()[:20]
+
+
+@lru_cache(maxsize=8)
+def _tabulated_profile(band: str, n_rho: int) -> FloatArray:
+    """`optics.intensity_profile` at ρ = 0, step, … (n_rho points); cached per process (a few
+    seconds per band)."""
+    return optics.intensity_profile(optics.BANDS[band], np.arange(n_rho) * _PROFILE_STEP_M)
 
 
 class Renderer:
@@ -71,11 +82,12 @@ class Renderer:
         self.band = optics.BANDS[band]
         self.sampling: PupilSampling = sample_pupil(pupil)
         rho_max = 0.5 * pupil.diameter_m * np.sqrt(2.0) + max_offset_m * np.sqrt(2.0) + 0.05
-        rho = np.arange(0.0, rho_max + _PROFILE_STEP_M, _PROFILE_STEP_M)
-        profile = optics.intensity_profile(self.band, rho)
-        #: spot peak intensity relative to the unobstructed star (photometry scales by it)
+        n_rho = int(np.ceil(rho_max / _PROFILE_STEP_M)) + 1
+        rho = np.arange(n_rho) * _PROFILE_STEP_M
+        profile = _tabulated_profile(band, n_rho)
+        #: sensed spot peak intensity relative to the unobstructed star (photometry scales by it)
         self.peak_intensity = float(profile[0])
-        self.fwhm_m = optics.spot_fwhm_m(self.band)
+        self.fwhm_m = optics.spot_fwhm_m(band)
         self._q_max = rho[-1] ** 2
         q = np.linspace(0.0, self._q_max, _Q_TABLE_SIZE)
         self._table = np.interp(np.sqrt(q), rho, profile / profile[0]).astype(np.float32)

@@ -10,14 +10,18 @@ from . import optics, photometry
 from .sensor import LowfsCamera, trustworthy
 
 
-def analytic_sigma_3_m(cam: LowfsCamera) -> float:
-    """3σ = 3·FWHM/(c·SNR) for the camera's photon level (`photometry.analytic_sigma_m`), m."""
+def spot_snr(cam: LowfsCamera) -> float:
+    """SNR of the sensed spot inside its half-maximum radius for the camera's photon level."""
     fwhm = cam.renderer.fwhm_m
-    rho = np.linspace(0.0, 0.5 * fwhm, 2001)
+    rho = np.linspace(0.0, 0.5 * fwhm, 401)
     prof = optics.intensity_profile(cam.renderer.band, rho)
-    area = float(np.trapezoid(prof / prof[0] * 2.0 * np.pi * rho, rho))
-    return 3.0 * photometry.analytic_sigma_m(cam.peak_e, fwhm, area, cam.library.spec.pupil.pixel_m,
-                                             cam.exposure_s)
+    area = float(photometry.trapezoid_weights(rho) @ (prof / prof[0] * 2.0 * np.pi * rho))
+    return photometry.spot_snr(cam.peak_e, fwhm, area, cam.library.spec.pupil.pixel_m, cam.exposure_s)
+
+
+def analytic_sigma_3_m(cam: LowfsCamera, c: float = np.pi) -> float:
+    """3σ = 3·FWHM/(c·SNR) for the camera's photon level, m."""
+    return 3.0 * photometry.analytic_sigma_m(spot_snr(cam), cam.renderer.fwhm_m, c)
 
 
 def error_vs_radius(cam: LowfsCamera, radii: np.ndarray, trials: int, rng: np.random.Generator,

@@ -1,7 +1,8 @@
 """The LOWFS image-matching shear model used by `ShearSensor` (`sensor_model: image`).
 
 Per sample: render the noiseless pupil image at the TRUE offset (exactly, not from the library
-grid), scale to electrons (star magnitude or spot SNR, `photometry`), add EMCCD noise, match
+grid), scale to electrons (star magnitude through the photon budget and the sensed spot
+contrast, or a given spot SNR; `photometry`), add EMCCD noise, match
 against the cached library (`matcher`). The reported covariance is the matcher's own estimate.
 No measurement (None) is reported when the sensor cannot trust the match: no match (border of the
 library, no minimum), the spot-peak level estimated below `MIN_PEAK_E`, or the estimated
@@ -45,7 +46,8 @@ class LowfsCamera:
         if spot_snr > 0.0:
             peak = photometry.peak_electrons_from_snr(spot_snr, exposure_s)
         else:
-            peak = photometry.peak_electrons_from_magnitude(band, star_magnitude, exposure_s, pupil.pixel_m)
+            peak = (photometry.unobstructed_electrons_per_m2(renderer.band, star_magnitude, exposure_s)
+                    * renderer.peak_intensity * pupil.pixel_m ** 2)
         return cls(renderer, library, peak, exposure_s, built)
 
     def in_render_range(self, xy: np.ndarray) -> bool:

@@ -1,0 +1,8 @@
+"""Array type aliases shared by the LOWFS modules."""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
