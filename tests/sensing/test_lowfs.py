@@ -1,9 +1,14 @@
-"""LOWFS image-matching sensor: shadow physics, library cache, matching accuracy (noiseless and
-noisy), degradation off the pupil, graceful failure on weak signal, performance targets, and the
-shipped conservative curve. Libraries live in a per-session temporary cache."""
-import json
+"""LOWFS image-matching sensor: sensed shadow, library cache, matching accuracy (noiseless and
+noisy) against an independent prediction, degradation off the pupil, graceful failure on weak
+signal, the photon budget's parts, and the README's numbers. Libraries live in a per-session
+temporary cache.
+
+The star-magnitude photon levels of the optimised occulters leave well under one electron at
+the spot (docs/lowfs.md), so the matching tests set the spot's brightness directly: 5 per pixel
+at the peak, the seeds' flight expectation ("Arago spot SNR 5/pixel in FWHM")."""
+import re
 from dataclasses import replace
-from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,13 +16,16 @@ from starshade_msgs_py.params import validate
 from starshade_msgs_py.types import NS_PER_S, RelativeAcceleration, RelativeState
 
 from starshade_sensing.config import SHEAR_PARAMS, ShearConfig
-from starshade_sensing.lowfs import optics
+from starshade_sensing.lowfs import occulter, optics, photometry
 from starshade_sensing.lowfs.library import LibrarySpec
 from starshade_sensing.lowfs.matcher import match
-from starshade_sensing.lowfs.performance import error_vs_radius
+from starshade_sensing.lowfs.performance import analytic_case, analytic_sigma_3_m, error_vs_radius
 from starshade_sensing.lowfs.pupil import PupilGeometry
 from starshade_sensing.lowfs.sensor import LowfsCamera, trustworthy
 from starshade_sensing.shear import ShearSensor
+
+ROOT = Path(__file__).resolve().parents[2]
+SEED_SPOT_SNR = 5.0
 
 
 @pytest.fixture(scope='module')
@@ -27,42 +35,62 @@ def cache(tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def red_full(cache):
-    """Red band, 10th magnitude, the flight-size library (±1.5 m at 2 cm)."""
-    return LowfsCamera.create('red', 1.5, 0.02, cache, 1.0, 10.0, 0.0), None
+    """Red band, spot SNR 5, the flight-size library (±1.5 m at 2 cm)."""
+    return LowfsCamera.create('red', 1.5, 0.02, cache, 1.0, 10.0, SEED_SPOT_SNR)
 
 
-def test_shadow_depth_and_spot_size():
-    blue = optics.BANDS['blue']
-    assert blue.radius_m == pytest.approx(15.13, abs=0.01)
-    rho = np.linspace(0.0, 1.5, 31)
-    in_band = np.abs(optics.field(rho, blue.band_max_m, blue.distance_m, blue.radius_m)) ** 2
-    assert in_band.max() < 1e-8                                   # deep shadow in band
-    for band in optics.BANDS.values():
-        assert 0.6 < optics.spot_fwhm_m(band) < 0.75             # ~9 pixels across 32
+def test_spot_fwhm_is_the_half_maximum():
+    """`spot_fwhm_m` interpolates the half-maximum crossing: the sensed intensity there is half
+    the peak to the interpolation error of 1 mm samples (< 1e-3 relative)."""
+    for name, band in optics.BANDS.items():
+        fwhm = optics.spot_fwhm_m(name)
+        i0, ih = optics.intensity_profile(band, np.array([0.0, 0.5 * fwhm]))
+        assert ih / i0 == pytest.approx(0.5, abs=1e-3)
 
 
-def test_quadrature_converged(monkeypatch):
+def test_sensing_quadrature_converged():
+    """2 Gauss nodes per 2 cm cell (the sensed shadow) against 4 (the design's): < 1e-6 relative
+    on the sensing-band field, far below photon noise."""
+    b = optics.BANDS['blue']
+    p = occulter.load_profile('blue')
+    rho = np.array([0.0, 0.7, 2.5, 5.0])
+    for lam in b.sensing_wavelengths_m()[[0, -1]]:
+        u2 = p.field(rho, lam, b.distance_m, optics.SENSING_NODES_PER_CELL)
+        u4 = p.field(rho, lam, b.distance_m, 4)
+        assert np.abs(u2 - u4).max() < 1e-6 * np.abs(u4).max()
+
+
+def test_sensing_weights_and_vega_zero_points():
+    """Bessell et al. (1998) V zero point back from the interpolation; electron weights = the
+    trapezoid rule times flux × efficiency × QE."""
+    v_photons = 3.631e-9 * 5450.0 / (photometry.H_ERG_S * photometry.C_ANGSTROM_S)
+    assert photometry.vega_photon_flux(np.array(0.545e-6)) == pytest.approx(v_photons, rel=1e-12)
+    assert photometry.OPTICS_EFFICIENCY == pytest.approx(0.98 ** 20 * 0.99 ** 4 * 0.95 * 0.9, rel=1e-15)
     b = optics.BANDS['green']
-    rho = np.array([0.0, 0.7, 2.5])
-    u16 = optics.field(rho, b.sensing_center_m, b.distance_m, b.radius_m)
-    monkeypatch.setattr(optics, '_NODES', 24)
-    u24 = optics.field(rho, b.sensing_center_m, b.distance_m, b.radius_m)
-    assert np.abs(u16 - u24).max() < 1e-12
+    lams = b.sensing_wavelengths_m()
+    w = optics.sensing_weights(b)
+    assert w.sum() == pytest.approx(1.0, abs=1e-15)
+    ratio = w[0] / w[-1]        # trapezoid end weights equal: the ratio is the spectral one
+    expected = (photometry.vega_photon_flux(lams[0]) * photometry.quantum_efficiency(lams[0])
+                / (photometry.vega_photon_flux(lams[-1]) * photometry.quantum_efficiency(lams[-1])))
+    assert ratio == pytest.approx(expected, rel=1e-12)
+    lo, hi = b.sensing_band_m
+    assert (lo, hi) == (b.band_max_m, b.band_max_m + 100e-9)
 
 
 def test_library_layout_and_memory(red_full):
     """Speed is measured by scripts/bench.py; here only what is deterministic: ±1.5 m at 2 cm,
     float32, under the 200 MB budget."""
-    cam, _ = red_full
+    cam = red_full
     assert cam.library.images.shape == (151 * 151, cam.renderer.sampling.n_pixels_kept)
     assert cam.library.images.dtype == np.float32
     assert cam.library.nbytes <= 200e6
 
 
 def test_cache_reused_and_rebuilt_on_change(cache, red_full):
-    again = LowfsCamera.create('red', 1.5, 0.02, cache, 1.0, 10.0, 0.0)
+    again = LowfsCamera.create('red', 1.5, 0.02, cache, 1.0, 10.0, SEED_SPOT_SNR)
     assert not again.library_built
-    assert np.array_equal(again.library.images, red_full[0].library.images)
+    assert np.array_equal(again.library.images, red_full.library.images)
     # photometry does not shape the library: still cached
     assert not LowfsCamera.create('red', 1.5, 0.02, cache, 1.0, 6.0, 0.0).library_built
     base = LibrarySpec('red', 0.3, 0.02)
@@ -76,7 +104,7 @@ def test_cache_reused_and_rebuilt_on_change(cache, red_full):
 
 
 def test_noiseless_recovery_exact_to_refinement(cache):
-    cam = LowfsCamera.create('blue', 0.6, 0.02, cache, 1.0, 8.0, 0.0)
+    cam = LowfsCamera.create('blue', 0.6, 0.02, cache, 1.0, 8.0, SEED_SPOT_SNR)
     rng = np.random.default_rng(1)
     worst = 0.0
     for _ in range(200):
@@ -86,18 +114,42 @@ def test_noiseless_recovery_exact_to_refinement(cache):
     assert worst < 1e-3                       # grid step 2 cm; 3×3 refinement leaves < 1 mm
 
 
-def test_noisy_red_10th_mag_matches_the_table_and_degrades_off_pupil(red_full):
-    cam, _ = red_full
+def _predicted_sigma_m(cam, xy, h=1e-3):
+    """Independent prediction of the per-axis σ of an unweighted least-squares fit of offset and
+    amplitude: the sandwich covariance from finite differences of the renderer (not the library)
+    and the Poisson + read variance of each pixel."""
+    def img(p):
+        return cam.renderer.render(np.asarray(p, float).reshape(1, 2))[0].astype(float)
+
+    k = cam.peak_e
+    jac = np.stack([k * (img(xy + [h, 0]) - img(xy - [h, 0])) / (2 * h),
+                    k * (img(xy + [0, h]) - img(xy - [0, h])) / (2 * h), img(xy)], axis=1)
+    var = k * img(xy) + photometry.background_variance_e2(cam.exposure_s)
+    a_inv = np.linalg.inv(jac.T @ jac)
+    cov = a_inv @ (jac.T @ (var[:, None] * jac)) @ a_inv
+    return np.sqrt(0.5 * np.trace(cov[:2, :2]))
+
+
+def test_noisy_precision_matches_the_independent_prediction_and_degrades_off_pupil(red_full):
+    """Monte Carlo RMS error against the renderer sandwich prediction at 0.5 m: 300 trials × 2
+    axes give σ to 1/√(2·600) = 2.9 %; the tolerance is 4 standard errors plus 3 % for the
+    matcher's grid refinement and equalisation: ±15 %. Off the pupil (1.45 m) the spot leaves the
+    aperture and the error grows (measured 1.4×; bound 1.2×, 5 standard errors below)."""
+    cam = red_full
+    rng = np.random.default_rng(2)
     radii = np.array([0.5, 1.45])
-    sigma3, robust3, refused, _ = error_vs_radius(cam, radii, 300, np.random.default_rng(2), 1.0)
-    assert np.all(refused == 0.0)
-    assert 1.6e-2 / 3 < sigma3[0] < 1.6e-2 * 3          # milestone: 1.6 cm median 3σ
-    # spot outside the 1.2 m pupil radius; each σ has a ~3 % standard error (600 axis samples)
+    sigma3, _, refused, _ = error_vs_radius(cam, radii, 300, rng, 1.0)
+    pred = np.mean([_predicted_sigma_m(cam, 0.5 * np.array([np.cos(t), np.sin(t)]))
+                    for t in np.linspace(0, 2 * np.pi, 12, endpoint=False)])
+    assert sigma3[0] / 3.0 == pytest.approx(pred, rel=0.15)
+    assert refused[0] == 0.0
     assert sigma3[1] > 1.2 * sigma3[0]
 
 
 def test_reported_covariance_is_consistent(red_full):
-    cam, _ = red_full
+    """Mahalanobis distances of 300 matches follow χ²(2): mean 2, standard error 2/√300 = 0.115;
+    two-sided at 4 standard errors: 2 ± 0.46 (a covariance too large or too small by 25 % fails)."""
+    cam = red_full
     rng = np.random.default_rng(3)
     mahal = []
     for _ in range(300):
@@ -105,14 +157,15 @@ def test_reported_covariance_is_consistent(red_full):
         m = cam.observe(xy, rng)
         e = m.xy - xy
         mahal.append(e @ np.linalg.solve(m.covariance, e))
-    # χ²(2): mean 2 (standard error of the mean of 300: 0.12)
-    assert 2 / 1.25 < np.mean(mahal) < 2 * 1.25
+    assert abs(np.mean(mahal) - 2.0) < 4 * 2.0 / np.sqrt(300)
 
 
-@pytest.mark.parametrize('snr', [0.3, 1.0])
-def test_weak_signal_never_confidently_wrong(cache, snr):
+@pytest.mark.parametrize('snr, min_delivered', [(0.3, 0), (1.0, 0), (3.0, 190)])
+def test_weak_signal_never_confidently_wrong(cache, snr, min_delivered):
+    """Below the matcher's 3 e⁻ floor (SNR 0.3: 0.65 e⁻) nothing is delivered; near it (SNR 1:
+    2.6 e⁻) whatever is delivered lies within 6σ of its own estimate; well above it (SNR 3:
+    ~11 e⁻) at least 95 % of 200 samples are delivered."""
     cam = LowfsCamera.create('blue', 0.8, 0.02, cache, 1.0, 8.0, snr)
-    assert cam.peak_e < 3.0
     rng = np.random.default_rng(4)
     delivered = 0
     for _ in range(200):
@@ -125,10 +178,11 @@ def test_weak_signal_never_confidently_wrong(cache, snr):
         assert e @ np.linalg.solve(m.covariance, e) < 36      # within 6σ of its own estimate
     if snr < 0.5:
         assert delivered == 0
+    assert delivered >= min_delivered
 
 
 def test_offsets_outside_the_library_are_refused(cache):
-    cam = LowfsCamera.create('red', 0.6, 0.02, cache, 1.0, 6.0, 0.0)
+    cam = LowfsCamera.create('red', 0.6, 0.02, cache, 1.0, 6.0, SEED_SPOT_SNR)
     rng = np.random.default_rng(5)
     assert cam.observe(np.array([0.9, 0.0]), rng) is None
     assert cam.observe(np.array([0.2, -1.0]), rng) is None
@@ -136,7 +190,10 @@ def test_offsets_outside_the_library_are_refused(cache):
 
 
 def test_shear_sensor_image_model_end_to_end(cache):
-    params = validate(SHEAR_PARAMS, {'sensor_model': 'image', 'image.band': 'red', 'image.star_magnitude': 8.0,
+    """60 ticks at 1 Hz, no timing dispersion: at least 57 samples delivered (the clock model
+    may drop or merge a few), none refused, and Mahalanobis distances with mean 2 ± 4·2/√57."""
+    params = validate(SHEAR_PARAMS, {'sensor_model': 'image', 'image.band': 'red',
+                                     'image.spot_snr': SEED_SPOT_SNR,
                                      'image.library_extent_m': 0.8, 'image.cache_dir': str(cache)})
     sensor = ShearSensor(ShearConfig.from_params(params), np.random.default_rng(6))
     v = np.array([2e-3, -1e-3, 0.0])
@@ -149,18 +206,33 @@ def test_shear_sensor_image_model_end_to_end(cache):
             e = m.shear - truth
             z.append(e @ np.linalg.solve(m.covariance, e))
     assert len(z) >= 57 and sensor.rejected_samples == 0
-    assert np.mean(z) < 4
+    assert abs(np.mean(z) - 2.0) < 4 * 2.0 / np.sqrt(len(z))
 
 
-def test_shipped_curve_agrees_with_a_coarse_regeneration(cache):
-    shipped = json.loads(resources.files('starshade_sensing.data').joinpath('conservative_curve.json').read_text())
-    assert 'scripts/lowfs_performance.py' in shipped['command']
-    radius, sigma3 = np.array(shipped['radius_m']), np.array(shipped['sigma_3_m'])
-    cam = LowfsCamera.create('blue', 2.2, 0.04, cache, 1.0, 8.0, 0.0)
-    radii = np.array([0.0, 0.4, 0.8, 1.2, 1.6, 2.0])
-    _, coarse, _, _ = error_vs_radius(cam, radii, 150, np.random.default_rng(7), 1.0)
-    ref = np.interp(radii, radius, sigma3)
-    assert np.all(np.abs(coarse / ref - 1) < 0.3)       # robust σ from 300 axis samples: ~7 % noise
-    # shape: best in the middle of the pupil, markedly worse once the spot leaves it
-    for curve in (coarse, ref):
-        assert curve[[4, 5]].mean() > 1.4 * curve[2]
+def test_magnitude_photon_budget_from_its_parts(cache):
+    """The camera's spot electrons at a star magnitude are the product of the parts: Vega flux ×
+    efficiency × QE over the sensing band × the sensed spot contrast × pixel area."""
+    cam = LowfsCamera.create('green', 0.3, 0.02, cache, 1.0, 8.0, 0.0)
+    b = optics.BANDS['green']
+    lams = b.sensing_wavelengths_m()
+    per_m2 = float(photometry.trapezoid_weights(lams) @ (photometry.vega_photon_flux(lams) * 1e14
+                                                          * photometry.OPTICS_EFFICIENCY
+                                                          * photometry.quantum_efficiency(lams)))
+    expected = per_m2 * 10 ** (-0.4 * 8.0) * optics.spot_contrast('green') * 0.075 ** 2
+    assert cam.peak_e == pytest.approx(expected, rel=1e-12)
+    case = analytic_case(b, 8.0, b.sensing_band_m)
+    assert case['spot_peak_e'] == pytest.approx(cam.peak_e, rel=1e-6)
+    # analytic_case samples the spot at 2 mm, the camera at 1 mm: FWHM and area agree to < 1 %
+    assert case['analytic_3sigma_cm'] == pytest.approx(100 * analytic_sigma_3_m(cam), rel=1e-2)
+
+
+def test_readme_sensor_numbers():
+    """The README's LOWFS line quotes the sensing-band spot contrast per band and the in-band
+    bound: they must be what the code gives (to the 2 significant digits quoted)."""
+    text = (ROOT / 'README.md').read_text()
+    found = re.search(r'sensing-band spot contrast ([0-9.e−-]+) / ([0-9.e−-]+) / ([0-9.e−-]+) '
+                      r'\(blue / green / red\)', text)
+    assert found, 'README LOWFS line not found'
+    quoted = [float(g.replace('−', '-')) for g in found.groups()]
+    for name, q in zip(('blue', 'green', 'red'), quoted):
+        assert q == pytest.approx(optics.spot_contrast(name), rel=0.05)

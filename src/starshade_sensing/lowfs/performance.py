@@ -7,6 +7,7 @@ import time
 import numpy as np
 
 from . import optics, photometry
+from .bands import N_SENSING_WAVELENGTHS, BandGeometry
 from .sensor import LowfsCamera, trustworthy
 
 
@@ -48,3 +49,46 @@ def error_vs_radius(cam: LowfsCamera, radii: np.ndarray, trials: int, rng: np.ra
         robust3[i] = 3.0 * 1.4826 * np.median(np.abs(e)) if e.size else np.nan
         refused[i] = n_refused / trials
     return sigma3, robust3, refused, (time.perf_counter() - t0) / n_samples
+
+
+def analytic_case(band: BandGeometry, magnitude: float, sensing_band_m: tuple[float, float],
+                  pixel_m: float = 0.075, exposure_s: float = 1.0) -> dict[str, float | None]:
+    """Analytic precision of the band's occulter sensed in `sensing_band_m` (sensitivity study).
+
+    Parameters
+    ----------
+    band : BandGeometry
+        Science band (its occulter and distance).
+    magnitude : float
+        Star magnitude.
+    sensing_band_m : tuple of float
+        Sensing band (lowest, highest wavelength), m.
+    pixel_m, exposure_s : float
+        Pupil-plane pixel size (m) and exposure (s).
+
+    Returns
+    -------
+    dict
+        spot_contrast, spot_peak_e, fwhm_m, analytic_3sigma_cm (c = π), analytic_3sigma_c2_cm;
+        the last three None when the sensed shadow has no central spot (no half-maximum crossing
+        within 1.5 m).
+    """
+    rho = np.linspace(0.0, 1.5, 751)
+    prof = optics.intensity_profile(band, rho, sensing_band_m)
+    lams = np.linspace(sensing_band_m[0], sensing_band_m[1], N_SENSING_WAVELENGTHS)
+    peak_e = (photometry.unobstructed_electrons_per_m2(band, magnitude, exposure_s, lams)
+              * float(prof[0]) * pixel_m ** 2)
+    out: dict[str, float | None] = {'spot_contrast': float(prof[0]), 'spot_peak_e': peak_e,
+                                    'fwhm_m': None, 'analytic_3sigma_cm': None, 'analytic_3sigma_c2_cm': None}
+    below = np.nonzero(prof < 0.5 * prof[0])[0]
+    if below.size == 0 or np.any(np.diff(prof[:below[0] + 1]) > 0.0):
+        return out
+    i = int(below[0])
+    fwhm = float(2.0 * (rho[i - 1] + (0.5 * prof[0] - prof[i - 1]) * (rho[i] - rho[i - 1]) / (prof[i] - prof[i - 1])))
+    inner = rho <= 0.5 * fwhm
+    area = float(photometry.trapezoid_weights(rho[inner]) @ (prof[inner] / prof[0] * 2.0 * np.pi * rho[inner]))
+    snr = photometry.spot_snr(peak_e, fwhm, area, pixel_m, exposure_s)
+    out['fwhm_m'] = fwhm
+    out['analytic_3sigma_cm'] = 300.0 * photometry.analytic_sigma_m(snr, fwhm, np.pi)
+    out['analytic_3sigma_c2_cm'] = 300.0 * photometry.analytic_sigma_m(snr, fwhm, 2.0)
+    return out

@@ -77,9 +77,11 @@ def electron_rate_density(wavelength_m: FloatArray) -> FloatArray:
     return rate
 
 
-def unobstructed_electrons_per_m2(band: BandGeometry, magnitude: float, exposure_s: float) -> float:
-    """Electrons per m² of pupil in one exposure from the unobstructed star, sensing band."""
-    lams = band.sensing_wavelengths_m()
+def unobstructed_electrons_per_m2(band: BandGeometry, magnitude: float, exposure_s: float,
+                                  wavelengths_m: FloatArray | None = None) -> float:
+    """Electrons per m² of pupil in one exposure from the unobstructed star over the sensing
+    band's wavelengths (or over `wavelengths_m`, for sensitivity studies)."""
+    lams = band.sensing_wavelengths_m() if wavelengths_m is None else np.asarray(wavelengths_m, float)
     per_mag0 = float(trapezoid_weights(lams) @ electron_rate_density(lams))
     return per_mag0 * 10.0 ** (-0.4 * magnitude) * exposure_s
 
