@@ -5,21 +5,23 @@ temporary cache.
 
 The star-magnitude photon levels of the optimised occulters leave well under one electron at
 the spot (docs/lowfs.md), so the matching tests set the spot's brightness directly: 5 per pixel
-at the peak, the seeds' flight expectation ("Arago spot SNR 5/pixel in FWHM")."""
+at the peak, the seeds' flight expectation ("Arago spot SNR 5/pixel in FWHM").
+"""
+import json
 import re
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+
 from starshade_msgs_py.params import validate
 from starshade_msgs_py.types import NS_PER_S, RelativeAcceleration, RelativeState
-
 from starshade_sensing.config import SHEAR_PARAMS, ShearConfig
 from starshade_sensing.lowfs import occulter, optics, photometry
 from starshade_sensing.lowfs.library import LibrarySpec
 from starshade_sensing.lowfs.matcher import match
-from starshade_sensing.lowfs.performance import analytic_case, analytic_sigma_3_m, error_vs_radius
+from starshade_sensing.lowfs.performance import analytic_case, analytic_sigma_3_m, error_vs_radius, spot_snr_for
 from starshade_sensing.lowfs.pupil import PupilGeometry
 from starshade_sensing.lowfs.sensor import LowfsCamera, trustworthy
 from starshade_sensing.shear import ShearSensor
@@ -30,6 +32,7 @@ SEED_SPOT_SNR = 5.0
 
 @pytest.fixture(scope='module')
 def cache(tmp_path_factory):
+    """Per-module library cache."""
     return tmp_path_factory.mktemp('lowfs_cache')
 
 
@@ -41,7 +44,8 @@ def red_full(cache):
 
 def test_spot_fwhm_is_the_half_maximum():
     """`spot_fwhm_m` interpolates the half-maximum crossing: the sensed intensity there is half
-    the peak to the interpolation error of 1 mm samples (< 1e-3 relative)."""
+    the peak to the interpolation error of 1 mm samples (< 1e-3 relative).
+    """
     for name, band in optics.BANDS.items():
         fwhm = optics.spot_fwhm_m(name)
         i0, ih = optics.intensity_profile(band, np.array([0.0, 0.5 * fwhm]))
@@ -50,7 +54,8 @@ def test_spot_fwhm_is_the_half_maximum():
 
 def test_sensing_quadrature_converged():
     """2 Gauss nodes per 2 cm cell (the sensed shadow) against 4 (the design's): < 1e-6 relative
-    on the sensing-band field, far below photon noise."""
+    on the sensing-band field, far below photon noise.
+    """
     b = optics.BANDS['blue']
     p = occulter.load_profile('blue')
     rho = np.array([0.0, 0.7, 2.5, 5.0])
@@ -62,7 +67,8 @@ def test_sensing_quadrature_converged():
 
 def test_sensing_weights_and_vega_zero_points():
     """Bessell et al. (1998) V zero point back from the interpolation; electron weights = the
-    trapezoid rule times flux × efficiency × QE."""
+    trapezoid rule times flux × efficiency × QE.
+    """
     v_photons = 3.631e-9 * 5450.0 / (photometry.H_ERG_S * photometry.C_ANGSTROM_S)
     assert photometry.vega_photon_flux(np.array(0.545e-6)) == pytest.approx(v_photons, rel=1e-12)
     assert photometry.OPTICS_EFFICIENCY == pytest.approx(0.98 ** 20 * 0.99 ** 4 * 0.95 * 0.9, rel=1e-15)
@@ -80,7 +86,8 @@ def test_sensing_weights_and_vega_zero_points():
 
 def test_library_layout_and_memory(red_full):
     """Speed is measured by scripts/bench.py; here only what is deterministic: ±1.5 m at 2 cm,
-    float32, under the 200 MB budget."""
+    float32, under the 200 MB budget.
+    """
     cam = red_full
     assert cam.library.images.shape == (151 * 151, cam.renderer.sampling.n_pixels_kept)
     assert cam.library.images.dtype == np.float32
@@ -88,6 +95,7 @@ def test_library_layout_and_memory(red_full):
 
 
 def test_cache_reused_and_rebuilt_on_change(cache, red_full):
+    """Same key: loaded; any shaping parameter changed: rebuilt."""
     again = LowfsCamera.create('red', 1.5, 0.02, cache, 1.0, 10.0, SEED_SPOT_SNR)
     assert not again.library_built
     assert np.array_equal(again.library.images, red_full.library.images)
@@ -104,6 +112,7 @@ def test_cache_reused_and_rebuilt_on_change(cache, red_full):
 
 
 def test_noiseless_recovery_exact_to_refinement(cache):
+    """Noiseless images are matched to < 1 mm (the 2 cm grid, refined)."""
     cam = LowfsCamera.create('blue', 0.6, 0.02, cache, 1.0, 8.0, SEED_SPOT_SNR)
     rng = np.random.default_rng(1)
     worst = 0.0
@@ -117,7 +126,8 @@ def test_noiseless_recovery_exact_to_refinement(cache):
 def _predicted_sigma_m(cam, xy, h=1e-3):
     """Independent prediction of the per-axis σ of an unweighted least-squares fit of offset and
     amplitude: the sandwich covariance from finite differences of the renderer (not the library)
-    and the Poisson + read variance of each pixel."""
+    and the Poisson + read variance of each pixel.
+    """
     def img(p):
         return cam.renderer.render(np.asarray(p, float).reshape(1, 2))[0].astype(float)
 
@@ -134,7 +144,8 @@ def test_noisy_precision_matches_the_independent_prediction_and_degrades_off_pup
     """Monte Carlo RMS error against the renderer sandwich prediction at 0.5 m: 300 trials × 2
     axes give σ to 1/√(2·600) = 2.9 %; the tolerance is 4 standard errors plus 3 % for the
     matcher's grid refinement and equalisation: ±15 %. Off the pupil (1.45 m) the spot leaves the
-    aperture and the error grows (measured 1.4×; bound 1.2×, 5 standard errors below)."""
+    aperture and the error grows (measured 1.4×; bound 1.2×, 5 standard errors below).
+    """
     cam = red_full
     rng = np.random.default_rng(2)
     radii = np.array([0.5, 1.45])
@@ -148,7 +159,8 @@ def test_noisy_precision_matches_the_independent_prediction_and_degrades_off_pup
 
 def test_reported_covariance_is_consistent(red_full):
     """Mahalanobis distances of 300 matches follow χ²(2): mean 2, standard error 2/√300 = 0.115;
-    two-sided at 4 standard errors: 2 ± 0.46 (a covariance too large or too small by 25 % fails)."""
+    two-sided at 4 standard errors: 2 ± 0.46 (a covariance too large or too small by 25 % fails).
+    """
     cam = red_full
     rng = np.random.default_rng(3)
     mahal = []
@@ -164,7 +176,8 @@ def test_reported_covariance_is_consistent(red_full):
 def test_weak_signal_never_confidently_wrong(cache, snr, min_delivered):
     """Below the matcher's 3 e⁻ floor (SNR 0.3: 0.65 e⁻) nothing is delivered; near it (SNR 1:
     2.6 e⁻) whatever is delivered lies within 6σ of its own estimate; well above it (SNR 3:
-    ~11 e⁻) at least 95 % of 200 samples are delivered."""
+    ~11 e⁻) at least 95 % of 200 samples are delivered.
+    """
     cam = LowfsCamera.create('blue', 0.8, 0.02, cache, 1.0, 8.0, snr)
     rng = np.random.default_rng(4)
     delivered = 0
@@ -182,6 +195,7 @@ def test_weak_signal_never_confidently_wrong(cache, snr, min_delivered):
 
 
 def test_offsets_outside_the_library_are_refused(cache):
+    """Beyond the library (0.6 m) nothing is reported; inside, a match."""
     cam = LowfsCamera.create('red', 0.6, 0.02, cache, 1.0, 6.0, SEED_SPOT_SNR)
     rng = np.random.default_rng(5)
     assert cam.observe(np.array([0.9, 0.0]), rng) is None
@@ -191,7 +205,8 @@ def test_offsets_outside_the_library_are_refused(cache):
 
 def test_shear_sensor_image_model_end_to_end(cache):
     """60 ticks at 1 Hz, no timing dispersion: at least 57 samples delivered (the clock model
-    may drop or merge a few), none refused, and Mahalanobis distances with mean 2 ± 4·2/√57."""
+    may drop or merge a few), none refused, and Mahalanobis distances with mean 2 ± 4·2/√57.
+    """
     params = validate(SHEAR_PARAMS, {'sensor_model': 'image', 'image.band': 'red',
                                      'image.spot_snr': SEED_SPOT_SNR,
                                      'image.library_extent_m': 0.8, 'image.cache_dir': str(cache)})
@@ -211,7 +226,8 @@ def test_shear_sensor_image_model_end_to_end(cache):
 
 def test_magnitude_photon_budget_from_its_parts(cache):
     """The camera's spot electrons at a star magnitude are the product of the parts: Vega flux ×
-    efficiency × QE over the sensing band × the sensed spot contrast × pixel area."""
+    efficiency × QE over the sensing band × the sensed spot contrast × pixel area.
+    """
     cam = LowfsCamera.create('green', 0.3, 0.02, cache, 1.0, 8.0, 0.0)
     b = optics.BANDS['green']
     lams = b.sensing_wavelengths_m()
@@ -226,13 +242,34 @@ def test_magnitude_photon_budget_from_its_parts(cache):
     assert case['analytic_3sigma_cm'] == pytest.approx(100 * analytic_sigma_3_m(cam), rel=1e-2)
 
 
-def test_readme_sensor_numbers():
-    """The README's LOWFS line quotes the sensing-band spot contrast per band and the in-band
-    bound: they must be what the code gives (to the 2 significant digits quoted)."""
-    text = (ROOT / 'README.md').read_text()
-    found = re.search(r'sensing-band spot contrast ([0-9.e−-]+) / ([0-9.e−-]+) / ([0-9.e−-]+) '
-                      r'\(blue / green / red\)', text)
-    assert found, 'README LOWFS line not found'
-    quoted = [float(g.replace('−', '-')) for g in found.groups()]
-    for name, q in zip(('blue', 'green', 'red'), quoted):
-        assert q == pytest.approx(optics.spot_contrast(name), rel=0.05)
+def _readme_triple(text, prefix):
+    found = re.search(re.escape(prefix) + r'\s+([0-9.e-]+) / ([0-9.e-]+) / ([0-9.e-]+)', text)
+    assert found, f'README: "{prefix}" not found'
+    return [float(g) for g in found.groups()]
+
+
+def test_readme_and_generated_results_agree_with_the_code():
+    """The README's LOWFS numbers are those of the generated results (docs/lowfs_results/, made
+    by scripts/lowfs_performance.py) to the digits quoted, and the generated results' deterministic
+    parts (spot contrast, analytic 3σ) are what the code gives now (1e-6: no Monte Carlo in them).
+    """
+    text = ' '.join((ROOT / 'README.md').read_text().split())
+    order = ('blue', 'green', 'red')
+    magnitude = json.loads((ROOT / 'docs/lowfs_results/magnitude/lowfs_performance.json').read_text())
+    snr5 = json.loads((ROOT / 'docs/lowfs_results/snr5/lowfs_performance.json').read_text())
+    contrast = _readme_triple(text, 'sensing-band spot contrast')
+    mc = _readme_triple(text, 'pixel) the Monte Carlo gives')
+    analytic = _readme_triple(text, 'the analytic 3·FWHM/(π·SNR)')
+    for i, name in enumerate(order):
+        assert contrast[i] == pytest.approx(optics.spot_contrast(name), rel=0.06)      # 2 digits
+        assert mc[i] == pytest.approx(snr5[name]['median_3sigma_cm'], abs=0.051)
+        assert analytic[i] == pytest.approx(snr5[name]['analytic_3sigma_cm'], abs=0.051)
+        assert magnitude[name]['median_3sigma_cm'] is None            # "delivers nothing"
+        assert magnitude[name]['sensing_spot_contrast'] == pytest.approx(optics.spot_contrast(name), rel=1e-6)
+        band = optics.BANDS[name]
+        peak = photometry.peak_electrons_from_snr(SEED_SPOT_SNR, 1.0)
+        snr = spot_snr_for(band, peak, 0.075, 1.0)
+        assert snr5[name]['analytic_3sigma_cm'] == pytest.approx(
+            300 * photometry.analytic_sigma_m(snr, optics.spot_fwhm_m(name), np.pi), rel=1e-6)
+        case = analytic_case(band, magnitude[name]['magnitude'], band.sensing_band_m)
+        assert case['spot_peak_e'] < 1e-4                               # "< 1e-4 e⁻ per pixel"

@@ -1,7 +1,8 @@
 """Optimised occulters: the shipped profiles are the current design's (input hash), satisfy
 their constraints, and keep the shadow ≤ 1e-10 over the 2.2 m disk in band — checked with the
 direct two-dimensional Fresnel integral (independent of the Hankel route the design used) at
-points between the design's constraint points; the linear program itself on a small problem."""
+points between the design's constraint points; the linear program itself on a small problem.
+"""
 import dataclasses
 
 import numpy as np
@@ -15,6 +16,7 @@ NAMES = ('blue', 'green', 'red')
 
 @pytest.mark.parametrize('band', NAMES)
 def test_shipped_profile_is_the_current_design(band):
+    """The stored key is the hash of today's inputs, the digest that of the stored values."""
     record = occulter.shipped_record(band)
     spec = occulter.DesignSpec.for_band(BANDS[band])
     assert record['key'] == spec.key()                 # same inputs as the script would use
@@ -28,6 +30,7 @@ def test_shipped_profile_is_the_current_design(band):
 
 @pytest.mark.parametrize('band', NAMES)
 def test_profile_constraints(band):
+    """Monotone, tip width, gap, inner disk and outside the tip."""
     spec = occulter.DesignSpec.for_band(BANDS[band])
     p = occulter.load_profile(band)
     r = p.nodes_m
@@ -56,7 +59,8 @@ def test_in_band_shadow_below_1e_10_by_the_direct_integral(band):
 
 def test_hankel_and_direct_routes_agree():
     """Out of band (field ~1e-2) and in band (~1e-5): the two quadratures agree to < 1e-9
-    absolute, i.e. 1e-4 of the in-band field that the 1e-10 bound is about."""
+    absolute, i.e. 1e-4 of the in-band field that the 1e-10 bound is about.
+    """
     b = BANDS['green']
     p = occulter.load_profile('green')
     rho = np.array([0.0, 0.37, 1.1, 2.2, 3.5])
@@ -68,7 +72,8 @@ def test_hankel_and_direct_routes_agree():
 
 def test_opaque_disk_closed_form():
     """On the axis behind an opaque disk of radius a the Fresnel field is exactly
-    exp(iπa²/(λz)) (the Arago spot at full brightness): both routes reproduce it."""
+    exp(iπa²/(λz)) (the Arago spot at full brightness): both routes reproduce it.
+    """
     lam, z, a = 700e-9, 30e6, 5.0
     disk = occulter.Profile(a, a + 1e-9, np.array([1.0, 1.0]))      # opaque out to a + 1 nm
     a_eff = a + 1e-9
@@ -80,7 +85,8 @@ def test_opaque_disk_closed_form():
 def test_linear_program_on_a_small_problem():
     """A coarse design (5 wavelengths, 0.55 m constraint spacing, 5 cm nodes): the solution meets
     its bound at its constraint points by the direct route, and a too-large inner disk is
-    reported infeasible rather than returned."""
+    reported infeasible rather than returned.
+    """
     base = occulter.DesignSpec.for_band(BANDS['red'])
     spec = dataclasses.replace(base, n_wavelengths=5, rho_step_m=0.55, node_step_m=0.05, max_intensity=1e-8)
     p = occulter.solve_at(spec, 0.4 * spec.tip_radius_m)
@@ -92,6 +98,7 @@ def test_linear_program_on_a_small_problem():
 
 
 def test_stale_profiles_are_refused(monkeypatch):
+    """A changed formulation invalidates the shipped file."""
     monkeypatch.setattr(occulter, 'FORMAT_VERSION', occulter.FORMAT_VERSION + 1)
     with pytest.raises(ValueError, match='stale'):
         occulter.load_profile('blue')

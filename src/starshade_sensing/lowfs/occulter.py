@@ -1,6 +1,7 @@
-"""Optimised starshade occulter per science band: the radial apodization profile by linear
-programming, its Fresnel–Hankel shadow, an independent direct Fresnel integral, and the cached
-profiles shipped with the package (docs/lowfs.md, section 2).
+"""Optimised starshade occulter per science band (docs/lowfs.md, section 2).
+
+The radial apodization profile by linear programming, its Fresnel–Hankel shadow, an
+independent direct Fresnel integral, and the cached profiles shipped with the package.
 
 Profile. A(r) is the azimuthal average of the petals (the fraction of the circle of radius r
 that is opaque): A = 1 on the inner disk r < a, piecewise linear between nodes equally spaced
@@ -114,7 +115,7 @@ class DesignSpec:
 
     @classmethod
     def for_band(cls, band: BandGeometry) -> DesignSpec:
-        """The design of a science band with the default constraints."""
+        """Return the design of a science band with the default constraints."""
         return cls(band.band_min_m, band.band_max_m, band.distance_m, band.radius_m)
 
     def key(self) -> str:
@@ -134,8 +135,10 @@ class DesignSpec:
 
 @dataclass(frozen=True)
 class Profile:
-    """A radial apodization profile: 1 inside `inner_radius_m`, linear between `values` at nodes
-    equally spaced from `inner_radius_m` to `tip_radius_m`, 0 beyond.
+    """A radial apodization profile.
+
+    1 inside `inner_radius_m`, linear between `values` at nodes equally spaced from
+    `inner_radius_m` to `tip_radius_m`, 0 beyond.
 
     Parameters
     ----------
@@ -196,7 +199,7 @@ def _disk_quadrature(inner_radius_m: float) -> tuple[FloatArray, FloatArray]:
 def field_terms(inner_radius_m: float, tip_radius_m: float, n_values: int, rho_m: FloatArray,
                 wavelength_m: float, distance_m: float,
                 nodes_per_cell: int = 4) -> tuple[ComplexArray, ComplexArray]:
-    """The field's affine dependence on the profile's node values: U = u₀ + G·values.
+    """Compute the field's affine dependence on the node values: U = u₀ + G·values.
 
     Parameters
     ----------
@@ -299,8 +302,11 @@ def _n_values(spec: DesignSpec, inner_radius_m: float) -> int:
 
 
 def solve_at(spec: DesignSpec, inner_radius_m: float) -> Profile | None:
-    """The widest-petal profile with inner disk radius `inner_radius_m` meeting every constraint
-    of `spec`, or None when none exists (the linear program is infeasible)."""
+    """Solve for the widest-petal profile with inner disk radius `inner_radius_m`.
+
+    Returns None when no profile meets every constraint of `spec` (the linear program is
+    infeasible).
+    """
     n = _n_values(spec, inner_radius_m)
     rho = spec.constraint_rho_m()
     u0_parts, g_parts = [], []
@@ -398,7 +404,7 @@ def max_intensity(profile: Profile, wavelengths_m: FloatArray, rho_m: FloatArray
 
 
 def profiles_to_json(designs: dict[str, Design], extra: dict[str, dict[str, Any]]) -> str:
-    """The package-data file's text for `designs` (per band), with `extra` facts per band."""
+    """Serialise `designs` (per band) and `extra` facts per band as the package-data file."""
     out: dict[str, Any] = {'format': FORMAT_VERSION, 'scipy': scipy.__version__, 'bands': {}}
     for name, d in designs.items():
         out['bands'][name] = {
@@ -418,13 +424,13 @@ def _shipped() -> dict[str, Any]:
 
 
 def shipped_record(band: str) -> dict[str, Any]:
-    """The stored design record of a band (as written by `profiles_to_json`)."""
+    """Return the stored design record of a band (as written by `profiles_to_json`)."""
     record: dict[str, Any] = _shipped()['bands'][band]
     return record
 
 
 def load_profile(band: str) -> Profile:
-    """The shipped optimised profile of a science band.
+    """Load the shipped optimised profile of a science band.
 
     Raises
     ------

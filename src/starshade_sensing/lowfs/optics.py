@@ -34,8 +34,10 @@ def _wavelengths(band: BandGeometry, sensing_band_m: tuple[float, float] | None)
 
 
 def sensing_weights(band: BandGeometry, sensing_band_m: tuple[float, float] | None = None) -> FloatArray:
-    """Normalised electron weights of the sensing wavelengths (sum 1); `sensing_band_m` replaces
-    the band's sensing band (sensitivity studies only)."""
+    """Normalised electron weights of the sensing wavelengths (sum 1).
+
+    `sensing_band_m` replaces the band's sensing band (sensitivity studies only).
+    """
     lams = _wavelengths(band, sensing_band_m)
     w = photometry.trapezoid_weights(lams) * photometry.electron_rate_density(lams)
     normalised: FloatArray = w / w.sum()
@@ -63,7 +65,7 @@ def intensity_profile(band: BandGeometry, rho_m: FloatArray,
     rho = np.asarray(rho_m, float)
     profile = occulter.load_profile(band.name)
     total = np.zeros(rho.size)
-    for lam, w in zip(_wavelengths(band, sensing_band_m), sensing_weights(band, sensing_band_m)):
+    for lam, w in zip(_wavelengths(band, sensing_band_m), sensing_weights(band, sensing_band_m), strict=True):
         u = profile.field(rho.ravel(), float(lam), band.distance_m, SENSING_NODES_PER_CELL)
         total += w * np.abs(u) ** 2
     return total.reshape(rho.shape)

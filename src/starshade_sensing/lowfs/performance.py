@@ -1,5 +1,7 @@
-"""Monte Carlo and analytic precision of the LOWFS image sensor (used by
-scripts/lowfs_performance.py and by the tests that check the shipped conservative curve)."""
+"""Monte Carlo and analytic precision of the LOWFS image sensor.
+
+Used by scripts/lowfs_performance.py and the LOWFS tests.
+"""
 from __future__ import annotations
 
 import time
@@ -11,13 +13,21 @@ from .bands import N_SENSING_WAVELENGTHS, BandGeometry
 from .sensor import LowfsCamera, trustworthy
 
 
+def spot_snr_for(band: BandGeometry, peak_e: float, pixel_m: float, exposure_s: float) -> float:
+    """SNR of the band's sensed spot inside its half-maximum radius (`photometry.spot_snr`).
+
+    For `peak_e` electrons in a fully open pixel at the peak.
+    """
+    fwhm = optics.spot_fwhm_m(band.name)
+    rho = np.linspace(0.0, 0.5 * fwhm, 401)
+    prof = optics.intensity_profile(band, rho)
+    area = float(photometry.trapezoid_weights(rho) @ (prof / prof[0] * 2.0 * np.pi * rho))
+    return photometry.spot_snr(peak_e, fwhm, area, pixel_m, exposure_s)
+
+
 def spot_snr(cam: LowfsCamera) -> float:
     """SNR of the sensed spot inside its half-maximum radius for the camera's photon level."""
-    fwhm = cam.renderer.fwhm_m
-    rho = np.linspace(0.0, 0.5 * fwhm, 401)
-    prof = optics.intensity_profile(cam.renderer.band, rho)
-    area = float(photometry.trapezoid_weights(rho) @ (prof / prof[0] * 2.0 * np.pi * rho))
-    return photometry.spot_snr(cam.peak_e, fwhm, area, cam.library.spec.pupil.pixel_m, cam.exposure_s)
+    return spot_snr_for(cam.renderer.band, cam.peak_e, cam.library.spec.pupil.pixel_m, cam.exposure_s)
 
 
 def analytic_sigma_3_m(cam: LowfsCamera, c: float = np.pi) -> float:
@@ -27,10 +37,13 @@ def analytic_sigma_3_m(cam: LowfsCamera, c: float = np.pi) -> float:
 
 def error_vs_radius(cam: LowfsCamera, radii: np.ndarray, trials: int, rng: np.random.Generator,
                     reject_sigma_3_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """For each radius (m), `trials` images at uniformly random azimuths. Returns per radius the
+    """Monte Carlo error versus radius.
+
+    For each radius (m), `trials` images at uniformly random azimuths. Returns per radius the
     3σ per axis of the delivered measurements as 3 × RMS (gross mismatches included) and robust
     (3 × 1.4826 × median absolute error, the core's σ), the fraction the sensor refused
-    (`trustworthy`); and the mean time per simulated sample (render + noise + match), s."""
+    (`trustworthy`); and the mean time per simulated sample (render + noise + match), s.
+    """
     sigma3, robust3, refused = np.empty(radii.size), np.empty(radii.size), np.empty(radii.size)
     t0, n_samples = time.perf_counter(), 0
     for i, r in enumerate(radii):

@@ -79,11 +79,13 @@ def electron_rate_density(wavelength_m: FloatArray) -> FloatArray:
 
 def unobstructed_electrons_per_m2(band: BandGeometry, magnitude: float, exposure_s: float,
                                   wavelengths_m: FloatArray | None = None) -> float:
-    """Electrons per m² of pupil in one exposure from the unobstructed star over the sensing
-    band's wavelengths (or over `wavelengths_m`, for sensitivity studies)."""
+    """Electrons per m² of pupil in one exposure from the unobstructed star.
+
+    Over the sensing band's wavelengths (or over `wavelengths_m`, for sensitivity studies).
+    """
     lams = band.sensing_wavelengths_m() if wavelengths_m is None else np.asarray(wavelengths_m, float)
     per_mag0 = float(trapezoid_weights(lams) @ electron_rate_density(lams))
-    return per_mag0 * 10.0 ** (-0.4 * magnitude) * exposure_s
+    return float(per_mag0 * 10.0 ** (-0.4 * magnitude) * exposure_s)
 
 
 def background_variance_e2(exposure_s: float) -> float:
