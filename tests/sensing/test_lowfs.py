@@ -176,22 +176,25 @@ def test_reported_covariance_is_consistent(red_full):
 def test_weak_signal_never_confidently_wrong(cache, snr, min_delivered):
     """Below the matcher's 3 e⁻ floor (SNR 0.3: 0.65 e⁻) nothing is delivered; near it (SNR 1:
     2.6 e⁻) whatever is delivered lies within 6σ of its own estimate; well above it (SNR 3:
-    ~11 e⁻) at least 95 % of 200 samples are delivered.
+    ~11 e⁻) at least 95 % of 200 samples are delivered and their Mahalanobis distances follow
+    χ²(2) two-sided (mean 2 ± 4·2/√n: a covariance too large fails as well as one too small).
     """
     cam = LowfsCamera.create('blue', 0.8, 0.02, cache, 1.0, 8.0, snr)
     rng = np.random.default_rng(4)
-    delivered = 0
+    mahal = []
     for _ in range(200):
         xy = rng.uniform(-0.5, 0.5, 2)
         m = cam.observe(xy, rng)
         if not trustworthy(m, 1.0):
             continue
-        delivered += 1
         e = m.xy - xy
-        assert e @ np.linalg.solve(m.covariance, e) < 36      # within 6σ of its own estimate
+        mahal.append(e @ np.linalg.solve(m.covariance, e))
+    assert all(d < 36 for d in mahal)                         # within 6σ of its own estimate
     if snr < 0.5:
-        assert delivered == 0
-    assert delivered >= min_delivered
+        assert not mahal
+    assert len(mahal) >= min_delivered
+    if min_delivered:
+        assert abs(np.mean(mahal) - 2.0) < 4 * 2.0 / np.sqrt(len(mahal))
 
 
 def test_offsets_outside_the_library_are_refused(cache):
