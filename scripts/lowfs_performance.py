@@ -85,7 +85,7 @@ def median_cm(values: np.ndarray) -> float | None:
 
 
 def plot_curves(radii: np.ndarray, curves: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
-                path: Path) -> None:
+                path: Path, spot_snr: float) -> None:
     """3σ error versus offset per band (RMS and robust)."""
     from matplotlib.figure import Figure
 
@@ -94,7 +94,8 @@ def plot_curves(radii: np.ndarray, curves: dict[str, tuple[np.ndarray, np.ndarra
     colors = {'red': 'tab:red', 'green': 'tab:green', 'blue': 'tab:blue'}
     for band, mag, _, _ in CASES:
         if band in curves:
-            ax.plot(radii, 100 * curves[band][0], 'o-', color=colors[band], label=f'{band}, {mag:.0f} mag (RMS)')
+            level = f'{mag:.0f} mag' if spot_snr == 0.0 else f'spot SNR {spot_snr:g}'
+            ax.plot(radii, 100 * curves[band][0], 'o-', color=colors[band], label=f'{band}, {level} (RMS)')
             ax.plot(radii, 100 * curves[band][1], '--', color=colors[band], label=f'{band}, robust')
     ax.axvline(1.2, color='k', ls=':', lw=0.8, label='pupil edge (1.2 m)')
     ax.set_xlabel('lateral offset (m)')
@@ -236,7 +237,7 @@ def main() -> int:
     (out / 'lowfs_sensitivity.json').write_text(json.dumps(sens, indent=1, allow_nan=False) + '\n')
     print(table_md(rows, args.trials, args.spot_snr))
     if not args.no_plot:
-        plot_curves(radii, curves, out / 'lowfs_error_vs_offset.png')
+        plot_curves(radii, curves, out / 'lowfs_error_vs_offset.png', args.spot_snr)
         plot_shadows(list(rows), out / 'lowfs_shadows.png')
     if args.curve:
         robust = curves['blue'][1]

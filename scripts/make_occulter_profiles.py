@@ -21,13 +21,15 @@ import _bootstrap
 _bootstrap.ensure_venv()
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from starshade_sensing.lowfs import occulter  # noqa: E402
+from starshade_sensing.lowfs import occulter, optics  # noqa: E402
 from starshade_sensing.lowfs.bands import BANDS, BandGeometry  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -90,17 +92,49 @@ def plot(band: BandGeometry, design: occulter.Design, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def study(band: BandGeometry) -> list[dict[str, Any]]:
+    """Sensing-band spot contrast of design variants of one band (a sensitivity study).
+
+    Variants: the shipped design; the inner disk fixed at 0.3 R and 0.4 R (widest petals there,
+    i.e. designs away from the feasibility limit); the largest inner disk for a dark disk of
+    1.4 m instead of 2.2 m; the largest inner disk for 1e-9 instead of 1e-10.
+    """
+    base = occulter.DesignSpec.for_band(band)
+    variants: list[tuple[str, occulter.Profile]] = [('shipped design', occulter.load_profile(band.name))]
+    for frac in (0.3, 0.4):
+        p = occulter.solve_at(base, frac * base.tip_radius_m)
+        if p is not None:
+            variants.append((f'inner disk fixed at {frac} R', p))
+    for label, spec in (('dark disk 1.4 m', dataclasses.replace(base, shadow_radius_m=1.4)),
+                        ('bound 1e-9', dataclasses.replace(base, max_intensity=1e-9))):
+        variants.append((label, occulter.design(spec).profile))
+    rows = []
+    for label, p in variants:
+        rows.append({'variant': label, 'inner_radius_m': p.inner_radius_m,
+                     'sensing_spot_contrast': float(optics.intensity_profile(band, np.array([0.0]), None, p)[0])})
+        print(f'{band.name}: {label}: a = {p.inner_radius_m:.2f} m, sensing spot contrast '
+              f'{rows[-1]["sensing_spot_contrast"]:.3g}', flush=True)
+    return rows
+
+
 def main() -> int:
     """Design, check, write; exit code as in the module docstring."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--out', default=str(DEFAULT_OUT), help='profiles file (default: the package data)')
     ap.add_argument('--plots', default='', help='directory for the PNG plots (none if empty)')
     ap.add_argument('--bands', default='blue,green,red', help='comma-separated subset of blue,green,red')
+    ap.add_argument('--study', default='',
+                    help='instead of designing: write the design-variant sensitivity study to this JSON file')
     args = ap.parse_args()
     names = args.bands.split(',')
     unknown = [n for n in names if n not in BANDS]
     if unknown:
         ap.error(f'unknown band(s): {", ".join(unknown)}')
+    if args.study:
+        result = {name: study(BANDS[name]) for name in names}
+        Path(args.study).write_text(json.dumps(result, indent=1, allow_nan=False) + '\n')
+        print(f'saved {args.study}')
+        return 0
     designs: dict[str, occulter.Design] = {}
     extra: dict[str, dict[str, Any]] = {}
     ok = True

@@ -81,8 +81,8 @@ class DesignSpec:
         Smallest petal width (at the tip) and smallest gap between petals (at the inner disk),
         m: 0.1 mm. In the azimuthal average a tip of width w is a step of N·w/(2πR) in A at R
         (2.5e-5 for 0.1 mm), whose edge wave (amplitude ≈ the step) the rest of the profile
-        must cancel over the whole band; with 1 mm (a step of 2.5e-4) no profile of this size
-        reaches 1e-10, with 0.1 mm it does (docs/lowfs.md).
+        must cancel over the whole band; with 1 mm (a step of 2.5e-4) no profile with an inner
+        disk ≥ 0.2 R reaches 1e-10, with 0.1 mm one does (docs/lowfs.md).
     node_step_m : float
         Spacing of the profile's nodes, m.
     rho_step_m : float

@@ -45,7 +45,8 @@ def sensing_weights(band: BandGeometry, sensing_band_m: tuple[float, float] | No
 
 
 def intensity_profile(band: BandGeometry, rho_m: FloatArray,
-                      sensing_band_m: tuple[float, float] | None = None) -> FloatArray:
+                      sensing_band_m: tuple[float, float] | None = None,
+                      profile: occulter.Profile | None = None) -> FloatArray:
     """Sensed shadow intensity I(ρ), electron-weighted over the sensing band.
 
     Parameters
@@ -56,6 +57,8 @@ def intensity_profile(band: BandGeometry, rho_m: FloatArray,
         Distances from the shadow's centre, m.
     sensing_band_m : tuple of float, optional
         Replaces the band's sensing band (lowest, highest wavelength, m): sensitivity studies.
+    profile : occulter.Profile, optional
+        Replaces the band's shipped occulter: sensitivity studies.
 
     Returns
     -------
@@ -63,7 +66,8 @@ def intensity_profile(band: BandGeometry, rho_m: FloatArray,
         Intensity relative to the unobstructed star, the shape of `rho_m`.
     """
     rho = np.asarray(rho_m, float)
-    profile = occulter.load_profile(band.name)
+    if profile is None:
+        profile = occulter.load_profile(band.name)
     total = np.zeros(rho.size)
     for lam, w in zip(_wavelengths(band, sensing_band_m), sensing_weights(band, sensing_band_m), strict=True):
         u = profile.field(rho.ravel(), float(lam), band.distance_m, SENSING_NODES_PER_CELL)

@@ -53,7 +53,7 @@ def error_vs_radius(cam: LowfsCamera, radii: np.ndarray, trials: int, rng: np.ra
             xy = r * np.array([np.cos(phi), np.sin(phi)])
             m = cam.observe(xy, rng)
             n_samples += 1
-            if not trustworthy(m, reject_sigma_3_m):
+            if m is None or not trustworthy(m, reject_sigma_3_m):
                 n_refused += 1
                 continue
             errors.append(m.xy - xy)
