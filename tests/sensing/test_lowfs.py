@@ -1,11 +1,11 @@
-"""LOWFS image-matching sensor: sensed shadow, library cache, matching accuracy (noiseless and
-noisy) against an independent prediction, degradation off the pupil, graceful failure on weak
-signal, the photon budget's parts, and the README's numbers. Libraries live in a per-session
-temporary cache.
+"""LOWFS image-matching sensor.
 
-The star-magnitude photon levels of the optimised occulters leave well under one electron at
-the spot (docs/lowfs.md), so the matching tests set the spot's brightness directly: 5 per pixel
-at the peak, the seeds' flight expectation ("Arago spot SNR 5/pixel in FWHM").
+Sensed shadow, library cache, matching accuracy (noiseless and noisy) against an independent
+prediction, degradation off the pupil, graceful failure on weak signal, the photon budget's
+parts, and the README's numbers. Libraries live in a per-session temporary cache. The
+star-magnitude photon levels of the optimised occulters leave well under one electron at the
+spot (docs/lowfs.md), so the matching tests set the spot's brightness directly: 5 per pixel at
+the peak, the seeds' flight expectation ("Arago spot SNR 5/pixel in FWHM").
 """
 import json
 import re
@@ -19,7 +19,7 @@ from starshade_msgs_py.params import validate
 from starshade_msgs_py.types import NS_PER_S, RelativeAcceleration, RelativeState
 from starshade_sensing.config import SHEAR_PARAMS, ShearConfig
 from starshade_sensing.lowfs import occulter, optics, photometry
-from starshade_sensing.lowfs.library import LibrarySpec
+from starshade_sensing.lowfs.library import LibrarySpec, tabulated_profile
 from starshade_sensing.lowfs.matcher import match
 from starshade_sensing.lowfs.performance import analytic_case, analytic_sigma_3_m, error_vs_radius, spot_snr_for
 from starshade_sensing.lowfs.pupil import PupilGeometry
@@ -43,18 +43,21 @@ def red_full(cache):
 
 
 def test_spot_fwhm_is_the_half_maximum():
-    """`spot_fwhm_m` interpolates the half-maximum crossing: the sensed intensity there is half
-    the peak to the interpolation error of 1 mm samples (< 1e-3 relative).
+    """`spot_fwhm_m` finds the half-maximum crossing.
+
+    The sensed intensity at FWHM/2 is half the peak: the crossing is located by bisection to
+    1e-7 m, where the profile's slope (< 10 per m, relative) makes the ratio exact to < 1e-5.
     """
     for name, band in optics.BANDS.items():
         fwhm = optics.spot_fwhm_m(name)
         i0, ih = optics.intensity_profile(band, np.array([0.0, 0.5 * fwhm]))
-        assert ih / i0 == pytest.approx(0.5, abs=1e-3)
+        assert ih / i0 == pytest.approx(0.5, abs=1e-5)
 
 
 def test_sensing_quadrature_converged():
-    """2 Gauss nodes per 2 cm cell (the sensed shadow) against 4 (the design's): < 1e-6 relative
-    on the sensing-band field, far below photon noise.
+    """2 Gauss nodes per 2 cm cell (the sensed shadow) against 4 (the design's).
+
+    < 1e-6 relative on the sensing-band field, far below photon noise.
     """
     b = optics.BANDS['blue']
     p = occulter.load_profile('blue')
@@ -65,9 +68,23 @@ def test_sensing_quadrature_converged():
         assert np.abs(u2 - u4).max() < 1e-6 * np.abs(u4).max()
 
 
+def test_tabulated_profile_spline():
+    """The renderer's 1 mm table against the Fresnel integrals themselves.
+
+    The table evaluates the integrals every 4 mm and interpolates by a cubic spline; midway
+    between the knots, where a spline errs most, it is within 1e-5 of the spot peak.
+    """
+    table = tabulated_profile('green', 3001)
+    mid = np.arange(2, 3001, 4)[::25]                 # 30 points from 2 mm to 2.9 m
+    exact = optics.intensity_profile(optics.BANDS['green'], mid * 1e-3)
+    assert np.abs(table[mid] - exact).max() < 1e-5 * table[0]
+
+
 def test_sensing_weights_and_vega_zero_points():
-    """Bessell et al. (1998) V zero point back from the interpolation; electron weights = the
-    trapezoid rule times flux × efficiency × QE.
+    """Zero points and electron weights.
+
+    The V zero point of Bessell et al. (1998) comes back from the interpolation; the electron
+    weights are the trapezoid rule times flux × efficiency × QE.
     """
     v_photons = 3.631e-9 * 5450.0 / (photometry.H_ERG_S * photometry.C_ANGSTROM_S)
     assert photometry.vega_photon_flux(np.array(0.545e-6)) == pytest.approx(v_photons, rel=1e-12)
@@ -85,8 +102,9 @@ def test_sensing_weights_and_vega_zero_points():
 
 
 def test_library_layout_and_memory(red_full):
-    """Speed is measured by scripts/bench.py; here only what is deterministic: ±1.5 m at 2 cm,
-    float32, under the 200 MB budget.
+    """Speed is measured by scripts/bench.py.
+
+    Here only what is deterministic: ±1.5 m at 2 cm, float32, under the 200 MB budget.
     """
     cam = red_full
     assert cam.library.images.shape == (151 * 151, cam.renderer.sampling.n_pixels_kept)
@@ -124,9 +142,10 @@ def test_noiseless_recovery_exact_to_refinement(cache):
 
 
 def _predicted_sigma_m(cam, xy, h=1e-3):
-    """Independent prediction of the per-axis σ of an unweighted least-squares fit of offset and
-    amplitude: the sandwich covariance from finite differences of the renderer (not the library)
-    and the Poisson + read variance of each pixel.
+    """Independent prediction of the per-axis σ of an unweighted least-squares fit of offset and amplitude.
+
+    The sandwich covariance from finite differences of the renderer (not the library) and the
+    Poisson + read variance of each pixel.
     """
     def img(p):
         return cam.renderer.render(np.asarray(p, float).reshape(1, 2))[0].astype(float)
@@ -141,10 +160,12 @@ def _predicted_sigma_m(cam, xy, h=1e-3):
 
 
 def test_noisy_precision_matches_the_independent_prediction_and_degrades_off_pupil(red_full):
-    """Monte Carlo RMS error against the renderer sandwich prediction at 0.5 m: 300 trials × 2
-    axes give σ to 1/√(2·600) = 2.9 %; the tolerance is 4 standard errors plus 3 % for the
-    matcher's grid refinement and equalisation: ±15 %. Off the pupil (1.45 m) the spot leaves the
-    aperture and the error grows (measured 1.4×; bound 1.2×, 5 standard errors below).
+    """Monte Carlo RMS error against the renderer sandwich prediction at 0.5 m.
+
+    300 trials × 2 axes give σ to 1/√(2·600) = 2.9 %; the tolerance is 4 standard errors plus 3
+    % for the matcher's grid refinement and equalisation: ±15 %. Off the pupil (1.45 m) the spot
+    leaves the aperture and the error grows (measured 1.4×; bound 1.2×, 5 standard errors
+    below).
     """
     cam = red_full
     rng = np.random.default_rng(2)
@@ -158,8 +179,10 @@ def test_noisy_precision_matches_the_independent_prediction_and_degrades_off_pup
 
 
 def test_reported_covariance_is_consistent(red_full):
-    """Mahalanobis distances of 300 matches follow χ²(2): mean 2, standard error 2/√300 = 0.115;
-    two-sided at 4 standard errors: 2 ± 0.46 (a covariance too large or too small by 25 % fails).
+    """Mahalanobis distances of 300 matches follow χ²(2).
+
+    Mean 2, standard error 2/√300 = 0.115; two-sided at 4 standard errors: 2 ± 0.46 (a
+    covariance too large or too small by 25 % fails).
     """
     cam = red_full
     rng = np.random.default_rng(3)
@@ -174,10 +197,13 @@ def test_reported_covariance_is_consistent(red_full):
 
 @pytest.mark.parametrize('snr, min_delivered', [(0.3, 0), (1.0, 0), (3.0, 190)])
 def test_weak_signal_never_confidently_wrong(cache, snr, min_delivered):
-    """Below the matcher's 3 e⁻ floor (SNR 0.3: 0.65 e⁻) nothing is delivered; near it (SNR 1:
-    2.6 e⁻) whatever is delivered lies within 6σ of its own estimate; well above it (SNR 3:
-    ~11 e⁻) at least 95 % of 200 samples are delivered and their Mahalanobis distances follow
-    χ²(2) two-sided (mean 2 ± 4·2/√n: a covariance too large fails as well as one too small).
+    """Weak signal: refused, or reported with an honest covariance.
+
+    Below the matcher's 3 e⁻ floor (SNR 0.3: 0.65 e⁻) nothing is delivered; near it (SNR 1:
+    2.6 e⁻) whatever is delivered lies within 6σ
+    of its own estimate; well above it (SNR 3: ~11 e⁻) at least 95 % of 200 samples are
+    delivered and their Mahalanobis distances follow χ²(2) two-sided (mean 2 ± 4·2/√n: a
+    covariance too large fails as well as one too small).
     """
     cam = LowfsCamera.create('blue', 0.8, 0.02, cache, 1.0, 8.0, snr)
     rng = np.random.default_rng(4)
@@ -207,8 +233,10 @@ def test_offsets_outside_the_library_are_refused(cache):
 
 
 def test_shear_sensor_image_model_end_to_end(cache):
-    """60 ticks at 1 Hz, no timing dispersion: at least 57 samples delivered (the clock model
-    may drop or merge a few), none refused, and Mahalanobis distances with mean 2 ± 4·2/√57.
+    """60 ticks at 1 Hz, no timing dispersion.
+
+    At least 57 samples delivered (the clock model may drop or merge a few), none refused, and
+    Mahalanobis distances with mean 2 ± 4·2/√57.
     """
     params = validate(SHEAR_PARAMS, {'sensor_model': 'image', 'image.band': 'red',
                                      'image.spot_snr': SEED_SPOT_SNR,
@@ -228,8 +256,9 @@ def test_shear_sensor_image_model_end_to_end(cache):
 
 
 def test_magnitude_photon_budget_from_its_parts(cache):
-    """The camera's spot electrons at a star magnitude are the product of the parts: Vega flux ×
-    efficiency × QE over the sensing band × the sensed spot contrast × pixel area.
+    """The camera's spot electrons at a star magnitude are the product of the parts.
+
+    Vega flux × efficiency × QE over the sensing band × the sensed spot contrast × pixel area.
     """
     cam = LowfsCamera.create('green', 0.3, 0.02, cache, 1.0, 8.0, 0.0)
     b = optics.BANDS['green']
@@ -252,8 +281,10 @@ def _readme_triple(text, prefix):
 
 
 def test_readme_and_generated_results_agree_with_the_code():
-    """The README's LOWFS numbers are those of the generated results (docs/lowfs_results/, made
-    by scripts/lowfs_performance.py) to the digits quoted, and the generated results' deterministic
+    """README numbers = generated results = the code.
+
+    The README's LOWFS numbers are those of the generated results (docs/lowfs_results/, made by
+    scripts/lowfs_performance.py) to the digits quoted, and the generated results' deterministic
     parts (spot contrast, analytic 3σ) are what the code gives now (1e-6: no Monte Carlo in them).
     """
     text = ' '.join((ROOT / 'README.md').read_text().split())

@@ -1,7 +1,9 @@
-"""Optimised occulters: the shipped profiles are the current design's (input hash), satisfy
-their constraints, and keep the shadow ≤ 1e-10 over the 2.2 m disk in band — checked with the
-direct two-dimensional Fresnel integral (independent of the Hankel route the design used) at
-points between the design's constraint points; the linear program itself on a small problem.
+"""Optimised occulters.
+
+The shipped profiles are the current design's (input hash), satisfy their constraints, and keep
+the shadow ≤ 1e-10 over the 2.2 m disk in band — checked with the direct two-dimensional Fresnel
+integral (independent of the Hankel route the design used) at points between the design's
+constraint points; the linear program itself on a small problem.
 """
 import dataclasses
 
@@ -58,8 +60,10 @@ def test_in_band_shadow_below_1e_10_by_the_direct_integral(band):
 
 
 def test_hankel_and_direct_routes_agree():
-    """Out of band (field ~1e-2) and in band (~1e-5): the two quadratures agree to < 1e-9
-    absolute, i.e. 1e-4 of the in-band field that the 1e-10 bound is about.
+    """Out of band (field ~1e-2) and in band (~1e-5).
+
+    The two quadratures agree to < 1e-9 absolute, i.e. 1e-4 of the in-band field that the 1e-10
+    bound is about.
     """
     b = BANDS['green']
     p = occulter.load_profile('green')
@@ -71,8 +75,10 @@ def test_hankel_and_direct_routes_agree():
 
 
 def test_opaque_disk_closed_form():
-    """On the axis behind an opaque disk of radius a the Fresnel field is exactly
-    exp(iπa²/(λz)) (the Arago spot at full brightness): both routes reproduce it.
+    """Both routes reproduce the opaque disk's closed form.
+
+    On the axis behind an opaque disk of radius a the Fresnel field is exactly exp(iπa²/(λz))
+    (the Arago spot at full brightness).
     """
     lam, z, a = 700e-9, 30e6, 5.0
     disk = occulter.Profile(a, a + 1e-9, np.array([1.0, 1.0]))      # opaque out to a + 1 nm
@@ -83,9 +89,10 @@ def test_opaque_disk_closed_form():
 
 
 def test_linear_program_on_a_small_problem():
-    """A coarse design (5 wavelengths, 0.55 m constraint spacing, 5 cm nodes): the solution meets
-    its bound at its constraint points by the direct route, and a too-large inner disk is
-    reported infeasible rather than returned.
+    """A coarse design (5 wavelengths, 0.55 m constraint spacing, 5 cm nodes).
+
+    The solution meets its bound at its constraint points by the direct route, and a too-large
+    inner disk is reported infeasible rather than returned.
     """
     base = occulter.DesignSpec.for_band(BANDS['red'])
     spec = dataclasses.replace(base, n_wavelengths=5, rho_step_m=0.55, node_step_m=0.05, max_intensity=1e-8)

@@ -11,8 +11,9 @@ square root: q = (px − x)² + (py − y)² indexes the table directly (nearest
 the spacing is ~1e-5 m², a relative intensity error ~1e-5, far below the photon noise).
 
 The library (grid of offsets ±extent at `step`) is built once per configuration and cached on disk
-under a key that hashes every parameter shaping it (band geometry, the occulter profile's digest,
-the sensing wavelengths and their electron weights, pupil, grid, format version); a changed parameter gives a new key, hence a rebuild.
+under a key that hashes every parameter shaping it (band geometry, the occulter profile's
+digest, the sensing wavelengths and their electron weights, pupil, grid, format version); a
+changed parameter gives a new key, hence a rebuild.
 """
 from __future__ import annotations
 
@@ -24,13 +25,15 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from . import occulter, optics
 from ._types import FloatArray
 from .pupil import PupilGeometry, PupilSampling, sample_pupil
 
 FORMAT_VERSION = 3
-_PROFILE_STEP_M = 1e-3      # tabulation step of the Hankel integral, m
+_PROFILE_STEP_M = 1e-3      # tabulation step of the shadow profile, m
+_FIELD_STEP_M = 4e-3        # step at which the Fresnel integrals are evaluated, m
 _Q_TABLE_SIZE = 1 << 20
 COARSE_STRIDE = 2           # matcher's global search uses every 2nd grid point per axis
 
@@ -38,6 +41,7 @@ COARSE_STRIDE = 2           # matcher's global search uses every 2nd grid point 
 @dataclass(frozen=True)
 class LibrarySpec:
     """Everything that shapes a library."""
+
     band: str
     extent_m: float = 1.5
     step_m: float = 0.02
@@ -45,6 +49,7 @@ class LibrarySpec:
 
     @property
     def n_side(self) -> int:
+        """Grid points per axis."""
         return 2 * int(round(self.extent_m / self.step_m)) + 1
 
     def grid(self) -> np.ndarray:
@@ -53,6 +58,7 @@ class LibrarySpec:
         return np.arange(-half, half + 1) * self.step_m
 
     def key(self) -> str:
+        """Hash of everything that shapes the library, hex."""
         band = optics.BANDS[self.band]
         shaping = {
             'format': FORMAT_VERSION,
@@ -61,7 +67,8 @@ class LibrarySpec:
             'optics': {'wavelengths_m': band.sensing_wavelengths_m().tolist(),
                        'weights': [round(float(w), 12) for w in optics.sensing_weights(band)],
                        'nodes_per_cell': optics.SENSING_NODES_PER_CELL,
-                       'profile_step_m': _PROFILE_STEP_M, 'q_table': _Q_TABLE_SIZE},
+                       'profile_step_m': _PROFILE_STEP_M, 'field_step_m': _FIELD_STEP_M,
+                       'q_table': _Q_TABLE_SIZE},
             'pupil': self.pupil.as_dict(),
             'extent_m': self.extent_m, 'step_m': self.step_m,
         }
@@ -69,10 +76,18 @@ class LibrarySpec:
 
 
 @lru_cache(maxsize=8)
-def _tabulated_profile(band: str, n_rho: int) -> FloatArray:
-    """`optics.intensity_profile` at ρ = 0, step, … (n_rho points); cached per process (a few
-    seconds per band)."""
-    return optics.intensity_profile(optics.BANDS[band], np.arange(n_rho) * _PROFILE_STEP_M)
+def tabulated_profile(band: str, n_rho: int) -> FloatArray:
+    """`optics.intensity_profile` at ρ = 0, 1 mm, … (n_rho points), cached per process.
+
+    The Fresnel integrals are evaluated every `_FIELD_STEP_M` and interpolated by a cubic spline
+    (the profile varies on scales of 0.1 m and more: relative error < 1e-5, checked by a test),
+    4× fewer integrals than evaluating every table point.
+    """
+    rho_max = (n_rho - 1) * _PROFILE_STEP_M
+    coarse = np.arange(int(np.ceil(rho_max / _FIELD_STEP_M)) + 1, dtype=np.float64) * _FIELD_STEP_M
+    values = optics.intensity_profile(optics.BANDS[band], coarse)
+    table: FloatArray = CubicSpline(coarse, values)(np.arange(n_rho) * _PROFILE_STEP_M)
+    return table
 
 
 class Renderer:
@@ -84,7 +99,7 @@ class Renderer:
         rho_max = 0.5 * pupil.diameter_m * np.sqrt(2.0) + max_offset_m * np.sqrt(2.0) + 0.05
         n_rho = int(np.ceil(rho_max / _PROFILE_STEP_M)) + 1
         rho = np.arange(n_rho) * _PROFILE_STEP_M
-        profile = _tabulated_profile(band, n_rho)
+        profile = tabulated_profile(band, n_rho)
         #: sensed spot peak intensity relative to the unobstructed star (photometry scales by it)
         self.peak_intensity = float(profile[0])
         self.fwhm_m = optics.spot_fwhm_m(band)
@@ -113,14 +128,17 @@ class Library:
 
     `images` (n_side², n_kept) float32: noiseless images divided by their mean, row-major over
     (y index, x index) of `grid`; `half_norm2` (n_side²,) float32: ½|image|²; `mean` (n_side²,)
-    float32: mean pixel value before equalisation (spot-peak units)."""
+    float32: mean pixel value before equalisation (spot-peak units).
+    """
+
     spec: LibrarySpec
     grid: np.ndarray
     images: np.ndarray
     half_norm2: np.ndarray
     mean: np.ndarray
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
+        """Build the matcher's coarse sub-grid."""
         # the coarse sub-grid of the matcher's global search (every COARSE_STRIDE-th point per
         # axis, centre included) as a contiguous copy: +1/COARSE_STRIDE² memory
         n = self.grid.size
@@ -133,10 +151,12 @@ class Library:
 
     @property
     def nbytes(self) -> int:
+        """Memory of the arrays, bytes."""
         return sum(a.nbytes for a in (self.images, self.coarse_images, self.half_norm2, self.mean))
 
 
 def build_library(spec: LibrarySpec, renderer: Renderer) -> Library:
+    """Render and equalise every grid image of `spec`."""
     grid = spec.grid()
     n = grid.size
     images = np.empty((n * n, renderer.sampling.n_pixels_kept), np.float32)
@@ -150,8 +170,10 @@ def build_library(spec: LibrarySpec, renderer: Renderer) -> Library:
 
 
 def load_or_build(spec: LibrarySpec, renderer: Renderer, cache_dir: Path) -> tuple[Library, bool]:
-    """The library for `spec` from `cache_dir` if present with the same key, else built and saved.
-    Returns (library, built)."""
+    """Load the library for `spec` from `cache_dir`, or build and save it.
+
+    Loaded when a file with the same key is present. Returns (library, built).
+    """
     key = spec.key()
     path = Path(cache_dir) / f'lowfs_{spec.band}_{key}.npz'
     if path.is_file():

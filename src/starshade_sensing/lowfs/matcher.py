@@ -1,5 +1,6 @@
-"""Least-squares matching of an equalised LOWFS image against the library, with sub-grid refinement
-and the matcher's own error estimate.
+"""Least-squares matching of an equalised LOWFS image against the library.
+
+With sub-grid refinement and the matcher's own error estimate.
 
 1. Subtract the known mean background (dark + CIC), equalise: d̂ = d / mean(d).
 2. Score s_j = d̂·L̂_j − ½|L̂_j|², so that SSD_j = |d̂ − L̂_j|² = |d̂|² − 2 s_j. Global search on the
@@ -55,6 +56,8 @@ MAX_REDUCED_CHI2 = 2.0
 
 @dataclass(frozen=True)
 class Match:
+    """One match: offset, its covariance, the estimated spot level, the residual's reduced χ²."""
+
     xy: np.ndarray              # (2,) m
     covariance: np.ndarray      # (2, 2) m², the matcher's own estimate
     peak_e: float               # electrons of a fully open pixel at the spot peak, estimated, e⁻
@@ -62,12 +65,15 @@ class Match:
 
 
 def _scores(library: Library, rows: np.ndarray, d_hat: np.ndarray) -> np.ndarray:
-    return np.einsum('ij,j->i', library.images[rows], d_hat) - library.half_norm2[rows]
+    scores: np.ndarray = np.einsum('ij,j->i', library.images[rows], d_hat) - library.half_norm2[rows]
+    return scores
 
 
 def _fine_search(library: Library, iy: int, ix: int, d_hat: np.ndarray) -> tuple[int, int]:
-    """Hill-climb on the full grid from (iy, ix): best point of a window, recentred until interior
-    (or pinned against the library border)."""
+    """Hill-climb on the full grid from (iy, ix).
+
+    Best point of a window, recentred until interior (or pinned against the library border).
+    """
     n, h = library.grid.size, FINE_HALF_WINDOW
     for _ in range(n):
         ys = np.arange(max(iy - h, 0), min(iy + h, n - 1) + 1)
@@ -84,9 +90,12 @@ def _fine_search(library: Library, iy: int, ix: int, d_hat: np.ndarray) -> tuple
 
 def match(library: Library, pixels_e: np.ndarray, background_e: float,
           background_var_e2: float) -> Match | None:
-    """Match one image (kept pixels, e⁻) given the detector's mean background and its variance
-    without signal. None when there is no signal or the best match is on the library's border or
-    the SSD surface is not a minimum or no library image explains the data."""
+    """Match one image (kept pixels, e⁻) given the detector's mean background and its variance.
+
+    The variance is that without signal. None when there is no signal or the best match is on
+    the library's border or the SSD surface is not a minimum or no library image explains the
+    data.
+    """
     d = np.asarray(pixels_e, float) - background_e
     level = float(d.mean())
     if level <= 0.0:

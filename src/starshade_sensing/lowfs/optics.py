@@ -83,10 +83,28 @@ def spot_contrast(band_name: str) -> float:
 
 @lru_cache(maxsize=None)
 def spot_fwhm_m(band_name: str) -> float:
-    """Full width at half maximum of the sensed central (Arago-like) spot, m."""
-    rho = np.linspace(0.0, 1.5, 1501)
-    prof = intensity_profile(BANDS[band_name], rho)
-    below = int(np.nonzero(prof < 0.5 * prof[0])[0][0])
-    # linear interpolation of the half-maximum crossing between samples below-1 and below
-    r0, r1, p0, p1 = rho[below - 1], rho[below], prof[below - 1], prof[below]
-    return float(2.0 * (r0 + (0.5 * prof[0] - p0) * (r1 - r0) / (p1 - p0)))
+    """Full width at half maximum of the sensed central (Arago-like) spot, m.
+
+    The first half-maximum crossing is bracketed on a 5 mm grid and located by bisection to
+    1e-7 m.
+
+    Raises
+    ------
+    ValueError
+        When the sensed intensity does not fall to half its central value within 1.5 m.
+    """
+    band = BANDS[band_name]
+    rho = np.linspace(0.0, 1.5, 301)
+    prof = intensity_profile(band, rho)
+    half = 0.5 * prof[0]
+    below = np.nonzero(prof < half)[0]
+    if below.size == 0:
+        raise ValueError(f'{band_name}: no half-maximum crossing within 1.5 m')
+    lo, hi = float(rho[below[0] - 1]), float(rho[below[0]])
+    while hi - lo > 1e-7:
+        mid = 0.5 * (lo + hi)
+        if intensity_profile(band, np.array([mid]))[0] < half:
+            hi = mid
+        else:
+            lo = mid
+    return lo + hi

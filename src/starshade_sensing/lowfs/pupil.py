@@ -16,6 +16,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class PupilGeometry:
+    """The pupil camera: aperture, pixels, obscuration, struts, sub-pixel sampling."""
+
     diameter_m: float = 2.4
     n_pixels: int = 32
     obscuration_ratio: float = 0.32      # central obscuration diameter / aperture diameter
@@ -26,9 +28,11 @@ class PupilGeometry:
 
     @property
     def pixel_m(self) -> float:
+        """Pupil-plane pixel size, m."""
         return self.diameter_m / self.n_pixels
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, float | int]:
+        """Return the fields as a dict (for the library key)."""
         return asdict(self)
 
 
@@ -38,7 +42,9 @@ class PupilSampling:
 
     `xy` (n_sub, 2) m: sub-pixel centres, sorted by pixel; `starts` (n_kept,) first sub-pixel of
     each kept pixel (for np.add.reduceat); `pixel_index` (n_kept,) flat index of each kept pixel
-    in the 32×32 image (a pixel is kept when any of its sub-pixels is open)."""
+    in the 32×32 image (a pixel is kept when any of its sub-pixels is open).
+    """
+
     geometry: PupilGeometry
     xy: np.ndarray
     starts: np.ndarray
@@ -46,17 +52,20 @@ class PupilSampling:
 
     @property
     def n_pixels_kept(self) -> int:
+        """Number of pixels with at least one open sub-pixel."""
         return self.pixel_index.size
 
     def integrate(self, sub_values: np.ndarray) -> np.ndarray:
-        """Pixel values (..., n_kept) from intensities at the open sub-pixels (..., n_sub): the
-        mean over the pixel's sub-pixel grid, masked ones counting as zero."""
+        """Pixel values (..., n_kept) from intensities at the open sub-pixels (..., n_sub).
+
+        The mean over the pixel's sub-pixel grid, masked ones counting as zero.
+        """
         n2 = self.geometry.subsample ** 2
         return np.add.reduceat(sub_values, self.starts, axis=-1) / n2
 
 
 def open_mask(geometry: PupilGeometry, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """True where (x, y) (m) is inside the clear aperture."""
+    """Return True where (x, y) (m) is inside the clear aperture."""
     r = np.hypot(x, y)
     inside = (r <= 0.5 * geometry.diameter_m) & (r >= 0.5 * geometry.obscuration_ratio * geometry.diameter_m)
     for k in range(geometry.n_struts):
@@ -65,10 +74,12 @@ def open_mask(geometry: PupilGeometry, x: np.ndarray, y: np.ndarray) -> np.ndarr
         along = x * ux + y * uy
         across = -x * uy + y * ux
         inside &= ~((along > 0.0) & (np.abs(across) < 0.5 * geometry.strut_width_m))
-    return inside
+    mask: np.ndarray = inside
+    return mask
 
 
 def sample_pupil(geometry: PupilGeometry) -> PupilSampling:
+    """Open sub-pixel samples of `geometry`, grouped by pixel."""
     n, s, pix = geometry.n_pixels, geometry.subsample, geometry.pixel_m
     centres = (np.arange(n) - 0.5 * (n - 1)) * pix
     offsets = (np.arange(s) - 0.5 * (s - 1)) * (pix / s)

@@ -11,6 +11,7 @@ library, no minimum), the spot-peak level estimated below `MIN_PEAK_E`, or the e
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +33,7 @@ RENDER_MARGIN_M = 1.0
 @dataclass
 class LowfsCamera:
     """Library, renderer and photon level of one configuration."""
+
     renderer: Renderer
     library: Library
     peak_e: float           # electrons in a fully open pixel at the spot peak
@@ -39,10 +41,17 @@ class LowfsCamera:
     library_built: bool     # True when this instance built (not loaded) the library
 
     @classmethod
-    def create(cls, band: str, extent_m: float, step_m: float, cache_dir, exposure_s: float,
-               star_magnitude: float, spot_snr: float, pupil: PupilGeometry = PupilGeometry()) -> 'LowfsCamera':
+    def create(cls, band: str, extent_m: float, step_m: float, cache_dir: Path | str, exposure_s: float,
+               star_magnitude: float, spot_snr: float, pupil: PupilGeometry | None = None) -> LowfsCamera:
+        """Make the renderer, library (cached) and photon level of one configuration.
+
+        The photon level is the star magnitude's (photon budget × sensed spot contrast) unless
+        `spot_snr` > 0 sets the spot peak's SNR per pixel directly. `pupil` defaults to
+        `PupilGeometry()`.
+        """
+        pupil = PupilGeometry() if pupil is None else pupil
         renderer = Renderer(band, pupil, extent_m + RENDER_MARGIN_M)
-        library, built = load_or_build(LibrarySpec(band, extent_m, step_m, pupil), renderer, cache_dir)
+        library, built = load_or_build(LibrarySpec(band, extent_m, step_m, pupil), renderer, Path(cache_dir))
         if spot_snr > 0.0:
             peak = photometry.peak_electrons_from_snr(spot_snr, exposure_s)
         else:
@@ -51,11 +60,13 @@ class LowfsCamera:
         return cls(renderer, library, peak, exposure_s, built)
 
     def in_render_range(self, xy: np.ndarray) -> bool:
+        """Return True when the shadow at offset `xy` lies within the rendered range."""
         return bool(np.all(np.abs(xy) <= self.library.spec.extent_m + RENDER_MARGIN_M))
 
     def expected_image_e(self, xy: np.ndarray) -> np.ndarray:
         """Noiseless signal electrons of the kept pixels for the starshade at offset xy, m."""
-        return self.renderer.render(np.asarray(xy, float).reshape(1, 2))[0] * self.peak_e
+        image: np.ndarray = self.renderer.render(np.asarray(xy, float).reshape(1, 2))[0] * self.peak_e
+        return image
 
     def observe(self, xy: np.ndarray, rng: np.random.Generator) -> Match | None:
         """Noisy frame at offset xy, matched; None when the matcher refuses."""
@@ -65,12 +76,14 @@ class LowfsCamera:
 
 
 def trustworthy(m: Match | None, reject_sigma_3_m: float) -> bool:
-    """The sensor's acceptance rule: a match, a spot bright enough, an error estimate small enough."""
+    """Apply the sensor's acceptance rule: a match, a spot bright enough, a small error estimate."""
     return (m is not None and m.peak_e >= MIN_PEAK_E
             and 3.0 * np.sqrt(np.linalg.eigvalsh(m.covariance)[-1]) <= reject_sigma_3_m)
 
 
 class ImageShearModel:
+    """The image-matching shear model behind `ShearSensor` (`sensor_model: image`)."""
+
     def __init__(self, config: ShearConfig):
         self.camera = LowfsCamera.create(config.band, config.library_extent_m, config.library_step_m,
                                          config.cache_dir, config.exposure_s, config.star_magnitude,
@@ -78,11 +91,14 @@ class ImageShearModel:
         self._reject_sigma_3_m = config.reject_sigma_3_m
 
     def measure(self, true_xy: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
-        """Measured (x, y), m, and the matcher's covariance, m²; None when not trustworthy. A shadow
-        beyond the rendered range falls outside the pupil's useful field: nothing to match."""
+        """Measured (x, y), m, and the matcher's covariance, m²; None when not trustworthy.
+
+        A shadow beyond the rendered range falls outside the pupil's useful field: nothing to
+        match.
+        """
         if not self.camera.in_render_range(true_xy):
             return None
         m = self.camera.observe(true_xy, rng)
-        if not trustworthy(m, self._reject_sigma_3_m):
+        if m is None or not trustworthy(m, self._reject_sigma_3_m):
             return None
         return m.xy, m.covariance
