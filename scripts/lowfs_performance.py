@@ -31,19 +31,19 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-import shlex  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+import argparse
+import json
+import math
+import shlex
+from pathlib import Path
+from typing import Any
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from starshade_sensing.config import resolve_cache_dir  # noqa: E402
-from starshade_sensing.lowfs import occulter, optics  # noqa: E402
-from starshade_sensing.lowfs.performance import analytic_case, analytic_sigma_3_m, error_vs_radius, spot_snr  # noqa: E402
-from starshade_sensing.lowfs.sensor import LowfsCamera  # noqa: E402
+from starshade_sensing.config import resolve_cache_dir
+from starshade_sensing.lowfs import occulter, optics
+from starshade_sensing.lowfs.performance import analytic_case, analytic_sigma_3_m, error_vs_radius, spot_snr
+from starshade_sensing.lowfs.sensor import LowfsCamera
 
 #: band, magnitude, milestone median 3σ (cm), milestone analytic 3σ (cm): compared against only
 CASES = (('red', 10.0, 1.6, 1.6), ('green', 8.0, 3.6, 3.9), ('blue', 8.0, 9.7, 6.1))

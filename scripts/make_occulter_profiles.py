@@ -20,17 +20,17 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
-import argparse  # noqa: E402
-import dataclasses  # noqa: E402
-import json  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from starshade_sensing.lowfs import occulter, optics  # noqa: E402
-from starshade_sensing.lowfs.bands import BANDS, BandGeometry  # noqa: E402
+from starshade_sensing.lowfs import occulter, optics
+from starshade_sensing.lowfs.bands import BANDS, BandGeometry
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = ROOT / 'src' / 'starshade_sensing' / 'lowfs' / occulter.PROFILES_RESOURCE

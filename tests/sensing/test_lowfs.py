@@ -88,7 +88,8 @@ def test_sensing_weights_and_vega_zero_points():
     """
     v_photons = 3.631e-9 * 5450.0 / (photometry.H_ERG_S * photometry.C_ANGSTROM_S)
     assert photometry.vega_photon_flux(np.array(0.545e-6)) == pytest.approx(v_photons, rel=1e-12)
-    assert photometry.OPTICS_EFFICIENCY == pytest.approx(0.98 ** 20 * 0.99 ** 4 * 0.95 * 0.9, rel=1e-15)
+    efficiency = photometry.OPTICS_EFFICIENCY
+    assert efficiency == pytest.approx(0.98 ** 20 * 0.99 ** 4 * 0.95 * 0.9, rel=1e-15)
     b = optics.BANDS['green']
     lams = b.sensing_wavelengths_m()
     w = optics.sensing_weights(b)
@@ -151,8 +152,8 @@ def _predicted_sigma_m(cam, xy, h=1e-3):
         return cam.renderer.render(np.asarray(p, float).reshape(1, 2))[0].astype(float)
 
     k = cam.peak_e
-    jac = np.stack([k * (img(xy + [h, 0]) - img(xy - [h, 0])) / (2 * h),
-                    k * (img(xy + [0, h]) - img(xy - [0, h])) / (2 * h), img(xy)], axis=1)
+    jac = np.stack([k * (img(xy + np.array([h, 0.0])) - img(xy - np.array([h, 0.0]))) / (2 * h),
+                    k * (img(xy + np.array([0.0, h])) - img(xy - np.array([0.0, h]))) / (2 * h), img(xy)], axis=1)
     var = k * img(xy) + photometry.background_variance_e2(cam.exposure_s)
     a_inv = np.linalg.inv(jac.T @ jac)
     cov = a_inv @ (jac.T @ (var[:, None] * jac)) @ a_inv

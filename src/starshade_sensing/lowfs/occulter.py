@@ -38,7 +38,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from typing import Any
 
@@ -416,7 +416,7 @@ def profiles_to_json(designs: dict[str, Design], extra: dict[str, dict[str, Any]
     return json.dumps(out, indent=1) + '\n'
 
 
-@lru_cache(maxsize=None)
+@cache
 def _shipped() -> dict[str, Any]:
     text = resources.files('starshade_sensing.lowfs').joinpath(PROFILES_RESOURCE).read_text()
     data: dict[str, Any] = json.loads(text)

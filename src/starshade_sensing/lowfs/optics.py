@@ -10,7 +10,7 @@ by its trapezoid weight. Intensity is relative to the unobstructed star (1 = no 
 """
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -18,8 +18,16 @@ from . import occulter, photometry
 from ._types import FloatArray
 from .bands import BANDS, MAS_TO_RAD, N_SENSING_WAVELENGTHS, BandGeometry
 
-__all__ = ['BANDS', 'MAS_TO_RAD', 'BandGeometry', 'SENSING_NODES_PER_CELL', 'intensity_profile',
-           'sensing_weights', 'spot_contrast', 'spot_fwhm_m']
+__all__ = [
+    'BANDS',
+    'MAS_TO_RAD',
+    'SENSING_NODES_PER_CELL',
+    'BandGeometry',
+    'intensity_profile',
+    'sensing_weights',
+    'spot_contrast',
+    'spot_fwhm_m',
+]
 
 #: Gauss–Legendre nodes per 2 cm profile cell for the sensed shadow: the phase changes by
 #: < 0.1 rad across a cell, so 2 nodes are converged far below the photon noise (a test checks 2
@@ -75,13 +83,13 @@ def intensity_profile(band: BandGeometry, rho_m: FloatArray,
     return total.reshape(rho.shape)
 
 
-@lru_cache(maxsize=None)
+@cache
 def spot_contrast(band_name: str) -> float:
     """Peak intensity of the sensed central spot (ρ = 0) relative to the unobstructed star."""
     return float(intensity_profile(BANDS[band_name], np.array([0.0]))[0])
 
 
-@lru_cache(maxsize=None)
+@cache
 def spot_fwhm_m(band_name: str) -> float:
     """Full width at half maximum of the sensed central (Arago-like) spot, m.
 
