@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- SROS2 access-control policy of the formation graph (docker/README.md, "Security").
      One enclave per node, /starshade/<node name>. Each node may publish only the topics it owns
-     and subscribe only to what it consumes (the wiring of DESIGN.md section 1); every topic is
+     and subscribe only to what it consumes (the wiring of the README's topic table); every topic is
      encrypted (governance from `ros2 security create_keystore`). The tools enclave may read
      everything and publish nothing of the loop: a compromised or buggy tools container cannot
      command the thrusters. Apply with docker/security/make_keystore.sh. -->

@@ -1,6 +1,6 @@
 """Parameters of the environment truth model and their validated, frozen form.
 
-Values come from the seeds' parameter tables (DESIGN.md section 9). Per-run dispersions are
+Values come from the seeds' parameter tables (docs/design.md). Per-run dispersions are
 parameters named `dispersion.*` (drawn by the simulation, default 0); per-event randomness
 (command-to-thrust delay, per-burn magnitude and angle variation) comes from the Generator given
 to `Environment`.

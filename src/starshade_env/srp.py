@@ -7,7 +7,7 @@ plate to the Sun, n̂ the plate normal turned to the sunlit side, cos θ = n̂·
 
 with c_a + c_s + c_d = 1 (absorbed and diffusely reflected light both push along −ŝ). The force
 vanishes edge-on (cos θ = 0). The two faces are treated alike; no shadowing at L2.
-Telescope: a = −C_r·(A/m)·P·ŝ (documented simple model, DESIGN.md section 4).
+Telescope: a = −C_r·(A/m)·P·ŝ (documented simple model, docs/design.md section 4).
 """
 from __future__ import annotations
 

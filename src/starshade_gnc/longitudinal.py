@@ -1,4 +1,4 @@
-"""Longitudinal "rate damping" (DESIGN.md section 6, seeds): the ±250 km longitudinal requirement is
+"""Longitudinal "rate damping" (docs/design.md section 6, seed 000): the ±250 km longitudinal requirement is
 loose, so the longitudinal axis gets a Δv only together with a lateral burn (no extra science
 interruption), only when the longitudinal relative speed exceeds a deadzone, opposing that speed,
 and never larger than a fraction of the lateral Δv of the same burn.

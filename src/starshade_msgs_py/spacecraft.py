@@ -1,7 +1,7 @@
 """The starshade's thruster geometry and mass budget, as both the truth model (environment) and the
 flight software (allocator) know it. One definition, so that the two agree on every convention.
 
-Layout (DESIGN.md section 4; the seeds give no layout): 8 azimuths on the hub rim (radius 5 m),
+Layout (docs/design.md, sections 4 and 7; the seeds give no layout): 8 azimuths on the hub rim (radius 5 m),
 two thrusters at each azimuth, both canted 45° from the spin axis (body +z), one thrusting toward
 +z and one toward −z, mounted `axial_offset_m` above and below the hub plane. The force of every
 thruster has an inward radial component, so the pair at one azimuth gives a pure inward radial

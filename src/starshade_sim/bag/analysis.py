@@ -2,7 +2,7 @@
 
 `load(bag)` deserialises only the topics the metrics need into numpy arrays (`RunData`);
 `analyze(data, ...)` turns them into a JSON-able report; `write_report()` writes report.json and
-report.md; `run()` does all of it plus the plots. Conventions (DESIGN.md §8, docs/architecture.md):
+report.md; `run()` does all of it plus the plots. Conventions (docs/bag_tools.md, docs/design.md):
 
 - All times are header stamps (sim time), never bag log times: the recorder may stamp log times
   with receive time.

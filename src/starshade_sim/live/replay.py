@@ -9,7 +9,8 @@ Pacing follows the bag's log timestamps divided by `--rate` (`--rate 0`: as fast
 If the bag has no /clock (or it was filtered out with --topics), a rosgraph_msgs/Clock is
 published each time the bag timestamp advances, so that sim-time consumers follow the replay.
 With --loop the replay restarts from the beginning: /clock jumps back, and nodes with sim time
-should be restarted (PLATFORM.md: timers re-arm on a backwards jump).
+should be restarted (measured with the pip rclpy wheels: their sim-time timers re-arm on a
+backwards jump of /clock).
 """
 from __future__ import annotations
 

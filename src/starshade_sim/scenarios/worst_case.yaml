@@ -1,4 +1,5 @@
-# Worst-case WFIRST/Roman starshade scenario (seeds: AAS GNC 2019 paper tables; DESIGN.md section 9).
+# Worst-case WFIRST/Roman starshade scenario (the parameter table of "Precise and Efficient Formation
+# Keeping at Earth-Sun L2 for Starshade Missions"; our readings of it: docs/design.md, section 7).
 # This is the seeds' system and nothing more: every addition beyond the seeds is a named switch,
 # listed below with its seeds' value (false); improved.yaml is this file with every one of them on.
 # ROS 2 params file: every section is a node name; `/**` applies to every node that declares the key;
