@@ -183,63 +183,65 @@ def diagnostics_summary(data: RunData) -> dict:
     }
 
 
-def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_m: float | None = None,
-            summary: dict | None = None, run_params: dict | None = None) -> dict:
-    """The report as a JSON-able dict. d and R come from `distance_m` / `targeting_radius_m`,
-    else the run's summary.json (`summary`), else the recorder's parameters in the run's
-    params.yaml (`run_params`: an interrupted run has those but an incomplete summary)."""
-    summary = summary or {}
-    run_params = run_params or {}
-    notes = []
-    if data.warning:
-        notes.append(data.warning)
+def _input_notes(data: RunData) -> list[str]:
+    """What the report must say about its input: a reading warning and the topics missing."""
+    notes = [data.warning] if data.warning else []
     missing = [t for t in NEEDED_TOPICS if t not in data.types]
     if missing:
         notes.append(f'not in the bag (their metrics are empty): {", ".join(missing)}')
-    if len(data.truth_t) == 0:
-        raise ValueError('the bag has no /truth/relative messages: nothing to analyse')
-    dt = tick_period_s(data.truth_t)
-    t0 = data.truth_t[0]
+    return notes
+
+
+def lateral_metrics(data: RunData, dt: float) -> dict:
+    """Largest lateral radius |(x, y)| of the truth, when, and the time spent above each threshold."""
     r = np.hypot(data.truth_pos[:, 0], data.truth_pos[:, 1])
     imax = int(np.nanargmax(r))
-    lateral = {'max_m': _f(r[imax]), 'max_at_s': data.truth_t[imax] / NS, 'tick_period_s': dt,
-               'time_above_s': {f'{thr:g}': float(np.sum(r > thr) * dt) for thr in RADIUS_THRESHOLDS_M}}
+    return {'max_m': _f(r[imax]), 'max_at_s': data.truth_t[imax] / NS, 'tick_period_s': dt,
+            'time_above_s': {f'{thr:g}': float(np.sum(r > thr) * dt) for thr in RADIUS_THRESHOLDS_M}}
 
-    if distance_m is not None:
-        d, d_src = float(distance_m), '--distance'
-    elif summary.get('formation_distance_m') is not None:
-        d, d_src = float(summary['formation_distance_m']), 'summary.json formation_distance_m'
-    elif run_params.get('formation_distance_m') is not None:
-        d, d_src = float(run_params['formation_distance_m']), 'params.yaml recorder formation_distance_m'
-    else:
+
+def _setting(key: str, given: float | None, flag: str, summary: dict, run_params: dict) -> tuple[float, str] | None:
+    """A run setting with where it came from: the command line, summary.json, the recorder's
+    parameters in params.yaml (an interrupted run has those but an incomplete summary)."""
+    if given is not None:
+        return float(given), flag
+    if summary.get(key) is not None:
+        return float(summary[key]), f'summary.json {key}'
+    if run_params.get(key) is not None:
+        return float(run_params[key]), f'params.yaml recorder {key}'
+    return None
+
+
+def longitudinal_metrics(data: RunData, distance: tuple[float, str] | None, notes: list[str]) -> dict:
+    """Largest |z − d| and the final error; d guessed from the first true z when unknown."""
+    if distance is None:
         d = round(data.truth_pos[0, 2] / DISTANCE_ROUNDING_M) * DISTANCE_ROUNDING_M
-        d_src = f'first true z rounded to {DISTANCE_ROUNDING_M / 1e3:g} km (a guess: pass --distance)'
+        distance = d, f'first true z rounded to {DISTANCE_ROUNDING_M / 1e3:g} km (a guess: pass --distance)'
         notes.append(f'nominal distance guessed as {d:.0f} m; pass --distance for an exact longitudinal error')
+    d, d_src = distance
     dz = data.truth_pos[:, 2] - d
     jmax = int(np.nanargmax(np.abs(dz)))
-    longitudinal = {'nominal_distance_m': d, 'distance_source': d_src, 'max_abs_error_m': _f(abs(dz[jmax])),
-                    'max_at_s': data.truth_t[jmax] / NS, 'final_error_m': _f(dz[-1])}
+    return {'nominal_distance_m': d, 'distance_source': d_src, 'max_abs_error_m': _f(abs(dz[jmax])),
+            'max_at_s': data.truth_t[jmax] / NS, 'final_error_m': _f(dz[-1])}
 
-    if targeting_radius_m is not None:
-        R, r_src = float(targeting_radius_m), '--targeting-radius'
-    elif summary.get('targeting_radius_m') is not None:
-        R, r_src = float(summary['targeting_radius_m']), 'summary.json targeting_radius_m'
-    elif run_params.get('targeting_radius_m') is not None:
-        R, r_src = float(run_params['targeting_radius_m']), 'params.yaml recorder targeting_radius_m'
-    else:
-        R, r_src = DEFAULT_TARGETING_RADIUS_M, 'default (inner threshold)'
 
-    burns = burns_from(data)
+def burn_count_check(data: RunData, burns: list[dict], notes: list[str]) -> dict:
+    """Burn decisions against the non-zero thruster and Δv commands (they must agree)."""
     n_nonzero = int(np.sum(np.any(data.thr > 0, axis=1))) if len(data.thr) else 0
     n_dv = int(np.sum(np.any(data.dv != 0, axis=1))) if len(data.dv) else 0
     n_bad = int(np.sum(~np.all(np.isfinite(data.thr), axis=1))) if len(data.thr) else 0
-    burn_check = {'burns': len(burns), 'nonzero_thruster_cmds': n_nonzero, 'nonzero_delta_v_cmds': n_dv,
-                  'thruster_cmd_messages': len(data.thr), 'nonfinite_thruster_cmds': n_bad,
-                  'consistent': len(burns) == n_nonzero}
-    if not burn_check['consistent']:
+    check = {'burns': len(burns), 'nonzero_thruster_cmds': n_nonzero, 'nonzero_delta_v_cmds': n_dv,
+             'thruster_cmd_messages': len(data.thr), 'nonfinite_thruster_cmds': n_bad,
+             'consistent': len(burns) == n_nonzero}
+    if not check['consistent']:
         notes.append(f'burn count mismatch: {len(burns)} burn decisions on /diagnostics but '
                      f'{n_nonzero} non-zero /gnc/thruster_cmd messages')
+    return check
 
+
+def drift_metrics(data: RunData, burns: list[dict], radius: tuple[float, str]) -> dict:
+    """Drift-time statistics with the ideal 4·√(R/a), a the mean |lateral true acceleration|."""
+    R, r_src = radius
     lat_acc = np.hypot(data.acc[:, 0], data.acc[:, 1]) if len(data.acc) else np.zeros(0)
     a_mean = float(np.mean(lat_acc)) if len(lat_acc) else None
     ideal = 4.0 * math.sqrt(R / a_mean) if a_mean else None
@@ -247,41 +249,64 @@ def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_
     drift.update(ideal_s=_f(ideal), targeting_radius_m=R, targeting_radius_source=r_src,
                  mean_lateral_accel_mps2=_f(a_mean),
                  mean_over_ideal=_f(drift['all']['mean'] / ideal) if ideal and drift['all']['mean'] else None)
+    return drift
 
+
+def delta_v_metrics(burns: list[dict]) -> dict:
+    """Commanded and realised Δv and the propellant, summed over the burns."""
     def tot(key, absolute=False):
         vals = [b[key] for b in burns if b.get(key) is not None]
         return float(np.sum(np.abs(vals) if absolute else vals)) if vals else 0.0
 
     realised = [np.linalg.norm(b['realised_dv_mps']) for b in burns if b.get('realised_dv_mps')]
-    delta_v = {'lateral_commanded_mps': tot('lateral_dv_mps'),
-               'longitudinal_commanded_mps': tot('longitudinal_dv_mps', absolute=True),
-               'realised_total_mps': float(np.sum(realised)) if realised else 0.0,
-               'propellant_kg': tot('propellant_kg'),
-               'expected_propellant_kg': tot('expected_propellant_kg')}
+    return {'lateral_commanded_mps': tot('lateral_dv_mps'),
+            'longitudinal_commanded_mps': tot('longitudinal_dv_mps', absolute=True),
+            'realised_total_mps': float(np.sum(realised)) if realised else 0.0,
+            'propellant_kg': tot('propellant_kg'),
+            'expected_propellant_kg': tot('expected_propellant_kg')}
 
-    est, _ = estimation_errors(data)
-    diags = diagnostics_summary(data)
+
+def verdicts(data: RunData, lateral: dict, longitudinal: dict) -> dict:
+    """The requirements over what could be read; `data_complete` says whether that is the whole run."""
     lat_ok = lateral['max_m'] is not None and lateral_met(lateral['max_m'])
     lon_ok = longitudinal['max_abs_error_m'] is not None and longitudinal_met(longitudinal['max_abs_error_m'])
-    # Verdicts over what could be read; `data_complete` says whether that is the whole run.
-    verdicts = {'lateral_within_1m': bool(lat_ok), 'longitudinal_within_250km': bool(lon_ok),
-                'requirement_met': bool(lat_ok and lon_ok), 'data_complete': data.warning is None}
+    return {'lateral_within_1m': bool(lat_ok), 'longitudinal_within_250km': bool(lon_ok),
+            'requirement_met': bool(lat_ok and lon_ok), 'data_complete': data.warning is None}
 
+
+def analyze(data: RunData, *, distance_m: float | None = None, targeting_radius_m: float | None = None,
+            summary: dict | None = None, run_params: dict | None = None) -> dict:
+    """The report as a JSON-able dict. d and R come from `distance_m` / `targeting_radius_m`,
+    else the run's summary.json (`summary`), else the recorder's parameters in the run's
+    params.yaml (`run_params`: an interrupted run has those but an incomplete summary)."""
+    summary = summary or {}
+    run_params = run_params or {}
+    notes = _input_notes(data)
+    if len(data.truth_t) == 0:
+        raise ValueError('the bag has no /truth/relative messages: nothing to analyse')
+    dt = tick_period_s(data.truth_t)
+    t0 = data.truth_t[0]
+    lateral = lateral_metrics(data, dt)
+    longitudinal = longitudinal_metrics(
+        data, _setting('formation_distance_m', distance_m, '--distance', summary, run_params), notes)
+    radius = (_setting('targeting_radius_m', targeting_radius_m, '--targeting-radius', summary, run_params)
+              or (DEFAULT_TARGETING_RADIUS_M, 'default (inner threshold)'))
+    burns = burns_from(data)
     report = {
         'bag': {'path': data.bag, 'kind': data.bag_kind, 'warning': data.warning,
                 'messages': data.counts, 'types': data.types,
                 'start_s': t0 / NS, 'end_s': data.truth_t[-1] / NS,
                 'duration_s': (data.truth_t[-1] - t0) / NS + dt, 'ticks': len(data.truth_t)},
-        'verdicts': verdicts,
+        'verdicts': verdicts(data, lateral, longitudinal),
         'lateral_radius': lateral,
         'longitudinal': longitudinal,
-        'burn_count_check': burn_check,
+        'burn_count_check': burn_count_check(data, burns, notes),
         'burns_summary': {'burns': len(burns), 'nominal': sum(b['reason'] == 'nominal' for b in burns),
                           'correction': sum(b['reason'] == 'correction' for b in burns)},
-        'delta_v': delta_v,
-        'drift_times': drift,
-        'estimation_error': est,
-        'diagnostics': diags,
+        'delta_v': delta_v_metrics(burns),
+        'drift_times': drift_metrics(data, burns, radius),
+        'estimation_error': estimation_errors(data)[0],
+        'diagnostics': diagnostics_summary(data),
         'burns': burns,
         'notes': notes,
     }
@@ -323,52 +348,68 @@ def _fmt(x, spec='.4g') -> str:
     return '–' if x is None else format(x, spec)
 
 
-def render_markdown(report: dict, plots: list[str]) -> str:
-    """A person-readable summary of the report (the JSON has everything)."""
-    b, v, lat, lon = report['bag'], report['verdicts'], report['lateral_radius'], report['longitudinal']
-    dr, dv, bc = report['drift_times'], report['delta_v'], report['burn_count_check']
+def _ok(x) -> str:
+    return 'PASS' if x else 'FAIL'
 
-    def ok(x):
-        return 'PASS' if x else 'FAIL'
+
+def _md_requirements(report: dict) -> list[str]:
+    """Title, notes, the requirement verdicts and the time above each radius."""
+    b, v, lat, lon = report['bag'], report['verdicts'], report['lateral_radius'], report['longitudinal']
     lines = [f'# Formation run report: `{b["path"]}`', '',
              f'{b["ticks"]} ticks, {b["duration_s"]:.0f} s of sim time ({b["kind"]} bag).', '']
     if report['notes']:
         lines += ['**Notes**', ''] + [f'- {n}' for n in report['notes']] + ['']
     lines += ['## Requirements', '', '| requirement | value | verdict |', '|---|---|---|',
-              f'| lateral radius ≤ 1 m | max {_fmt(lat["max_m"])} m at t = {lat["max_at_s"]:.0f} s | {ok(v["lateral_within_1m"])} |',
+              f'| lateral radius ≤ 1 m | max {_fmt(lat["max_m"])} m at t = {lat["max_at_s"]:.0f} s | {_ok(v["lateral_within_1m"])} |',
               f'| \\|z − d\\| ≤ 250 km | max {_fmt(lon["max_abs_error_m"] / 1e3 if lon["max_abs_error_m"] is not None else None)} km '
-              f'at t = {lon["max_at_s"]:.0f} s | {ok(v["longitudinal_within_250km"])} |',
-              f'| overall | | {ok(v["requirement_met"])} |', '',
+              f'at t = {lon["max_at_s"]:.0f} s | {_ok(v["longitudinal_within_250km"])} |',
+              f'| overall | | {_ok(v["requirement_met"])} |', '',
               *([] if v['data_complete'] else ['**Damaged bag: the verdicts cover only the readable part (see the notes).**', '']),
               f'Nominal distance d = {lon["nominal_distance_m"]:.0f} m ({lon["distance_source"]}).', '',
               '## Lateral radius', '', '| threshold | time above (s) |', '|---|---|']
     lines += [f'| {k} m | {t:.0f} |' for k, t in lat['time_above_s'].items()]
-    lines += ['', '## Burns', '',
-              f'{report["burns_summary"]["burns"]} burns ({report["burns_summary"]["nominal"]} nominal, '
-              f'{report["burns_summary"]["correction"]} correction); non-zero thruster commands: '
-              f'{bc["nonzero_thruster_cmds"]} ({"consistent" if bc["consistent"] else "MISMATCH"}).', '',
-              f'Δv: lateral {dv["lateral_commanded_mps"]:.4g} m/s, longitudinal {dv["longitudinal_commanded_mps"]:.4g} m/s '
-              f'(commanded); realised {dv["realised_total_mps"]:.4g} m/s; propellant {dv["propellant_kg"]:.4g} kg.', '',
-              '| # | t (s) | reason | lateral Δv (mm/s) | longitudinal Δv (mm/s) | radius (m) | propellant (g) |',
-              '|---|---|---|---|---|---|---|']
+    return lines
+
+
+def _md_burns(report: dict) -> list[str]:
+    """Burn counts, Δv, and one row per burn."""
+    dv, bc = report['delta_v'], report['burn_count_check']
+    lines = ['', '## Burns', '',
+             f'{report["burns_summary"]["burns"]} burns ({report["burns_summary"]["nominal"]} nominal, '
+             f'{report["burns_summary"]["correction"]} correction); non-zero thruster commands: '
+             f'{bc["nonzero_thruster_cmds"]} ({"consistent" if bc["consistent"] else "MISMATCH"}).', '',
+             f'Δv: lateral {dv["lateral_commanded_mps"]:.4g} m/s, longitudinal {dv["longitudinal_commanded_mps"]:.4g} m/s '
+             f'(commanded); realised {dv["realised_total_mps"]:.4g} m/s; propellant {dv["propellant_kg"]:.4g} kg.', '',
+             '| # | t (s) | reason | lateral Δv (mm/s) | longitudinal Δv (mm/s) | radius (m) | propellant (g) |',
+             '|---|---|---|---|---|---|---|']
     for i, burn in enumerate(report['burns'], 1):
         lines.append(f'| {i} | {burn["t_s"]:.0f} | {burn["reason"]} | '
                      f'{_fmt(burn["lateral_dv_mps"] * 1e3 if burn["lateral_dv_mps"] is not None else None)} | '
                      f'{_fmt(burn["longitudinal_dv_mps"] * 1e3 if burn["longitudinal_dv_mps"] is not None else None)} | '
                      f'{_fmt(burn["radius_m"])} | '
                      f'{_fmt(burn["propellant_kg"] * 1e3 if burn["propellant_kg"] is not None else None)} |')
-    lines += ['', '## Drift times between burns', '',
-              f'Ideal 4·√(R/a) = {_fmt(dr["ideal_s"], ".0f")} s (R = {dr["targeting_radius_m"]} m, '
-              f'{dr["targeting_radius_source"]}; a = mean |lateral accel| = {_fmt(dr["mean_lateral_accel_mps2"])} m/s²); '
-              f'mean / ideal = {_fmt(dr["mean_over_ideal"], ".3f")}.', '',
-              '| drifts | count | mean (s) | min (s) | max (s) |', '|---|---|---|---|---|']
+    return lines
+
+
+def _md_drifts(dr: dict) -> list[str]:
+    """Drift-time statistics against the ideal."""
+    lines = ['', '## Drift times between burns', '',
+             f'Ideal 4·√(R/a) = {_fmt(dr["ideal_s"], ".0f")} s (R = {dr["targeting_radius_m"]} m, '
+             f'{dr["targeting_radius_source"]}; a = mean |lateral accel| = {_fmt(dr["mean_lateral_accel_mps2"])} m/s²); '
+             f'mean / ideal = {_fmt(dr["mean_over_ideal"], ".3f")}.', '',
+             '| drifts | count | mean (s) | min (s) | max (s) |', '|---|---|---|---|---|']
     for key in ('all', 'after_nominal', 'after_correction', 'ended_by_nominal', 'ended_by_correction'):
         s = dr[key]
         lines.append(f'| {key.replace("_", " ")} | {s["count"]} | {_fmt(s["mean"], ".0f")} | '
                      f'{_fmt(s["min"], ".0f")} | {_fmt(s["max"], ".0f")} |')
-    lines += ['', '## Estimation error (estimate − truth)', '',
-              '| quantity | axis | max \\|err\\| | rms | median 3σ | within 3σ |', '|---|---|---|---|---|---|']
-    for key, blk in report['estimation_error'].items():
+    return lines
+
+
+def _md_estimation(errors: dict) -> list[str]:
+    """Estimation error per quantity and axis."""
+    lines = ['', '## Estimation error (estimate − truth)', '',
+             '| quantity | axis | max \\|err\\| | rms | median 3σ | within 3σ |', '|---|---|---|---|---|---|']
+    for key, blk in errors.items():
         if blk is None:
             lines.append(f'| {key} | – | no data | | | |')
             continue
@@ -376,19 +417,34 @@ def render_markdown(report: dict, plots: list[str]) -> str:
             a = blk[axis]
             lines.append(f'| {key} | {axis} | {_fmt(a["max_abs"])} | {_fmt(a["rms"])} | {_fmt(a["median_3sigma"])} | '
                          f'{_fmt(a["fraction_within_3sigma"] * 100 if a["fraction_within_3sigma"] is not None else None, ".1f")} % |')
-    d = report['diagnostics']
-    lines += ['', '## Diagnostics', '', f'Status levels: {d["status_levels"]}.', '',
-              f'Rejected measurements: {d["rejected_total"]}.']
+    return lines
+
+
+def _md_diagnostics(d: dict) -> list[str]:
+    """Status levels, rejections and faults."""
+    lines = ['', '## Diagnostics', '', f'Status levels: {d["status_levels"]}.', '',
+             f'Rejected measurements: {d["rejected_total"]}.']
     lines += [f'- {k}: {n}' for k, n in d['rejected'].items()]
     lines += ['', f'Faults (WARN/ERROR other than rejections): {d["faults_total"]}.']
     lines += [f'- {f["status"]}: {f["count"]} (first at t = {f["first_t_s"]:.0f} s)' for f in d['faults']]
-    if 'summary_check' in report:
-        lines += ['', '## summary.json vs bag', '', '| key | summary | bag | agree |', '|---|---|---|---|']
+    return lines
 
-        def cell(x):
-            return _fmt(x, '.6g') if isinstance(x, float) else x
-        lines += [f'| {k} | {cell(c["summary"])} | {cell(c["bag"])} | {"yes" if c["agree"] else "**NO**"} |'
-                  for k, c in report['summary_check'].items()]
+
+def _md_summary_check(check: dict) -> list[str]:
+    """summary.json against the bag, key by key."""
+    def cell(x):
+        return _fmt(x, '.6g') if isinstance(x, float) else x
+    return ['', '## summary.json vs bag', '', '| key | summary | bag | agree |', '|---|---|---|---|'] + [
+        f'| {k} | {cell(c["summary"])} | {cell(c["bag"])} | {"yes" if c["agree"] else "**NO**"} |'
+        for k, c in check.items()]
+
+
+def render_markdown(report: dict, plots: list[str]) -> str:
+    """A person-readable summary of the report (the JSON has everything)."""
+    lines = (_md_requirements(report) + _md_burns(report) + _md_drifts(report['drift_times'])
+             + _md_estimation(report['estimation_error']) + _md_diagnostics(report['diagnostics']))
+    if 'summary_check' in report:
+        lines += _md_summary_check(report['summary_check'])
     if plots:
         lines += ['', '## Plots', ''] + [f'![{Path(p).stem}]({Path(p).name})' for p in plots]
     return '\n'.join(lines) + '\n'

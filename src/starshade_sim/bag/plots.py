@@ -39,20 +39,9 @@ def _hours_or_seconds(t_s: np.ndarray):
     return t_s, 'sim time (s)'
 
 
-def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
-    """Write every figure into `out`; returns their paths."""
-    out = Path(out)
-    paths: list[str] = []
-    t = data.truth_t / NS
-    x, y = data.truth_pos[:, 0], data.truth_pos[:, 1]
-    r = np.hypot(x, y)
-    burns = report['burns']
-    burn_t = np.array([b['t_s'] for b in burns])
-    burn_corr = np.array([b['reason'] == 'correction' for b in burns], dtype=bool)
-    # Truth position at each burn decision (nearest truth sample).
-    bi = np.clip(np.searchsorted(data.truth_t, (burn_t * NS).astype(np.int64)), 0, len(t) - 1) if len(burns) else np.zeros(0, int)
-
-    # 1. The seeds' figure: lateral trajectory in the 1 m disk.
+def _lateral_trajectory(x: np.ndarray, y: np.ndarray, r: np.ndarray, bi: np.ndarray, burn_corr: np.ndarray, report: dict,
+                        out: Path, paths: list[str]) -> None:
+    """The seeds' figure: the lateral trajectory in the 1 m disk with the threshold circles and the burns."""
     fig = _new(6.5, 6.5)
     ax = fig.add_subplot()
     ax.plot(x, y, lw=0.6, color='tab:blue', label='true lateral position')
@@ -72,8 +61,10 @@ def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
     ax.legend(loc='upper right', fontsize=8)
     _save(fig, out, 'lateral_trajectory.png', paths)
 
-    # 2. Radius versus time.
-    th, tlabel = _hours_or_seconds(t)
+
+def _radius_vs_time(th: np.ndarray, tlabel: str, r: np.ndarray, bi: np.ndarray, burn_corr: np.ndarray, out: Path,
+                    paths: list[str]) -> None:
+    """Lateral radius versus time with the thresholds and the burns."""
     fig = _new(10, 4.5)
     ax = fig.add_subplot()
     ax.plot(th, r, lw=0.7, color='tab:blue', label='true lateral radius')
@@ -87,7 +78,9 @@ def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
     ax.legend(loc='upper center', fontsize=8, ncol=5)
     _save(fig, out, 'radius_vs_time.png', paths)
 
-    # 3. The seeds' histogram: drift times split by whether a correction burn ended the drift.
+
+def _drift_histogram(report: dict, out: Path, paths: list[str]) -> None:
+    """The seeds' histogram: drift times split by whether a correction burn ended the drift."""
     dr = report['drift_times']
     d = np.array(dr['values_s'])
     ended_corr = np.array(dr['ended_by_correction_flags'], dtype=bool)
@@ -109,7 +102,9 @@ def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
         ax.legend(fontsize=8)
     _save(fig, out, 'drift_histogram.png', paths)
 
-    # 4. Longitudinal error.
+
+def _longitudinal_error(data: RunData, th: np.ndarray, tlabel: str, report: dict, out: Path, paths: list[str]) -> None:
+    """Longitudinal error z − d versus time with the ±250 km band."""
     lon = report['longitudinal']
     dz = data.truth_pos[:, 2] - lon['nominal_distance_m']
     fig = _new(10, 4.5)
@@ -123,7 +118,9 @@ def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
     ax.legend(fontsize=8)
     _save(fig, out, 'longitudinal_error.png', paths)
 
-    # 5. Estimation errors with 3σ envelopes (3 quantities × 3 axes).
+
+def _estimation_errors(data: RunData, out: Path, paths: list[str]) -> None:
+    """Estimation errors with the filter's 3σ envelopes (3 quantities × 3 axes)."""
     _, series = estimation_errors(data)
     if series:
         fig = _new(12, 8)
@@ -149,7 +146,9 @@ def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
         fig.suptitle('Estimation error (estimate − truth, blue) and filter 3σ (red)')
         _save(fig, out, 'estimation_errors.png', paths)
 
-    # 6. Thruster on-times per burn.
+
+def _thruster_on_times(burns: list[dict], out: Path, paths: list[str]) -> None:
+    """Thruster on-times per burn."""
     on = np.array([b['on_times_s'] for b in burns if 'on_times_s' in b])
     fig = _new(10, 4.5)
     ax = fig.add_subplot()
@@ -159,4 +158,26 @@ def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
         fig.colorbar(im, ax=ax, label='on-time (ms)')
     ax.set(xlabel='burn number', ylabel='thruster index', title='Thruster on-times per burn')
     _save(fig, out, 'thruster_on_times.png', paths)
+
+
+def make_plots(data: RunData, report: dict, out: Path) -> list[str]:
+    """Write every figure into `out`; returns their paths."""
+    out = Path(out)
+    paths: list[str] = []
+    t = data.truth_t / NS
+    x, y = data.truth_pos[:, 0], data.truth_pos[:, 1]
+    r = np.hypot(x, y)
+    burns = report['burns']
+    burn_t = np.array([b['t_s'] for b in burns])
+    burn_corr = np.array([b['reason'] == 'correction' for b in burns], dtype=bool)
+    # Truth position at each burn decision (nearest truth sample).
+    bi = np.clip(np.searchsorted(data.truth_t, (burn_t * NS).astype(np.int64)), 0, len(t) - 1) if len(burns) else np.zeros(0, int)
+
+    th, tlabel = _hours_or_seconds(t)
+    _lateral_trajectory(x, y, r, bi, burn_corr, report, out, paths)
+    _radius_vs_time(th, tlabel, r, bi, burn_corr, out, paths)
+    _drift_histogram(report, out, paths)
+    _longitudinal_error(data, th, tlabel, report, out, paths)
+    _estimation_errors(data, out, paths)
+    _thruster_on_times(burns, out, paths)
     return paths
