@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
-"""Run the checks (sets up .venv on first use): `ruff check`, then pytest.
+"""Run the checks (sets up .venv on first use): `ruff check`, then `mypy`, then pytest.
 
-Extra arguments go to pytest, e.g. `-m "not slow"` or a test path. A lint failure stops before
-pytest with a non-zero exit code.
+Extra arguments go to pytest, e.g. `-m "not slow"` or a test path. A lint or type failure stops
+before pytest with a non-zero exit code.
 """
 import subprocess
 import sys
@@ -21,6 +21,8 @@ if __name__ == '__main__':
     _bootstrap.ensure_venv()
 
     if not _check('ruff check', ['ruff', 'check', '--quiet']):
+        sys.exit(1)
+    if not _check('mypy', ['mypy']):
         sys.exit(1)
 
     import pytest

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -159,7 +160,7 @@ class EnvConfig:
     true_directions: tuple[tuple[float, float, float], ...]  # (16, 3) B, tilted by known + unknown
 
     @classmethod
-    def from_params(cls, p: dict) -> EnvConfig:
+    def from_params(cls, p: dict[str, Any]) -> EnvConfig:
         """Build from a dict returned by `validate(PARAMS, raw)`; cross-field checks raise
         ParameterError naming the key."""
         optics = p['srp.absorptivity'] + p['srp.specular'] + p['srp.diffuse']
@@ -212,15 +213,21 @@ class EnvConfig:
             delay_sigma_s=p['thrusters.delay_3sigma_s'] / 3.0,
             magnitude_variation_sigma=p['thrusters.magnitude_variation_3sigma'] / 3.0,
             angle_variation_sigma_rad=rad(p['thrusters.angle_variation_3sigma_deg']) / 3.0,
-            initial_position_m=tuple(float(v) for v in np.array([0.0, 0.0, p['formation.distance_m']])
-                                     + np.asarray(p['dispersion.initial_position_offset_m'])),
-            initial_velocity_mps=tuple(float(v) for v in p['dispersion.initial_velocity_offset_mps']),
+            initial_position_m=_triple(np.array([0.0, 0.0, p['formation.distance_m']])
+                                       + np.asarray(p['dispersion.initial_position_offset_m'])),
+            initial_velocity_mps=_triple(p['dispersion.initial_velocity_offset_mps']),
             true_force_n=tuple(float(f) for f in layout.force_n * (1.0 + bias)),
-            true_directions=tuple(tuple(float(c) for c in d) for d in directions),
+            true_directions=tuple(_triple(d) for d in directions),
         )
 
 
-def default_config(**overrides) -> EnvConfig:
+def _triple(v: Any) -> tuple[float, float, float]:
+    """Three floats from a length-3 sequence (validated by the ParamSpec lengths)."""
+    x, y, z = (float(c) for c in v)
+    return x, y, z
+
+
+def default_config(**overrides: Any) -> EnvConfig:
     """EnvConfig from the defaults with dotted-name overrides, e.g.
     `default_config(**{'orbit.ax_m': 0.0})` (tests, benchmarks)."""
     return EnvConfig.from_params(validate(PARAMS, overrides))

@@ -42,9 +42,9 @@ from .attitude import PrescribedAttitude
 from .config import EnvConfig
 from .ephemeris import AU_M, BODIES, EARTH, GM, SUN, EphemerisTable
 from .orbit import TelescopeOrbit, lissajous_initial_state, rotating_frame
-from .relative_dynamics import ROW_BODY, RelativeAccel, differential_gravity, pack_rows
+from .relative_dynamics import ROW_BODY, RelativeAccel, State, differential_gravity, pack_rows
 from .srp import flat_plate_force
-from .thrusters import ThrusterModel
+from .thrusters import Burn, ThrusterModel
 
 CHUNK_S = 3600          # relative-dynamics tables and telescope propagation are built per hour
 
@@ -88,12 +88,12 @@ class Environment:
         self._plate_k = cfg.pressure_1au_n_m2 * AU_M ** 2 * cfg.plate_area_m2
         self._state = (*cfg.initial_position_m, *cfg.initial_velocity_mps)
         self._k = 0
-        self._burns = []
+        self._burns: list[Burn] = []
         self._rejected = 0
-        self._a_now = None
+        self._a_now: tuple[float, float, float] | None = None
         self._chunk = -1
-        self._rows = None
-        self._tel = None
+        self._rows: np.ndarray = np.zeros((0, 0))     # the grid rows of the loaded chunk
+        self._tel: np.ndarray = np.zeros((0, 6))      # the telescope states of the loaded chunk
 
         bodies0 = self._table.positions(0.0)
         tel0 = np.concatenate([r0, v0])
@@ -157,18 +157,20 @@ class Environment:
         self._tel = tel[::2]
         self._chunk = c
 
-    def _row_block(self, k: int, n: int) -> list:
+    def _row_block(self, k: int, n: int) -> list[list[float]]:
         c = k // CHUNK_S
         if c != self._chunk:
             self._load_chunk(c)
         j = 2 * (k - c * CHUNK_S)
-        return self._rows[j:j + n].tolist()
+        block: list[list[float]] = self._rows[j:j + n].tolist()
+        return block
 
     def _current_accel(self) -> tuple[float, float, float]:
         if self._a_now is None:
             x, y, z = self._state[:3]
             self._a_now = self._accel(self._row_block(self._k, 1)[0], x, y, z, self._plate_k / self._mass)
-        return self._a_now
+        a_now: tuple[float, float, float] = self._a_now
+        return a_now
 
     # ------------------------------------------------------------------ geometry
 
@@ -179,7 +181,7 @@ class Environment:
         a_tel = self._orbit.srp_acceleration(sun_icrf[None])[0]
         area_mass = cfg.plate_area_m2 / (cfg.dry_mass_kg + cfg.propellant_kg)
 
-        def lateral(alpha):
+        def lateral(alpha: float) -> float:
             axes = formation_axes(self._earth_dir0, self._north, cfg.earth_angle_rad, alpha)
             rho = np.array([0.0, 0.0, cfg.distance_m])
             acc = differential_gravity(d_icrf @ axes.T, rho, GM).sum(axis=0)
@@ -280,7 +282,7 @@ class Environment:
         self._a_now = None
         return diags
 
-    def _fire(self, active, state, t0: float, t1: float):
+    def _fire(self, active: list[Burn], state: State, t0: float, t1: float) -> tuple[State, list[Diagnostic]]:
         diags = []
         remaining = self.propellant_remaining_kg
         for b in [b for b in active if b.start_s >= t0 and b.propellant_kg == 0.0]:

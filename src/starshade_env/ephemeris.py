@@ -44,9 +44,11 @@ def direct_states(epoch_tdb_jd: float, t_s: np.ndarray) -> tuple[np.ndarray, np.
     t = np.atleast_1d(np.asarray(t_s, dtype=float))
     days = t / SECONDS_PER_DAY
 
-    def pv(name):
+    def pv(name: str) -> tuple[np.ndarray, np.ndarray]:
         p, v = _EPH.position_and_velocity(name, epoch_tdb_jd, days)
-        return p.T * 1e3, v.T * (1e3 / SECONDS_PER_DAY)
+        position: np.ndarray = p.T * 1e3
+        velocity: np.ndarray = v.T * (1e3 / SECONDS_PER_DAY)
+        return position, velocity
 
     emb_p, emb_v = pv('earthmoon')
     moon_p, moon_v = pv('moon')      # geocentric
@@ -89,7 +91,7 @@ class EphemerisTable:
         self._pos = np.concatenate([self._pos, p])
         self._vel = np.concatenate([self._vel, v])
 
-    def positions(self, t_s) -> np.ndarray:
+    def positions(self, t_s: float | np.ndarray) -> np.ndarray:
         """Interpolated barycentric positions (m), shape (len(t), n_bodies, 3) (or
         (n_bodies, 3) for a scalar t)."""
         scalar = np.ndim(t_s) == 0
@@ -107,5 +109,5 @@ class EphemerisTable:
         h10 = ((s3 - 2 * s2 + s) * h)[:, None, None]
         h01 = (-2 * s3 + 3 * s2)[:, None, None]
         h11 = ((s3 - s2) * h)[:, None, None]
-        out = h00 * self._pos[k] + h10 * self._vel[k] + h01 * self._pos[k + 1] + h11 * self._vel[k + 1]
+        out: np.ndarray = h00 * self._pos[k] + h10 * self._vel[k] + h01 * self._pos[k + 1] + h11 * self._vel[k + 1]
         return out[0] if scalar else out

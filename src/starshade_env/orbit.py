@@ -19,6 +19,7 @@ Propagation: scipy DOP853 (rtol 1e-12) with dense output, in chunks of `chunk_s`
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -29,7 +30,7 @@ from .srp import cannonball_acceleration
 
 def l2_gamma(mu: float) -> float:
     """Distance of L2 beyond the secondary in units of the primary-secondary distance."""
-    g = (mu / 3.0) ** (1.0 / 3.0)
+    g: float = (mu / 3.0) ** (1.0 / 3.0)
     for _ in range(50):
         f = g ** 5 + (3 - mu) * g ** 4 + (3 - 2 * mu) * g ** 3 - mu * g ** 2 - 2 * mu * g - mu
         df = 5 * g ** 4 + 4 * (3 - mu) * g ** 3 + 3 * (3 - 2 * mu) * g ** 2 - 2 * mu * g - 2 * mu
@@ -84,7 +85,8 @@ def point_mass_acceleration(r: np.ndarray, body_positions: np.ndarray) -> np.nda
     """Σ −GM_j (r − r_j)/|r − r_j|³ (m/s²) for a position r (3,) and body positions (n_bodies, 3)."""
     d = r - body_positions
     inv3 = np.sum(d * d, axis=1) ** -1.5
-    return -(GM * inv3) @ d
+    accel: np.ndarray = -(GM * inv3) @ d
+    return accel
 
 
 class TelescopeOrbit:
@@ -95,7 +97,7 @@ class TelescopeOrbit:
         self.table = table
         self.chunk_s = float(chunk_s)
         self._srp = (float(area_to_mass_m2_kg), float(srp_coefficient), float(pressure_1au_n_m2))
-        self._chunks = []                       # dense outputs of chunks 0, 1, ...
+        self._chunks: list[Any] = []            # dense outputs (scipy OdeSolution) of chunks 0, 1, ...
         self._next_state = np.concatenate([r0, v0]).astype(float)
 
     def srp_acceleration(self, sun_vectors_m: np.ndarray) -> np.ndarray:
@@ -105,12 +107,13 @@ class TelescopeOrbit:
     def acceleration(self, t_s: float, r: np.ndarray) -> np.ndarray:
         """Gravity of all bodies plus SRP at barycentric position r (m/s²)."""
         bodies = self.table.positions(t_s)
-        return point_mass_acceleration(r, bodies) + self.srp_acceleration((bodies[SUN] - r)[None])[0]
+        accel: np.ndarray = point_mass_acceleration(r, bodies) + self.srp_acceleration((bodies[SUN] - r)[None])[0]
+        return accel
 
-    def _rhs(self, t, y):
+    def _rhs(self, t: float, y: np.ndarray) -> np.ndarray:
         return np.concatenate([y[3:], self.acceleration(t, y[:3])])
 
-    def _chunk(self, j: int):
+    def _chunk(self, j: int) -> Any:
         while len(self._chunks) <= j:
             t0 = len(self._chunks) * self.chunk_s
             sol = solve_ivp(self._rhs, (t0, t0 + self.chunk_s), self._next_state, method='DOP853',
@@ -126,5 +129,6 @@ class TelescopeOrbit:
         that lie in one chunk [j·chunk, (j+1)·chunk]."""
         t = np.asarray(t_s, dtype=float)
         j = int(min(t.min() // self.chunk_s, max(0.0, (t.max() - 1e-9) // self.chunk_s)))
-        return self._chunk(j)(t).T
+        states: np.ndarray = self._chunk(j)(t).T
+        return states
 

@@ -18,17 +18,21 @@ time, so the 1 s step only reads plain floats. Each grid row is flat:
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from .srp import plate_acceleration
 
 ROW_BODY = 5
+State = tuple[float, float, float, float, float, float]   # x, y, z, vx, vy, vz in F (m, m/s)
 
 
-def battin_f(q):
+def battin_f(q: np.ndarray) -> np.ndarray:
     """(1 + q)^{3/2} − 1 without cancellation for small q."""
     s = (1.0 + q) ** 1.5
-    return q * (3.0 + q * (3.0 + q)) / (1.0 + s)
+    f: np.ndarray = q * (3.0 + q * (3.0 + q)) / (1.0 + s)
+    return f
 
 
 def differential_gravity(d: np.ndarray, rho: np.ndarray, gm: np.ndarray) -> np.ndarray:
@@ -39,7 +43,8 @@ def differential_gravity(d: np.ndarray, rho: np.ndarray, gm: np.ndarray) -> np.n
     q = (2.0 * (d @ rho) + rho @ rho) / dd
     s = (1.0 + q) ** 1.5
     coef = gm / (dd ** 1.5 * s)
-    return -coef[:, None] * (rho[None, :] - battin_f(q)[:, None] * d)
+    accel: np.ndarray = -coef[:, None] * (rho[None, :] - battin_f(q)[:, None] * d)
+    return accel
 
 
 def pack_rows(d_f: np.ndarray, gm: np.ndarray, tel_srp_f: np.ndarray, normals_f: np.ndarray) -> np.ndarray:
@@ -59,7 +64,7 @@ class RelativeAccel:
         self.specular = specular
         self.diffuse = diffuse
 
-    def __call__(self, row, x: float, y: float, z: float, k_plate: float) -> tuple[float, float, float]:
+    def __call__(self, row: Sequence[float], x: float, y: float, z: float, k_plate: float) -> tuple[float, float, float]:
         """row: one flat grid row (list of floats); (x, y, z) relative position in F (m);
         k_plate = P_1au·au²·A/m of the starshade (N·m²/kg). Returns (m/s²) in F."""
         rr = x * x + y * y + z * z
@@ -80,7 +85,8 @@ class RelativeAccel:
                                         row[n + 3], row[n + 4], row[n + 5], k_plate, self.specular, self.diffuse)
         return ax + px - row[n], ay + py - row[n + 1], az + pz - row[n + 2]
 
-    def rk4(self, rows, state, k_plate: float, a1=None):
+    def rk4(self, rows: Sequence[Sequence[float]], state: Sequence[float], k_plate: float,
+            a1: tuple[float, float, float] | None = None) -> State:
         """One 1 s RK4 step of (x, y, z, vx, vy, vz) (m, m/s, F) with grid rows at (t, t+0.5, t+1);
         `a1` the acceleration at the start if already known. Returns the new state."""
         x, y, z, vx, vy, vz = state

@@ -14,11 +14,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .ephemeris import AU_M
 
 
-def flat_plate_force(sun_vector_m, normal, area_m2: float, specular: float, diffuse: float,
+def flat_plate_force(sun_vector_m: ArrayLike, normal: ArrayLike, area_m2: float, specular: float, diffuse: float,
                      pressure_1au_n_m2: float) -> np.ndarray:
     """Force (N) on a flat plate; `sun_vector_m` from the plate to the Sun (m), `normal` a unit
     vector (either face), both in the same frame."""
@@ -55,4 +56,5 @@ def cannonball_acceleration(sun_vectors_m: np.ndarray, area_to_mass_m2_kg: float
     """Telescope SRP acceleration (m/s²), (N, 3), for vectors (N, 3) from the telescope to the Sun."""
     s = np.asarray(sun_vectors_m, dtype=float)
     r = np.linalg.norm(s, axis=-1, keepdims=True)
-    return -cr * area_to_mass_m2_kg * pressure_1au_n_m2 * (AU_M / r) ** 2 * s / r
+    acceleration: np.ndarray = -cr * area_to_mass_m2_kg * pressure_1au_n_m2 * (AU_M / r) ** 2 * s / r
+    return acceleration

@@ -21,6 +21,7 @@ import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from starshade_msgs_py.spacecraft import G0, tilted_directions
 from starshade_msgs_py.types import N_THRUSTERS
@@ -64,7 +65,7 @@ class ThrusterModel:
         self.base_directions = np.array(config.true_directions)
         self.isp_g0 = config.layout.isp_s * G0
 
-    def check(self, on_times) -> str | None:
+    def check(self, on_times: ArrayLike) -> str | None:
         """Reason to reject a command's on-times, or None if acceptable."""
         t = np.asarray(on_times, dtype=float)
         if t.shape != (N_THRUSTERS,):
@@ -77,7 +78,7 @@ class ThrusterModel:
             return f'on-time above the maximum {self.cfg.max_on_time_s} s'
         return None
 
-    def schedule(self, command_s: float, on_times, rng: np.random.Generator) -> Burn | None:
+    def schedule(self, command_s: float, on_times: ArrayLike, rng: np.random.Generator) -> Burn | None:
         """Draw the per-burn errors for a validated command; None if no thruster fires."""
         cfg = self.cfg
         delay = cfg.delay_s + cfg.delay_sigma_s * rng.standard_normal()

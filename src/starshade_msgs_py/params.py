@@ -88,19 +88,20 @@ class ParamSpec:
     def _number(self, value: Any, kind: str, key: str) -> float | int:
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
             raise ParameterError(key, f'expected a number, got {value!r}')
+        number: float | int
         if kind == 'int':
             if isinstance(value, (float, np.floating)):
                 raise ParameterError(key, f'expected an integer, got {value!r}')
-            value = int(value)
+            number = int(value)
         else:
-            value = float(value)
-            if not math.isfinite(value):
-                raise ParameterError(key, f'must be finite, got {value!r}')
-        if self.minimum is not None and value < self.minimum:
-            raise ParameterError(key, f'{value!r} is below the minimum {self.minimum!r}')
-        if self.maximum is not None and value > self.maximum:
-            raise ParameterError(key, f'{value!r} is above the maximum {self.maximum!r}')
-        return value
+            number = float(value)
+            if not math.isfinite(number):
+                raise ParameterError(key, f'must be finite, got {number!r}')
+        if self.minimum is not None and number < self.minimum:
+            raise ParameterError(key, f'{number!r} is below the minimum {self.minimum!r}')
+        if self.maximum is not None and number > self.maximum:
+            raise ParameterError(key, f'{number!r} is above the maximum {self.maximum!r}')
+        return number
 
 
 # Parameters every node accepts: ROS's own and the run-wide ones the orchestrator sets.

@@ -56,16 +56,19 @@ class Drifts:
     @property
     def nominal_s(self) -> np.ndarray:
         """Durations of the drifts ended by a nominal burn."""
-        return self.duration_s[~self.ended_by_correction]
+        out: np.ndarray = self.duration_s[~self.ended_by_correction]
+        return out
 
     @property
     def corrected_s(self) -> np.ndarray:
         """Durations of the drifts ended by a correction burn."""
-        return self.duration_s[self.ended_by_correction]
+        out: np.ndarray = self.duration_s[self.ended_by_correction]
+        return out
 
     def steady_nominal_s(self, settle_s: float) -> np.ndarray:
         """Durations of the nominal drifts that start at or after `settle_s`."""
-        return self.duration_s[~self.ended_by_correction & (self.start_s >= settle_s)]
+        out: np.ndarray = self.duration_s[~self.ended_by_correction & (self.start_s >= settle_s)]
+        return out
 
 
 def classify_drifts(burn_times_s: Sequence[float], corrections: Sequence[bool]) -> Drifts:

@@ -11,6 +11,7 @@ exhaust leaves the other way), in body frame B.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -68,7 +69,7 @@ THRUSTER_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 
-def layout_from_params(p: dict) -> ThrusterLayout:
+def layout_from_params(p: dict[str, Any]) -> ThrusterLayout:
     """The thruster layout from the `thrusters.*` parameters; directions must be unit vectors."""
     positions = np.asarray(p['thrusters.positions'], dtype=float).reshape(N_THRUSTERS, 3)
     directions = np.asarray(p['thrusters.directions'], dtype=float).reshape(N_THRUSTERS, 3)
@@ -97,4 +98,5 @@ def tilted_directions(directions: np.ndarray, tilts_rad: np.ndarray) -> np.ndarr
     towards = tilts[:, :1] * e1 + tilts[:, 1:] * e2
     angle = np.linalg.norm(tilts, axis=1, keepdims=True)
     unit = np.divide(towards, angle, out=np.zeros_like(towards), where=angle > 0)
-    return np.cos(angle) * directions + np.sin(angle) * unit
+    tilted: np.ndarray = np.cos(angle) * directions + np.sin(angle) * unit
+    return tilted

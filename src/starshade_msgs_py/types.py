@@ -16,14 +16,21 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-# Re-exported: the cores import the time conversions with the dataclasses they stamp.
-from .stamps import NS_PER_S, ns_to_s, s_to_ns  # noqa: F401
+from .stamps import NS_PER_S, ns_to_s, s_to_ns
+
+# The time conversions are re-exported: the cores import them with the dataclasses they stamp.
+__all__ = [
+    'NS_PER_S', 'N_THRUSTERS', 'Attitude', 'BurnReason', 'DeltaVCommand', 'Diagnostic', 'Level', 'RangeMeasurement',
+    'RelativeAcceleration', 'RelativeState', 'ShearMeasurement', 'StateEstimate', 'TelescopeState',
+    'ThrusterCommand', 'Truth', 'ns_to_s', 's_to_ns',
+]
 
 N_THRUSTERS = 16
 
 
-def _vec(x) -> np.ndarray:
+def _vec(x: ArrayLike) -> np.ndarray:
     return np.asarray(x, dtype=float).reshape(3)
 
 

@@ -7,6 +7,9 @@ logic itself lives in `starshade_msgs_py.decode` (no ROS), so the bag tools shar
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -60,6 +63,9 @@ __all__ = [
     'telescope_from_msg', 'telescope_msg', 'thruster_from_msg', 'thruster_msg', 'to_time',
 ]
 
+Vec3 = np.ndarray | Sequence[float]   # an x, y, z triple
+
+
 def to_time(t_ns: int) -> Time:
     """Integer ns → `builtin_interfaces/Time` (exact)."""
     sec, nsec = split_ns(t_ns)
@@ -70,7 +76,7 @@ def to_time(t_ns: int) -> Time:
 
 
 
-def _set_xyz(target, v) -> None:
+def _set_xyz(target: Any, v: Vec3) -> None:
     target.x, target.y, target.z = float(v[0]), float(v[1]), float(v[2])
 
 
@@ -88,7 +94,7 @@ def clock_msg(t_ns: int) -> Clock:
     return Clock(clock=to_time(t_ns))
 
 
-def _odometry(stamp_ns: int, frame: str, child: str, position, velocity) -> Odometry:
+def _odometry(stamp_ns: int, frame: str, child: str, position: Vec3, velocity: Vec3) -> Odometry:
     m = Odometry()
     m.header.stamp = to_time(stamp_ns)
     m.header.frame_id = frame

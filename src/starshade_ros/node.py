@@ -29,7 +29,7 @@ STEADY = Clock(clock_type=ClockType.STEADY_TIME)
 READY_REPORT_PERIOD_S = 0.5
 
 
-def message_class(type_name: str):
+def message_class(type_name: str) -> Any:
     """'geometry_msgs/msg/Vector3Stamped' -> the rclpy message class."""
     pkg, _, name = type_name.split('/')
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
@@ -60,7 +60,7 @@ class GraphNode(Node):
         super().__init__(name, automatically_declare_parameters_from_overrides=False)
         self.params = self._declare(specs)
         self._topic_publishers: dict[str, Any] = {}
-        self._deferred_inputs: list[tuple[str, Callable, bool]] = []
+        self._deferred_inputs: list[tuple[str, Callable[[Any], None], bool]] = []
         self._started = False
         self._last_ready_report = -READY_REPORT_PERIOD_S
         self.diagnostics_pub = self.pub('/diagnostics')
@@ -83,14 +83,14 @@ class GraphNode(Node):
         return validate(specs, values, where=self.get_name())
 
     # --------------------------------------------------------------------- topics
-    def pub(self, topic: str):
+    def pub(self, topic: str) -> Any:
         """The publisher of `topic` (created on first use with the contract type and reliable QoS)."""
         if topic not in self._topic_publishers:
             self._topic_publishers[topic] = self.create_publisher(message_class(TOPIC_BY_NAME[topic].type), topic,
                                                             RELIABLE)
         return self._topic_publishers[topic]
 
-    def sub(self, topic: str, callback: Callable, raw: bool = False, defer: bool = True) -> None:
+    def sub(self, topic: str, callback: Callable[[Any], None], raw: bool = False, defer: bool = True) -> None:
         """Subscribe, once the outputs are matched if this node defers its inputs. `defer=False`
         for an input that cannot by itself make the node publish (it breaks wait cycles)."""
         if self.defer_inputs and defer:
@@ -98,7 +98,7 @@ class GraphNode(Node):
         else:
             self._subscribe(topic, callback, raw)
 
-    def _subscribe(self, topic: str, callback: Callable, raw: bool) -> None:
+    def _subscribe(self, topic: str, callback: Callable[[Any], None], raw: bool) -> None:
         self.create_subscription(message_class(TOPIC_BY_NAME[topic].type), topic, callback, RELIABLE, raw=raw)
 
     def publish_diagnostics(self, diags: list[Diagnostic], stamp_ns: int) -> None:

@@ -26,6 +26,7 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -88,7 +89,7 @@ def burns_from(data: RunData) -> list[dict]:
     decided = [s for s in data.statuses if s.name == NODE_CONTROLLER and s.message == DiagMessage.BURN]
     executed = [s for s in data.statuses if s.name == NODE_ENV and s.message == DiagMessage.BURN_EXECUTED]
     allocs = [s for s in data.statuses if s.name == NODE_ALLOCATOR and s.message == DiagMessage.ALLOCATION]
-    burns = []
+    burns: list[dict[str, Any]] = []
     if decided:
         for s in decided:
             reason = s.values.get('reason', 'unknown')
@@ -162,8 +163,10 @@ _NUMBER = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?')
 
 def diagnostics_summary(data: RunData) -> dict:
     """Rejected measurements per topic and reason, and WARN/ERROR/STALE statuses per kind."""
-    rejected, faults, levels = Counter(), Counter(), Counter()
-    first_seen = {}
+    rejected: Counter[str] = Counter()
+    faults: Counter[str] = Counter()
+    levels: Counter[str] = Counter()
+    first_seen: dict[str, float] = {}
     for s in data.statuses:
         levels[LEVEL_NAMES.get(s.level, str(s.level))] += 1
         if is_rejection(s.message):

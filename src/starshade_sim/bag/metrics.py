@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -152,7 +153,7 @@ def estimation_errors(data: RunData) -> tuple[dict, dict]:
             return None
         err = est[ie] - true[it]
         three_sigma = 3.0 * np.sqrt(np.clip(var[ie], 0.0, None))
-        res = {'samples': len(common)}
+        res: dict[str, Any] = {'samples': len(common)}
         for a, name in enumerate('xyz'):
             e, s3 = err[:, a], three_sigma[:, a]
             res[name] = {'max_abs': finite_or_none(np.max(np.abs(e))), 'rms': finite_or_none(np.sqrt(np.mean(e ** 2))),

@@ -28,6 +28,7 @@ import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -93,7 +94,11 @@ class Recorded:
 
 def load_recorded(bag_path) -> Recorded:
     """Deserialise what the re-run needs; raises BagError (unreadable) or ValueError (no estimates)."""
-    shear, rng, cmds, odoms, accels = {}, {}, {}, {}, {}
+    shear: dict[int, list[ShearMeasurement]] = {}
+    rng: dict[int, list[RangeMeasurement]] = {}
+    cmds: dict[int, DeltaVCommand] = {}
+    odoms: dict[int, Any] = {}
+    accels: dict[int, Any] = {}
     skipped = undecodable = 0
     with open_bag(bag_path) as bag:
         read = {t: 0 for t in TOPICS}
@@ -108,9 +113,11 @@ def load_recorded(bag_path) -> Recorded:
                 if not measurement_frame_ok(msg):
                     skipped += 1
                     continue
-                conv = (shear_from_msg if m.topic == '/sensors/shear' else range_from_msg)(msg)
-                if conv is not None:
-                    (shear if m.topic == '/sensors/shear' else rng).setdefault(m.log_ns, []).append(conv)
+                if m.topic == '/sensors/shear':
+                    if (s := shear_from_msg(msg)) is not None:
+                        shear.setdefault(m.log_ns, []).append(s)
+                elif (r := range_from_msg(msg)) is not None:
+                    rng.setdefault(m.log_ns, []).append(r)
             elif m.topic == '/gnc/delta_v_cmd':
                 c = delta_v_from_msg(msg)
                 cmds[c.stamp_ns] = c
@@ -175,7 +182,7 @@ def rerun(rec: Recorded, estimator_raw: dict, controller_raw: dict | None = None
 def _differences(produced: dict, recorded: dict) -> dict:
     """Re-run − recorded per quantity and axis: max |·| and rms, all ticks and second half."""
     common = sorted(set(produced) & set(recorded))
-    out = {}
+    out: dict[str, Any] = {}
     if not common:
         return out
     half = len(common) // 2

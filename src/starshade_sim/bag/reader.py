@@ -25,6 +25,7 @@ import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from mcap.exceptions import EndOfFile
@@ -64,7 +65,7 @@ class BagReader:
     topics: dict[str, str]
     counts: dict[str, int] = field(default_factory=dict)
     warning: str | None = None
-    _any: object | None = None                  # rosbags AnyReader for intact bags
+    _any: Any = None                            # rosbags AnyReader for intact bags
     _mcap_files: list[Path] = field(default_factory=list)
     _db3_files: list[Path] = field(default_factory=list)
 
@@ -164,7 +165,8 @@ def _one_line(exc: BaseException) -> str:
 def _open_rosbag2(path: Path) -> BagReader:
     reader = AnyReader([path], default_typestore=TYPESTORE)
     reader.open()
-    topics, counts = {}, {}
+    topics: dict[str, str] = {}
+    counts: dict[str, int] = {}
     for c in reader.connections:
         topics[c.topic] = c.msgtype
         counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
@@ -179,7 +181,8 @@ def _open_fallback(path: Path, mcaps: list[Path], db3s: list[Path], why: str) ->
         kind, scan = 'recovered mcap', _iter_mcap(mcaps, None, stats)
     else:
         kind, scan = 'recovered sqlite3', _iter_db3(db3s, None, stats)
-    topics, counts = {}, {}
+    topics: dict[str, str] = {}
+    counts: dict[str, int] = {}
     try:
         for m in scan:
             topics[m.topic] = m.msgtype
@@ -377,7 +380,7 @@ def _fast_columns(msgtype: str, payloads: list[bytes]) -> dict[str, np.ndarray] 
 
 def _slow_columns(msgtype: str, payloads: list[bytes]) -> tuple[dict[str, np.ndarray], int]:
     """`decode_columns` by full deserialisation (any layout)."""
-    msgs = []
+    msgs: list[Any] = []
     for p in payloads:
         # A damaged payload: rosbags raises whatever the garbage provokes.
         with contextlib.suppress(Exception):

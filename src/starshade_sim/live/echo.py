@@ -150,7 +150,7 @@ def to_csv(value, fmt: Format = DEFAULT_FORMAT, field_type=None) -> str:
         if fmt.no_str and isinstance(value, str):
             value = f'<string length: <{len(value)}>>'
         elif isinstance(value, (bytes, str)) and fmt.truncate is not None and len(value) > fmt.truncate:
-            value = value[:fmt.truncate] + (b'...' if isinstance(value, bytes) else '...')
+            value = value[:fmt.truncate] + b'...' if isinstance(value, bytes) else value[:fmt.truncate] + '...'
         return str(value)
     # The CLI joins with "add a comma only if something came before": an empty first field
     # (e.g. an empty sequence) leaves no empty column. Kept, so that columns line up the same.

@@ -15,6 +15,7 @@ import copy
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -188,7 +189,7 @@ class RoguePublisher:
         executor.add_node(node)
         cls = message_type(self.topic)
         pub = node.create_publisher(cls, self.topic, qos)
-        state = {'tick_ns': None, 'template': None}
+        state: dict[str, Any] = {'tick_ns': None, 'template': None}
         plan = [k for _ in range(self.count) for k in self.kinds]
 
         def on_clock(msg):

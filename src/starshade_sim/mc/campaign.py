@@ -226,7 +226,7 @@ def load_config(out: Path) -> CampaignConfig:
 def plan(config: CampaignConfig, out: Path) -> list[RunSpec]:
     """Every run of the campaign: the baseline runs, then (with `sensitivity`) each one-factor
     variant over the first `sensitivity_runs` run seeds."""
-    variants = {BASELINE: (range(config.runs), ())}
+    variants: dict[str, tuple[range, tuple[Override, ...]]] = {BASELINE: (range(config.runs), ())}
     if config.sensitivity:
         subset = range(min(config.sensitivity_runs, config.runs))
         variants.update({name: (subset, ov) for name, ov in sensitivity_variants().items()})
@@ -263,7 +263,7 @@ def load_record(path: Path) -> dict[str, Any] | None:
 
 def is_complete(record: dict[str, Any] | None) -> bool:
     """Whether a run record exists and holds a summary (no error)."""
-    return bool(record) and record.get('error') is None and 'summary' in record
+    return record is not None and bool(record) and record.get('error') is None and 'summary' in record
 
 
 def write_record(out: Path, record: dict[str, Any]) -> Path:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -123,7 +124,8 @@ def correlation_sensitivity(records: list[dict[str, Any]]) -> dict[str, Any]:
     losses = {k: np.array([r['summary']['ideal_drift_s'] - mean_drifts(r['summary'])[k] for r in runs])
               for k in LOSSES}
     table = [run_features(r) for r in runs]
-    features, factors = [], {}
+    features: list[dict[str, Any]] = []
+    factors: dict[str, dict[str, Any]] = {}
     for j, (factor, name, _) in enumerate(table[0] if table else []):
         x = np.array([row[j][2] for row in table])
         r = {k: _pearson(x, y) for k, y in losses.items()}
@@ -182,7 +184,9 @@ def ofat_sensitivity(by_variant: dict[str, list[dict[str, Any]]]) -> dict[str, A
 def convergence(records: list[dict[str, Any]]) -> dict[str, list[float]]:
     """Running statistics over the first n runs (run-index order), n = 1..N."""
     runs = [r['summary'] for r in records if is_complete(r)]
-    pooled, means, out = [], [], {'n': [], 'pooled_mean_drift_s': [], 'mean_of_run_means_s': [],
+    pooled: list[float] = []
+    means: list[float] = []
+    out: dict[str, list[Any]] = {'n': [], 'pooled_mean_drift_s': [], 'mean_of_run_means_s': [],
                                   'run_means_95ci_s': [], 'max_lateral_m': [], 'pass_fraction': []}
     worst, passed = 0.0, 0
     for n, s in enumerate(runs, start=1):
@@ -202,7 +206,7 @@ def convergence(records: list[dict[str, Any]]) -> dict[str, list[float]]:
 
 
 def summarize(config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]],
-              sessions: list[dict[str, Any]] = ()) -> dict[str, Any]:
+              sessions: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
     """Every number of the report (campaign.json)."""
     records = by_variant.get(BASELINE, [])
     ok = [r for r in records if is_complete(r)]
@@ -431,7 +435,7 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
     fig, ax = plt.subplots(figsize=(7, 4))
     everything = nominal + corrected
     if everything:
-        bins = np.linspace(min(everything), max(everything), 40)
+        bins = np.linspace(min(everything), max(everything), 40).tolist()
         ax.hist([nominal, corrected], bins=bins, stacked=True, color=['C0', 'C3'],
                 label=[f'no correction burn required ({len(nominal)})', f'correction burn required ({len(corrected)})'])
     ax.axvline(d['ideal_s'], color='k', ls='--', lw=1, label=f"ideal 4√(R/a) = {d['ideal_s']:.0f} s")
