@@ -6,13 +6,13 @@ from collections import deque
 
 import numpy as np
 
+from starshade_msgs_py.plugins import load_plugin
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import NODE_ALLOCATOR, NODE_CONTROLLER, NODE_ESTIMATOR
 from starshade_msgs_py.types import NS_PER_S, Diagnostic, Level, StateEstimate
 from starshade_ros import messages as ros
 from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
 
-from .allocator import ThrustAllocator
 from .config import (
     ALLOCATOR_PARAMS,
     CONTROLLER_PARAMS,
@@ -21,8 +21,6 @@ from .config import (
     ControllerConfig,
     EstimatorConfig,
 )
-from .deadband import DeadbandController
-from .estimator import Estimator
 
 
 class StampedInbox:
@@ -70,7 +68,7 @@ class EstimatorNode(GraphNode):
 
     def __init__(self):
         super().__init__(NODE_ESTIMATOR, (*ESTIMATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ESTIMATOR]))
-        self.core = Estimator(EstimatorConfig.from_params(self.params))
+        self.core = load_plugin(NODE_ESTIMATOR, self.params['plugin'])(EstimatorConfig.from_params(self.params))
         p = self.params
         if p['restore.stamp_ns'] >= 0:      # restarted after a crash: resume from the last estimate
             self.core.restore(StateEstimate(p['restore.stamp_ns'], np.array(p['restore.position_m']),
@@ -163,7 +161,7 @@ class ControllerNode(GraphNode):
     """The controller node shell: /gnc/estimate + /gnc/accel_estimate in, /gnc/delta_v_cmd out."""
     def __init__(self):
         super().__init__(NODE_CONTROLLER, (*CONTROLLER_PARAMS, *NODE_SHELL_PARAMS[NODE_CONTROLLER]))
-        self.core = DeadbandController(ControllerConfig.from_params(self.params))
+        self.core = load_plugin(NODE_CONTROLLER, self.params['plugin'])(ControllerConfig.from_params(self.params))
         self.pub('/gnc/delta_v_cmd')
         self.odom = StampedInbox()
         self.accel = StampedInbox()
@@ -184,7 +182,7 @@ class AllocatorNode(GraphNode):
     """The allocator node shell: /gnc/delta_v_cmd + /sensors/attitude in, /gnc/thruster_cmd out."""
     def __init__(self):
         super().__init__(NODE_ALLOCATOR, (*ALLOCATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ALLOCATOR]))
-        self.core = ThrustAllocator(AllocatorConfig.from_params(self.params))
+        self.core = load_plugin(NODE_ALLOCATOR, self.params['plugin'])(AllocatorConfig.from_params(self.params))
         self.pub('/gnc/thruster_cmd')
         self.commands = StampedInbox()
         self.attitudes = StampedInbox()

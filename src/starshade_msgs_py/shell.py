@@ -17,6 +17,11 @@ from .topics import (
 _READY = ParamSpec('ready_period_s', 0.05, 'wall-clock period of the start-up "ready" check and report (s)',
                    minimum=0.01, maximum=10.0)
 
+def _plugin(default: str, protocol: str) -> ParamSpec:
+    return ParamSpec('plugin', default, f'core class, module:Class, satisfying starshade_msgs_py.interfaces.{protocol} '
+                                        'and built from the node\'s config (the seeds\' core by default)')
+
+
 SENSOR_FAULTS: tuple[ParamSpec, ...] = (
     ParamSpec('fault.drop_fraction', 0.0, 'fault injection: fraction of ticks whose message is not published',
               minimum=0.0, maximum=1.0),
@@ -54,10 +59,11 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
                   length=3),
         ParamSpec('restore.covariance', [0.0] * 81,
                   'restored 9x9 covariance, row-major [p, v, a] (the published blocks)', length=81),
+        _plugin('starshade_gnc.estimator:Estimator', 'EstimatorCore'),
         _READY,
     ),
-    NODE_CONTROLLER: (_READY,),
-    NODE_ALLOCATOR: (_READY,),
+    NODE_CONTROLLER: (_plugin('starshade_gnc.deadband:DeadbandController', 'ControllerCore'), _READY),
+    NODE_ALLOCATOR: (_plugin('starshade_gnc.allocator:ThrustAllocator', 'AllocatorCore'), _READY),
     NODE_RECORDER: (
         ParamSpec('bag_path', '', 'directory of the rosbag2 bag to write; empty = do not write a bag'),
         ParamSpec('storage', 'mcap', 'bag storage plugin', choices=('mcap', 'sqlite3')),

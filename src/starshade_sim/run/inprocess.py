@@ -9,12 +9,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from starshade_gnc.allocator import ThrustAllocator
 from starshade_gnc.config import AllocatorConfig, ControllerConfig, EstimatorConfig
-from starshade_gnc.deadband import DeadbandController
-from starshade_gnc.estimator import Estimator
 from starshade_msgs_py.decode import published_estimate
 from starshade_msgs_py.params import component_rng
+from starshade_msgs_py.plugins import load_plugin
 from starshade_msgs_py.topics import (
     NODE_ALLOCATOR,
     NODE_ATTITUDE,
@@ -49,9 +47,10 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
     range_sensor = RangeSensor(RangeConfig.from_params(p[NODE_RANGE]), component_rng(seed, NODE_RANGE))
     attitude_sensor = AttitudeSensor(AttitudeSensorConfig.from_params(p[NODE_ATTITUDE]),
                                      component_rng(seed, NODE_ATTITUDE))
-    estimator = Estimator(EstimatorConfig.from_params(p[NODE_ESTIMATOR]))
-    controller = DeadbandController(ControllerConfig.from_params(p[NODE_CONTROLLER]))
-    allocator = ThrustAllocator(AllocatorConfig.from_params(p[NODE_ALLOCATOR]))
+    estimator = load_plugin(NODE_ESTIMATOR, p[NODE_ESTIMATOR]['plugin'])(EstimatorConfig.from_params(p[NODE_ESTIMATOR]))
+    controller = load_plugin(NODE_CONTROLLER, p[NODE_CONTROLLER]['plugin'])(
+        ControllerConfig.from_params(p[NODE_CONTROLLER]))
+    allocator = load_plugin(NODE_ALLOCATOR, p[NODE_ALLOCATOR]['plugin'])(AllocatorConfig.from_params(p[NODE_ALLOCATOR]))
     stats = RunStats(p[NODE_ENV]['formation.distance_m'], p[NODE_CONTROLLER]['targeting_radius_m'])
     recorder = _InProcessRecorder(bag_path, storage) if bag_path is not None else None
 

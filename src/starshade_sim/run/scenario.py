@@ -25,7 +25,9 @@ from starshade_gnc.config import (
     ControllerConfig,
     EstimatorConfig,
 )
+from starshade_msgs_py.interfaces import PLUGGABLE
 from starshade_msgs_py.params import ParameterError, ParamSpec, flatten, validate
+from starshade_msgs_py.plugins import load_plugin
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import (
     NODE_ALLOCATOR,
@@ -123,6 +125,8 @@ def _cross_checks(node: str, params: dict[str, Any]) -> None:
         return
     try:
         Config.from_params(params)
+        if node in PLUGGABLE:
+            load_plugin(node, params['plugin'])
     except ParameterError as e:
         raise ParameterError(f'{node}.{e.key}', e.problem) from None
 
