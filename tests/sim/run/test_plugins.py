@@ -5,6 +5,12 @@ The run-time check is structural on method names (`typing.runtime_checkable`); t
 checked by mypy against the Protocols."""
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 from starshade_env.environment import Environment
@@ -30,6 +36,7 @@ from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.scenario import ScenarioError, load_scenario
 from starshade_sim.run.setup import prepare_run
 
+ROOT = Path(__file__).resolve().parents[3]
 DURATION_S = 900.0   # long enough for the default controller to burn (seed 1 burns at ~50 s and ~370 s)
 
 
@@ -72,3 +79,24 @@ def test_a_second_controller_selected_by_the_parameter_flies():
     assert chosen['burns'] == 0 and chosen['thruster_burns'] == 0
     assert chosen['ticks'] == default['ticks'] == int(DURATION_S)
     assert chosen['max_lateral_m'] > default['max_lateral_m']     # nobody corrects the drift
+
+
+@pytest.mark.slow
+def test_the_node_shell_flies_the_selected_controller_over_dds(tmp_path, domain_id):
+    """The controller node builds its core from the parameter too: over DDS the same choice gives
+    the same (burn-free) run as in-process, where the default controller burns at ~244 s."""
+    helpers = str(ROOT / 'tests' / 'helpers')
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [helpers, os.environ.get('PYTHONPATH')])))
+    choice = ['--set', 'deadband_controller.plugin=plugin_fixtures:NeverBurn']
+    runs = {}
+    for mode, extra in (('dds', ['--domain-id', str(domain_id)]), ('inp', ['--in-process'])):
+        out = tmp_path / mode
+        proc = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress',
+                               '--duration', '300', '--seed', '1', '--out', str(out), *choice, *extra],
+                              capture_output=True, text=True, timeout=300, env=env)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        runs[mode] = json.loads((out / 'summary.json').read_text())
+        assert 'plugin: plugin_fixtures:NeverBurn' in (out / 'params.yaml').read_text()
+    assert runs['dds']['burns'] == runs['inp']['burns'] == 0
+    assert runs['dds']['max_lateral_m'] == runs['inp']['max_lateral_m']
+    assert _run(load_scenario(None))['burn_times_s'][0] < 300.0   # the default would have burned
