@@ -1,2 +1,4 @@
-"""The project's vocabulary: dataclasses (types), topic names and QoS (topics), parameter specs
-(params), and the only module that knows ROS message classes (ros)."""
+"""The project's vocabulary, importable without ROS: dataclasses (`types`), time (`stamps`), topic
+names, node names and QoS (`topics`), parameter specs (`params`, `shell`), the thruster layout
+(`spacecraft`), message decoding (`decode`), diagnostic kinds (`diagnostics`), the requirements
+(`requirements`), the cores' interfaces (`interfaces`, `plugins`) and JSON output (`jsonio`)."""

@@ -201,3 +201,11 @@ def test_vocabulary_and_cores_do_not_import_upward():
     vocabulary_up = [f'{m} → {t}' for m, edges in graph.items() if m.startswith('starshade_msgs_py')
                      for t in edges if not t.startswith('starshade_msgs_py')]
     assert vocabulary_up == []
+
+
+def test_every_package_directory_is_a_regular_package():
+    """setuptools' find_packages (a non-editable install, the docker image) skips a directory
+    without __init__.py: every directory of src/ holding Python modules must have one."""
+    dirs = {p.parent for p in SRC.rglob('*.py')} - {SRC}
+    missing = sorted(str(d.relative_to(SRC)) for d in dirs if not (d / '__init__.py').is_file())
+    assert missing == []

@@ -1,0 +1,1 @@
+"""Fed a live graph: topic echo and list, bag replay, fault injection (rclpy)."""
