@@ -181,62 +181,19 @@ class RoguePublisher:
     def run(self, wait_s: float = 120.0, min_subscribers: int = 1) -> list[Injection]:
         """Block until every rogue message is out (or `wait_s` without a usable clock: FaultError)."""
         check_kinds(self.topic, self.kinds)
-        qos = RELIABLE
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=self.domain_id)
         node = rclpy.create_node('fault_injector', context=ctx, enable_rosout=False, start_parameter_services=False)
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
         cls = message_type(self.topic)
-        pub = node.create_publisher(cls, self.topic, qos)
-        state: dict[str, Any] = {'tick_ns': None, 'template': None}
-        plan = [k for _ in range(self.count) for k in self.kinds]
-
-        def on_clock(msg):
-            state['tick_ns'] = time_ns(msg.clock)
-
-        ours: set = set()           # our own rogue messages come back on our subscription
-
-        def signature(msg):
-            p = msg.pose.pose.position
-            return (header_ns(msg.header), msg.header.frame_id, repr(p.x), repr(p.y), repr(p.z))
-
-        def on_real(msg):
-            if signature(msg) in ours or msg.pose.covariance[0] < 0.0:      # rogue, or a no-sample marker
-                return
-            state['template'] = msg
-        node.create_subscription(Clock, '/clock', on_clock, qos)
+        pub = node.create_publisher(cls, self.topic, RELIABLE)
+        listener = _Listener()
+        node.create_subscription(Clock, '/clock', listener.on_clock, RELIABLE)
         if self.topic in MEASUREMENT_TOPICS:
-            node.create_subscription(cls, self.topic, on_real, qos)
-        deadline = time.monotonic() + wait_s
-        next_tick = self.start_tick
-        last_tick = None
+            node.create_subscription(cls, self.topic, listener.on_real, RELIABLE)
         try:
-            while plan:
-                executor.spin_once(timeout_sec=0.01)
-                t = state['tick_ns']
-                if t is None or pub.get_subscription_count() < min_subscribers:
-                    if time.monotonic() > deadline:
-                        raise FaultError(f'no /clock with {min_subscribers} subscriber(s) of {self.topic} '
-                                         f'on ROS domain {self.domain_id} within {wait_s:.0f} s: is a run going?')
-                    continue
-                if last_tick is not None and t < last_tick:
-                    break            # clock went backwards: a new run; stop
-                last_tick = t
-                tick = t // NS_PER_S
-                if tick < next_tick:
-                    continue
-                kind = plan[0]
-                if kind == 'duplicate' and state['template'] is None:
-                    continue
-                msg = build(self.topic, kind, t, state['template'])
-                if self.topic in MEASUREMENT_TOPICS:
-                    ours.add(signature(msg))
-                pub.publish(msg)
-                plan.pop(0)
-                stamp = header_ns(msg.header) if hasattr(msg, 'header') else None
-                self.sent.append(Injection(t, kind, stamp))
-                next_tick = tick + self.every
+            self._inject(executor, pub, listener, wait_s, min_subscribers)
             # let reliable delivery finish before the participant goes away
             end = time.monotonic() + 0.5
             while time.monotonic() < end:
@@ -246,3 +203,57 @@ class RoguePublisher:
             node.destroy_node()
             rclpy.try_shutdown(context=ctx)
         return self.sent
+
+    def _inject(self, executor: Any, pub: Any, listener: _Listener, wait_s: float, min_subscribers: int) -> None:
+        """Publish the plan, one rogue message every `every` ticks from `start_tick` on."""
+        plan = [k for _ in range(self.count) for k in self.kinds]
+        deadline = time.monotonic() + wait_s
+        next_tick = self.start_tick
+        last_tick = None
+        while plan:
+            executor.spin_once(timeout_sec=0.01)
+            t = listener.tick_ns
+            if t is None or pub.get_subscription_count() < min_subscribers:
+                if time.monotonic() > deadline:
+                    raise FaultError(f'no /clock with {min_subscribers} subscriber(s) of {self.topic} '
+                                     f'on ROS domain {self.domain_id} within {wait_s:.0f} s: is a run going?')
+                continue
+            if last_tick is not None and t < last_tick:
+                break            # clock went backwards: a new run; stop
+            last_tick = t
+            tick = t // NS_PER_S
+            if tick < next_tick:
+                continue
+            kind = plan[0]
+            if kind == 'duplicate' and listener.template is None:
+                continue
+            msg = build(self.topic, kind, t, listener.template)
+            if self.topic in MEASUREMENT_TOPICS:
+                listener.ours.add(_Listener.signature(msg))
+            pub.publish(msg)
+            plan.pop(0)
+            stamp = header_ns(msg.header) if hasattr(msg, 'header') else None
+            self.sent.append(Injection(t, kind, stamp))
+            next_tick = tick + self.every
+
+
+class _Listener:
+    """What the injector hears: the latest tick, and a real sample to copy for 'duplicate'."""
+
+    def __init__(self) -> None:
+        self.tick_ns: int | None = None
+        self.template: Any = None
+        self.ours: set[tuple[Any, ...]] = set()   # our own rogue messages come back on our subscription
+
+    @staticmethod
+    def signature(msg: Any) -> tuple[Any, ...]:
+        p = msg.pose.pose.position
+        return (header_ns(msg.header), msg.header.frame_id, repr(p.x), repr(p.y), repr(p.z))
+
+    def on_clock(self, msg: Any) -> None:
+        self.tick_ns = time_ns(msg.clock)
+
+    def on_real(self, msg: Any) -> None:
+        if self.signature(msg) in self.ours or msg.pose.covariance[0] < 0.0:   # rogue, or a no-sample marker
+            return
+        self.template = msg
