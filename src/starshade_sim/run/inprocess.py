@@ -11,6 +11,7 @@ from typing import Any
 
 from starshade_gnc.config import AllocatorConfig, ControllerConfig, EstimatorConfig
 from starshade_msgs_py.decode import published_estimate
+from starshade_msgs_py.interfaces import EstimatorCore
 from starshade_msgs_py.params import component_rng
 from starshade_msgs_py.plugins import load_plugin
 from starshade_msgs_py.topics import (
@@ -34,7 +35,7 @@ from starshade_sim.run.summary import RunStats
 
 def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 'mcap',
                   progress: Callable[[float, float], None] | None = None,
-                  observer: Callable[[Truth, StateEstimate, DeltaVCommand, Estimator], None] | None = None,
+                  observer: Callable[[Truth, StateEstimate, DeltaVCommand, EstimatorCore], None] | None = None,
                   ) -> dict[str, Any]:
     """Run the lockstep loop without DDS. With `bag_path`, every message the nodes would publish
     is serialised with rclpy and written to a rosbag2 bag. `observer(truth, estimate, command,
