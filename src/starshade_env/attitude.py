@@ -17,6 +17,7 @@ attitude steps (the RK4 stage times of the 1 s position step) and at burn quadra
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -33,12 +34,12 @@ class PrescribedAttitude:
         self.precession_phase = float(precession_phase_rad)
         self.relative_spin_rate = self.spin_rate - self.precession_rate * math.cos(self.beta)
 
-    def angles(self, t_s):
+    def angles(self, t_s: float | np.ndarray) -> tuple[Any, Any]:
         """(ψ, φ) precession and body-relative spin angles (rad) at t."""
         return (self.precession_phase + self.precession_rate * t_s,
                 self.spin_phase + self.relative_spin_rate * t_s)
 
-    def matrices(self, t_s) -> np.ndarray:
+    def matrices(self, t_s: float | np.ndarray) -> np.ndarray:
         """R_FB (rotates B vectors into F) at times t: shape (len(t), 3, 3), or (3, 3) for scalar t."""
         scalar = np.ndim(t_s) == 0
         psi, phi = self.angles(np.atleast_1d(np.asarray(t_s, dtype=float)))
@@ -57,7 +58,7 @@ class PrescribedAttitude:
         r[:, 2, 2] = -cb
         return r[0] if scalar else r
 
-    def spin_axes(self, t_s) -> np.ndarray:
+    def spin_axes(self, t_s: float | np.ndarray) -> np.ndarray:
         """Body +z axis (the plate normal) in F at times t, shape (len(t), 3)."""
         psi, _ = self.angles(np.atleast_1d(np.asarray(t_s, dtype=float)))
         sb, cb = math.sin(self.beta), math.cos(self.beta)

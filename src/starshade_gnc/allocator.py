@@ -1,5 +1,5 @@
 """6-DOF thrust allocation as a quadratic programme solved with OSQP (the JPL QPCAP idea,
-DESIGN.md section 6).
+docs/design.md section 6).
 
 For a commanded Δv_F (frame F, m/s) find the 16 on-times t ∈ [0, t_max] (s) minimising
     |A_F t − m·Δv_B|² + (w·|A_T t|)² + c·Σt
@@ -38,12 +38,15 @@ import osqp
 import scipy.sparse as sp
 from scipy.spatial.transform import Rotation
 
+from starshade_msgs_py.diagnostics import DiagMessage, rejection
+from starshade_msgs_py.interfaces import AllocationStep
 from starshade_msgs_py.spacecraft import G0, tilted_directions
-from starshade_msgs_py.types import NS_PER_S, N_THRUSTERS, Attitude, DeltaVCommand, Diagnostic, Level, ThrusterCommand
+from starshade_msgs_py.topics import NODE_ALLOCATOR
+from starshade_msgs_py.types import N_THRUSTERS, NS_PER_S, Attitude, DeltaVCommand, Diagnostic, Level, ThrusterCommand
 
 from .config import AllocatorConfig
 
-NAME = 'thrust_allocator'
+NAME = NODE_ALLOCATOR
 COMMAND_TOPIC = '/gnc/delta_v_cmd'
 ATTITUDE_TOPIC = '/sensors/attitude'
 
@@ -111,23 +114,23 @@ class ThrustAllocator:
         c = self.config
         return c.dry_mass_kg + c.propellant_kg - self.propellant_used_kg
 
-    def step(self, command: DeltaVCommand, attitude: Attitude) -> tuple[ThrusterCommand, list[Diagnostic]]:
+    def step(self, command: DeltaVCommand, attitude: Attitude) -> AllocationStep:
         """On-times (s) for `command` (Δv in F, to realise one command delay after its stamp),
         using the measured `attitude` (quaternion body→F, body rate in B). Zero Δv → all zero."""
         stamp = command.stamp_ns
         zero = ThrusterCommand(stamp, np.zeros(N_THRUSTERS))
         dv = np.asarray(command.delta_v, dtype=float)
         if not np.isfinite(dv).all():
-            return zero, [self._reject(stamp, COMMAND_TOPIC, 'non-finite')]
+            return AllocationStep(zero, [self._reject(stamp, COMMAND_TOPIC, 'non-finite')])
         if not command.is_burn:
-            return zero, []
+            return AllocationStep(zero, [])
         mag = float(np.linalg.norm(dv))
         if mag > self.config.max_delta_v_mps:
-            return zero, [self._reject(stamp, COMMAND_TOPIC, f'implausible |dv| {mag:.3g} m/s')]
+            return AllocationStep(zero, [self._reject(stamp, COMMAND_TOPIC, f'implausible |dv| {mag:.3g} m/s')])
         quat = np.asarray(attitude.quaternion, dtype=float)
         rate = np.asarray(attitude.body_rate, dtype=float)
         if not (np.isfinite(quat).all() and np.isfinite(rate).all()) or abs(np.linalg.norm(quat) - 1.0) > 1e-3:
-            return zero, [self._reject(stamp, ATTITUDE_TOPIC, 'invalid attitude')]
+            return AllocationStep(zero, [self._reject(stamp, ATTITUDE_TOPIC, 'invalid attitude')])
 
         if self.config.predict_attitude:
             t_start = stamp + int(round(self.config.command_delay_s * NS_PER_S))
@@ -146,9 +149,9 @@ class ThrustAllocator:
             t, ok = self._enforce_min_on_time(t, target, rate)
         if not ok:
             self.rejected_total += 1
-            return zero, [Diagnostic(stamp, Level.ERROR, NAME, 'allocation failed: QP not solved',
+            return AllocationStep(zero, [Diagnostic(stamp, Level.ERROR, NAME, 'allocation failed: QP not solved',
                                      {'topic': COMMAND_TOPIC, 'reason': 'qp failed',
-                                      'rejected_total': str(self.rejected_total)})]
+                                      'rejected_total': str(self.rejected_total)})])
         t = self._quantize(t, target - self._spin_correction(t, rate))
         propellant = float(self.mass_flow @ t)
         self.propellant_used_kg += propellant
@@ -157,7 +160,7 @@ class ThrustAllocator:
         duration = float(t.max()) if t.any() else 0.0
         rel = float(np.linalg.norm(res_imp) / np.linalg.norm(target))
         div = duration if duration > 0.0 else 1.0
-        diag = Diagnostic(stamp, Level.OK if rel <= _RESIDUAL_WARN else Level.WARN, NAME, 'allocation', {
+        diag = Diagnostic(stamp, Level.OK if rel <= _RESIDUAL_WARN else Level.WARN, NAME, DiagMessage.ALLOCATION, {
             'residual_force_n': f'{np.linalg.norm(res_imp) / div:.6g}',
             'residual_torque_nm': f'{np.linalg.norm(res_ang) / div:.6g}',
             'residual_impulse_ns': f'{np.linalg.norm(res_imp):.6g}',
@@ -168,13 +171,13 @@ class ThrustAllocator:
             'propellant_kg': f'{propellant:.6g}',
             'mass_kg': f'{self.mass_kg:.6g}',
         })
-        return ThrusterCommand(stamp, t), [diag]
+        return AllocationStep(ThrusterCommand(stamp, t), [diag])
 
     # ------------------------------------------------------------------------- internals
 
     def _reject(self, stamp: int, topic: str, reason: str) -> Diagnostic:
         self.rejected_total += 1
-        return Diagnostic(stamp, Level.ERROR, NAME, f'rejected {topic}: {reason}',
+        return Diagnostic(stamp, Level.ERROR, NAME, rejection(topic, reason),
                           {'topic': topic, 'reason': reason, 'rejected_total': str(self.rejected_total)})
 
     def _spin_correction(self, t: np.ndarray, rate: np.ndarray) -> np.ndarray:
@@ -185,7 +188,8 @@ class ThrustAllocator:
             return np.zeros(3)
         cols = self.force_cols.T                                       # (16, 3) F_i d_i
         turned = Rotation.from_rotvec(np.outer(0.5 * t, rate)).apply(cols)
-        return (turned - cols).T @ t
+        correction: np.ndarray = (turned - cols).T @ t
+        return correction
 
     def _solve(self, target_b: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, bool]:
         """QP for body-frame impulse target (N·s) with per-thruster on-time bounds (s)."""
@@ -241,7 +245,8 @@ class ThrustAllocator:
         """Squared 6-DOF residual of on-time sets T (n, 16)."""
         g = np.concatenate([target_b, np.zeros(3)])
         r = T @ self.M.T - g
-        return np.einsum('ij,ij->i', r, r)
+        cost: np.ndarray = np.einsum('ij,ij->i', r, r)
+        return cost
 
     def _quantize(self, t: np.ndarray, target_b: np.ndarray) -> np.ndarray:
         """Multiples of the quantum, each active thruster at the grid point just below or above
@@ -277,4 +282,5 @@ class ThrustAllocator:
                     if c < best:
                         out, best, improved = trial, c, True
         # Exact multiples of the quantum (floating noise from the products above removed).
-        return np.round(out / q) * q
+        quantized: np.ndarray = np.round(out / q) * q
+        return quantized

@@ -1,7 +1,7 @@
 """Parameters of the GNC cores (estimator, deadband controller, thrust allocator) and their frozen
 config dataclasses.
 
-Values come from DESIGN.md sections 6 and 9 (the seeds' parameter table). Per-run values the flight
+Values come from the seeds' parameter table (docs/design.md sections 6 and 7). Per-run values the flight
 software knows (the initial estimate, the known thruster biases) are drawn by
 `starshade_sim.run.dispersions` and handed in as parameters; the cores never draw anything and hold no
 random generator, so the same inputs always give the same outputs.
@@ -165,7 +165,8 @@ class EstimatorConfig:
     max_age_s: float
 
     @classmethod
-    def from_params(cls, p: dict[str, Any]) -> 'EstimatorConfig':
+    def from_params(cls, p: dict[str, Any]) -> EstimatorConfig:
+        """Build from a dict returned by `validate(PARAMS, raw)`; cross-field checks raise ParameterError naming the key."""
         if p['gate.min_range_m'] >= p['gate.max_range_m']:
             raise ParameterError('gate.min_range_m', 'must be below gate.max_range_m')
         if p['gate.late_tolerance_s'] >= p['gate.max_age_s']:
@@ -269,7 +270,8 @@ class ControllerConfig:
     calibration_max_error: float
 
     @classmethod
-    def from_params(cls, p: dict[str, Any]) -> 'ControllerConfig':
+    def from_params(cls, p: dict[str, Any]) -> ControllerConfig:
+        """Build from a dict returned by `validate(PARAMS, raw)`; cross-field checks raise ParameterError naming the key."""
         if not p['inner_threshold_m'] < p['outer_threshold_m']:
             raise ParameterError('inner_threshold_m', 'must be below outer_threshold_m')
         if not p['outer_threshold_m'] <= p['control_radius_m']:
@@ -337,7 +339,8 @@ class AllocatorConfig:
     angle_bias_known_rad: np.ndarray    # (16, 2)
 
     @classmethod
-    def from_params(cls, p: dict[str, Any]) -> 'AllocatorConfig':
+    def from_params(cls, p: dict[str, Any]) -> AllocatorConfig:
+        """Build from a dict returned by `validate(PARAMS, raw)`; cross-field checks raise ParameterError naming the key."""
         if p['min_on_time_s'] >= p['max_on_time_s']:
             raise ParameterError('min_on_time_s', 'must be below max_on_time_s')
         if p['quantization_s'] > p['max_on_time_s']:

@@ -1,4 +1,4 @@
-"""Two-axis disk deadbanding (DESIGN.md section 6, developed for S5) with longitudinal rate damping.
+"""Two-axis disk deadbanding (docs/design.md section 6; developed for S5, seed 000) with longitudinal rate damping.
 
 Nondimensional targeting problem (`plan_drift`): lengths / R (targeting radius), time / √(R/a),
 velocities / √(aR), axes rotated so that the lateral acceleration is (0, −1); the well is (0, −1).
@@ -31,13 +31,17 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from starshade_msgs_py.diagnostics import DiagMessage, rejection
+from starshade_msgs_py.interfaces import ControlStep
+from starshade_msgs_py.topics import NODE_CONTROLLER
 from starshade_msgs_py.types import BurnReason, DeltaVCommand, Diagnostic, Level, StateEstimate, ns_to_s
 
 from .config import ControllerConfig
 from .longitudinal import rate_damping_dv
 
-NAME = 'deadband_controller'
+NAME = NODE_CONTROLLER
 
 # cos φ ≥ ½ up to root accuracy: near a start on the circle 120° from the well the admissible
 # families meet at φ = 60°, where roots cluster and lose digits. A tangent point 1e-7 beyond 60°
@@ -60,7 +64,7 @@ class DriftPlan(NamedTuple):
                                 # itself for the horizontal-throw fallback)
 
 
-def _candidate(x0: float, y0: float, sin_phi: float, cos_phi: float):
+def _candidate(x0: float, y0: float, sin_phi: float, cos_phi: float) -> tuple[np.ndarray, float, np.ndarray] | None:
     """(v0, T, q) for tangent angle φ if it solves the problem admissibly, else None."""
     if cos_phi < _COS_LIMIT:
         return None
@@ -105,7 +109,7 @@ def _solve_unit(x0: float, y0: float) -> DriftPlan | None:
     r0 = math.hypot(x0, y0)
     if abs(r0 - 1.0) <= 1e-12:
         # On the circle at signed angle β from the top: tangent at (π − |β|)/2 from the top on the
-        # start's side (DESIGN.md's closed form: α/2 with α = π − |β| from the well), or the start
+        # start's side (the closed form of docs/design.md section 6: α/2 with α = π − |β| from the well), or the start
         # is its own tangent point.
         beta = math.atan2(x0, y0)
         half = math.copysign(0.5 * (math.pi - abs(beta)), beta)
@@ -131,13 +135,13 @@ def _solve_unit(x0: float, y0: float) -> DriftPlan | None:
     return None if best is None else DriftPlan(*best)
 
 
-def plan_drift(p0_nd) -> DriftPlan:
+def plan_drift(p0_nd: ArrayLike) -> DriftPlan:
     """Solve the nondimensional targeting problem from start p0_nd = (x0, y0) (acceleration (0, −1),
     well (0, −1), unit targeting circle). Returns the initial velocity, drift time to the well and
     tangent point. Starts with no admissible solution (outside the circle, above the well's level)
     get the horizontal throw into the well (module docstring); their "tangent point" is the start,
     the trajectory's outermost point."""
-    x0, y0 = float(p0_nd[0]), float(p0_nd[1])
+    x0, y0 = (float(c) for c in np.asarray(p0_nd, dtype=float)[:2])
     plan = _solve_unit(x0, y0)
     if plan is not None:
         return plan
@@ -147,10 +151,11 @@ def plan_drift(p0_nd) -> DriftPlan:
     return DriftPlan(np.array([-x0 / T, 0.0]), T, np.array([x0, y0]))
 
 
-def trajectory_nd(p0_nd, v0_nd, t_nd) -> np.ndarray:
+def trajectory_nd(p0_nd: ArrayLike, v0_nd: ArrayLike, t_nd: ArrayLike) -> np.ndarray:
     """Nondimensional positions p0 + v0 t − ½t²ŷ at times t_nd (array) → (n, 2)."""
     t = np.asarray(t_nd, dtype=float)[:, None]
-    return np.asarray(p0_nd, float) + np.asarray(v0_nd, float) * t - 0.5 * t * t * np.array([0.0, 1.0])
+    p: np.ndarray = np.asarray(p0_nd, float) + np.asarray(v0_nd, float) * t - 0.5 * t * t * np.array([0.0, 1.0])
+    return p
 
 
 class DeadbandController:
@@ -171,7 +176,7 @@ class DeadbandController:
         # (thrust start s, lateral velocity before the burn at thrust start, lateral Δv sent)
         self._calibrating: tuple[float, np.ndarray, np.ndarray] | None = None
 
-    def step(self, estimate: StateEstimate) -> tuple[DeltaVCommand, BurnReason, list[Diagnostic]]:
+    def step(self, estimate: StateEstimate) -> ControlStep:
         """Decide on a burn from the estimate at tick time `estimate.stamp_ns` (frame F).
 
         Returns the command (stamp = estimate stamp; Δv in F, m/s, to realise one command delay
@@ -185,9 +190,9 @@ class DeadbandController:
         ax, ay, az = float(a[0]), float(a[1]), float(a[2])
         zero = DeltaVCommand(stamp, np.zeros(3))
         if not all(map(math.isfinite, (px, py, pz, vx, vy, vz, ax, ay, az))):
-            return zero, BurnReason.NONE, [Diagnostic(
-                stamp, Level.ERROR, NAME, 'rejected /gnc/estimate: non-finite',
-                {'topic': '/gnc/estimate', 'reason': 'non-finite', 'rejected_total': '1'})]
+            return ControlStep(zero, BurnReason.NONE, [Diagnostic(
+                stamp, Level.ERROR, NAME, rejection('/gnc/estimate', 'non-finite'),
+                {'topic': '/gnc/estimate', 'reason': 'non-finite', 'rejected_total': '1'})])
         t_s = ns_to_s(stamp)
         cal = self._calibrating
         if cal is not None and t_s >= cal[0] + cfg.calibration_delay_s:
@@ -206,9 +211,9 @@ class DeadbandController:
         elif outward and r > cfg.inner_threshold_m and px * ax + py * ay > 0.0:
             reason = BurnReason.INNER
         else:
-            return zero, BurnReason.NONE, []
+            return ControlStep(zero, BurnReason.NONE, [])
         if not cfg.enabled or t_s - self._last_burn_s < cfg.min_burn_interval_s:
-            return zero, BurnReason.NONE, []
+            return ControlStep(zero, BurnReason.NONE, [])
 
         v_before = np.array([vx, vy])
         v0, drift_s = self.plan_lateral(np.array([px, py]), np.array([ax, ay]))
@@ -218,7 +223,7 @@ class DeadbandController:
         self._last_burn_s = t_s
         self._calibrating = (t_s + d, v_before, dv_lat) if cfg.calibration_enabled else None
         cmd = DeltaVCommand(stamp, np.array([dv_lat[0], dv_lat[1], dv_z]))
-        diag = Diagnostic(stamp, Level.OK, NAME, 'burn', {
+        diag = Diagnostic(stamp, Level.OK, NAME, DiagMessage.BURN, {
             'reason': 'inner' if reason == BurnReason.INNER else 'outer',
             'lateral_dv_mps': f'{lat:.9g}',
             'longitudinal_dv_mps': f'{dv_z:.9g}',
@@ -226,12 +231,13 @@ class DeadbandController:
             'planned_drift_s': f'{drift_s:.6g}',
             'dv_scale': f'{self.dv_scale:.6g}',
         })
-        return cmd, reason, [diag]
+        return ControlStep(cmd, reason, [diag])
 
     def _calibrate(self, t_s: float, vx: float, vy: float, ax: float, ay: float) -> None:
         """Measure the realised/sent ratio of the pending burn along its direction and update
         the running scale (implausible ratios are ignored, the scale stays within bounds)."""
         cfg = self.config
+        assert self._calibrating is not None, 'called only while a calibration is pending'
         t_b, v_before, sent = self._calibrating
         self._calibrating = None
         dt = t_s - t_b

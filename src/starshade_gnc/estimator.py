@@ -1,5 +1,5 @@
 """Kalman filter on the starshade's relative position, velocity and non-thrust acceleration in
-frame F, with a constant-acceleration model (DESIGN.md section 6): the seeds' 9 states [p, v, a].
+frame F, with a constant-acceleration model (docs/design.md section 6): the seeds' 9 states [p, v, a].
 With `estimate_delta_v_scale` (an addition beyond the seeds, off by default) it carries one more,
 hidden state: the Δv scale k = realised / commanded Δv (state order [p, v, a, k]); the published
 estimate is always the 9-state [p, v, a] with its 9×9 covariance.
@@ -56,12 +56,22 @@ from typing import NamedTuple
 
 import numpy as np
 
-from starshade_msgs_py.types import (NS_PER_S, DeltaVCommand, Diagnostic, Level, RangeMeasurement,
-                                     ShearMeasurement, StateEstimate)
+from starshade_msgs_py.diagnostics import rejection
+from starshade_msgs_py.interfaces import EstimatorStep
+from starshade_msgs_py.topics import NODE_ESTIMATOR
+from starshade_msgs_py.types import (
+    NS_PER_S,
+    DeltaVCommand,
+    Diagnostic,
+    Level,
+    RangeMeasurement,
+    ShearMeasurement,
+    StateEstimate,
+)
 
 from .config import EstimatorConfig
 
-NAME = 'estimator'
+NAME = NODE_ESTIMATOR
 SHEAR_TOPIC = '/sensors/shear'
 RANGE_TOPIC = '/sensors/range'
 COMMAND_TOPIC = '/gnc/delta_v_cmd'
@@ -160,7 +170,7 @@ class Estimator:
         self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # (t_b ns, Δv, cov), sorted
         self._windows: list[tuple[int, int]] = []                     # no-measurement intervals, ns
         self._last_burn_stamp: int | None = None
-        self._last_tag = {SHEAR_TOPIC: None, RANGE_TOPIC: None}
+        self._last_tag: dict[str, int | None] = {SHEAR_TOPIC: None, RANGE_TOPIC: None}
         self._consecutive_gate = {SHEAR_TOPIC: 0, RANGE_TOPIC: 0}
         self.rejected = {SHEAR_TOPIC: 0, RANGE_TOPIC: 0, COMMAND_TOPIC: 0}
         self.skipped_during_burn = 0
@@ -175,7 +185,7 @@ class Estimator:
     # ------------------------------------------------------------------------- public API
 
     def step(self, t_ns: int, shear: ShearMeasurement | None, range_: RangeMeasurement | None,
-             burn: DeltaVCommand | None) -> tuple[StateEstimate, list[Diagnostic]]:
+             burn: DeltaVCommand | None) -> EstimatorStep:
         """Advance with this tick's inputs and return the estimate at the tick.
 
         Parameters
@@ -219,7 +229,7 @@ class Estimator:
             x, P = self._output(t_ns)
         if self._windows:
             self._windows = [w for w in self._windows if w[1] >= t_ns - self._max_age_ns]
-        return StateEstimate(t_ns, x[0:3].copy(), x[3:6].copy(), x[6:9].copy(), P[:9, :9].copy()), diags
+        return EstimatorStep(StateEstimate(t_ns, x[0:3].copy(), x[3:6].copy(), x[6:9].copy(), P[:9, :9].copy()), diags)
 
     @property
     def dv_scale(self) -> tuple[float, float]:
@@ -272,10 +282,16 @@ class Estimator:
         P[_K, _K] = self.config.mass_fraction_sigma ** 2
         return np.append(x9, 1.0), P
 
+    @property
+    def _started_t_ns(self) -> int:
+        """The filter time, once the first step has set it."""
+        assert self.t_ns is not None, 'the filter has not started'
+        return self.t_ns
+
     def _output(self, t_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """Prediction of the filter state to the tick time, with the burns due by then."""
         horizon = [b for b in self._pending if b[0] < t_ns] if self._pending else []
-        return self._predict(self.x, self.P, self.t_ns, t_ns, horizon)
+        return self._predict(self.x, self.P, self._started_t_ns, t_ns, horizon)
 
     def _start(self, t_ns: int, tags: list[int]) -> None:
         """First step: the initial estimate describes the first tick. Samples delivered with it
@@ -353,12 +369,13 @@ class Estimator:
     def _advance_filter(self, t_tag: int) -> None:
         """Move the filter state to t_tag (≥ filter time), committing the burns on the way."""
         due = [b for b in self._pending if b[0] < t_tag] if self._pending else []
-        if not due and t_tag <= self.t_ns:
+        t_filter = self._started_t_ns
+        if not due and t_tag <= t_filter:
             return
         if due:
             self._pending = [b for b in self._pending if b[0] >= t_tag]
-        self.x, self.P = self._predict(self.x, self.P, self.t_ns, max(t_tag, self.t_ns), due)
-        self.t_ns = max(t_tag, self.t_ns)
+        self.x, self.P = self._predict(self.x, self.P, t_filter, max(t_tag, t_filter), due)
+        self.t_ns = max(t_tag, t_filter)
 
     # ------------------------------------------------------------------------- one measurement
 
@@ -420,7 +437,7 @@ class Estimator:
         last = self._last_tag[s.topic]
         if last is not None and tag <= last:
             return 'duplicate time tag' if tag == last else 'out-of-order time tag'
-        if tag < self.t_ns - self._late_ns:
+        if tag < self._started_t_ns - self._late_ns:
             return 'older than filter time'
         return None
 
@@ -485,6 +502,6 @@ class Estimator:
     def _reject(self, t_ns: int, topic: str, reason: str, diags: list[Diagnostic]) -> bool:
         """Count and report a rejected input; False (the filter state was not updated)."""
         self.rejected[topic] += 1
-        diags.append(Diagnostic(t_ns, Level.WARN, NAME, f'rejected {topic}: {reason}',
+        diags.append(Diagnostic(t_ns, Level.WARN, NAME, rejection(topic, reason),
                                 {'topic': topic, 'reason': reason, 'rejected_total': str(self.rejected[topic])}))
         return False

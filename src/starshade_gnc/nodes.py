@@ -145,12 +145,12 @@ class EstimatorNode(GraphNode):
             ranges = self._measurements(self.range, '/sensors/range', ros.range_from_msg, t_ns, diags)
             # Late messages of earlier ticks first; the tick's burn goes with the last call.
             while len(shears) > 1 or len(ranges) > 1:
-                _, d = self.core.step(t_ns, shears.pop(0) if len(shears) > 1 else None,
+                late = self.core.step(t_ns, shears.pop(0) if len(shears) > 1 else None,
                                       ranges.pop(0) if len(ranges) > 1 else None, None)
-                diags += d
-            estimate, d = self.core.step(t_ns, shears[0] if shears else None, ranges[0] if ranges else None,
-                                         command)
-            diags += d
+                diags += late.diagnostics
+            step = self.core.step(t_ns, shears[0] if shears else None, ranges[0] if ranges else None, command)
+            estimate = step.estimate
+            diags += step.diagnostics
             odom, accel = ros.estimate_msgs(estimate)
             self.pub('/gnc/estimate').publish(odom)
             self.pub('/gnc/accel_estimate').publish(accel)
@@ -173,9 +173,9 @@ class ControllerNode(GraphNode):
         inbox.put(msg)
         while (pair := _take_pair(self.odom, self.accel)) is not None:
             estimate = ros.estimate_from_msgs(*pair)
-            command, _reason, diags = self.core.step(estimate)
-            self.pub('/gnc/delta_v_cmd').publish(ros.delta_v_msg(command))
-            self.publish_diagnostics(diags, estimate.stamp_ns)
+            step = self.core.step(estimate)     # the reason travels in its 'burn' diagnostic
+            self.pub('/gnc/delta_v_cmd').publish(ros.delta_v_msg(step.command))
+            self.publish_diagnostics(step.diagnostics, estimate.stamp_ns)
 
 
 class AllocatorNode(GraphNode):
@@ -194,9 +194,9 @@ class AllocatorNode(GraphNode):
         inbox.put(msg)
         while (pair := _take_pair(self.commands, self.attitudes)) is not None:
             command = ros.delta_v_from_msg(pair[0])
-            thrusters, diags = self.core.step(command, ros.attitude_from_msg(pair[1]))
-            self.pub('/gnc/thruster_cmd').publish(ros.thruster_msg(thrusters))
-            self.publish_diagnostics(diags, command.stamp_ns)
+            step = self.core.step(command, ros.attitude_from_msg(pair[1]))
+            self.pub('/gnc/thruster_cmd').publish(ros.thruster_msg(step.thrusters))
+            self.publish_diagnostics(step.diagnostics, command.stamp_ns)
 
 
 def estimator_main(args=None) -> int:

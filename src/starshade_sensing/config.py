@@ -1,6 +1,6 @@
 """Parameters of the sensing cores (shear, range, attitude) and their frozen config dataclasses.
 
-Values come from DESIGN.md sections 5 and 9 (the seeds' parameter table). The per-run timing
+Values come from the seeds' parameter table (docs/design.md sections 3 and 5). The per-run timing
 dispersions (`dispersion.*`) are drawn by `starshade_sim.run.dispersions` from the scenario's 3σ values
 (average sample time uncertainty 10 ms 3σ, time-tagging uncertainty 100 ms 3σ) and handed in as
 parameters; the cores never draw them. Per-sample noise comes from the core's `rng`.
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from starshade_msgs_py.params import ParamSpec, ParameterError
+from starshade_msgs_py.params import ParameterError, ParamSpec
 
 ARCSEC_TO_RAD = math.pi / (180.0 * 3600.0)
 DEG_TO_RAD = math.pi / 180.0
@@ -107,7 +107,8 @@ class TimingConfig:
     time_tag_bias_s: float
 
     @classmethod
-    def from_params(cls, p: dict[str, Any]) -> 'TimingConfig':
+    def from_params(cls, p: dict[str, Any]) -> TimingConfig:
+        """Build from a dict returned by `validate(PARAMS, raw)`; cross-field checks raise ParameterError naming the key."""
         if p['sample_period_s'] + p['dispersion.clock_period_error_s'] <= 0.05:
             raise ParameterError('dispersion.clock_period_error_s',
                                  'true sample period sample_period_s + this must exceed 0.05 s')
@@ -131,6 +132,7 @@ def resolve_cache_dir(configured: str) -> Path:
 
 @dataclass(frozen=True)
 class ShearConfig:
+    """Validated shear sensor parameters: the model chosen, its timing and its error model."""
     sensor_model: str
     timing: TimingConfig
     best_sigma_3_m: float           # conservative model, m
@@ -145,7 +147,8 @@ class ShearConfig:
     cache_dir: Path
 
     @classmethod
-    def from_params(cls, p: dict[str, Any]) -> 'ShearConfig':
+    def from_params(cls, p: dict[str, Any]) -> ShearConfig:
+        """Build from a dict returned by `validate(PARAMS, raw)`; cross-field checks raise ParameterError naming the key."""
         if p['image.library_step_m'] * 4 > p['image.library_extent_m']:
             raise ParameterError('image.library_step_m',
                                  'library needs at least 4 steps on each side of zero')
@@ -165,20 +168,24 @@ class ShearConfig:
 
 @dataclass(frozen=True)
 class RangeConfig:
+    """Validated range sensor parameters: timing and noise."""
     timing: TimingConfig
     sigma_m: float                  # 1σ, m
 
     @classmethod
-    def from_params(cls, p: dict[str, Any]) -> 'RangeConfig':
+    def from_params(cls, p: dict[str, Any]) -> RangeConfig:
+        """Build from a dict returned by `validate(PARAMS, raw)`; cross-field checks raise ParameterError naming the key."""
         return cls(timing=TimingConfig.from_params(p), sigma_m=p['sigma_3_m'] / 3.0)
 
 
 @dataclass(frozen=True)
 class AttitudeSensorConfig:
+    """Validated attitude sensor parameters: attitude and rate noise."""
     attitude_sigma_rad: float       # 1σ per axis, rad
     rate_sigma_rad_s: float         # 1σ per axis, rad/s
 
     @classmethod
-    def from_params(cls, p: dict[str, Any]) -> 'AttitudeSensorConfig':
+    def from_params(cls, p: dict[str, Any]) -> AttitudeSensorConfig:
+        """Build from a dict returned by `validate(PARAMS, raw)`; cross-field checks raise ParameterError naming the key."""
         return cls(attitude_sigma_rad=p['attitude_sigma_3_arcsec'] / 3.0 * ARCSEC_TO_RAD,
                    rate_sigma_rad_s=p['rate_sigma_3_deg_s'] / 3.0 * DEG_TO_RAD)

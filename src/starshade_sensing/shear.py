@@ -1,6 +1,6 @@
 """LOWFS shear sensor core: lateral offset (x, y) of the starshade in F, 1 Hz, with timing errors.
 
-Two error models behind one interface (DESIGN.md section 5):
+Two error models behind one interface (docs/design.md section 5):
 - 'conservative' (default in formation runs, as in the seeds): Gaussian errors whose σ depends on
   the lateral offset through the image sensor's blue-band, 8th-magnitude 3σ-versus-offset curve
   (`data/conservative_curve.json`, made by `scripts/lowfs_performance.py`), scaled so that the
@@ -12,8 +12,10 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from importlib import resources
+from typing import Protocol
 
 import numpy as np
+
 from starshade_msgs_py.types import RelativeAcceleration, RelativeState, ShearMeasurement
 
 from .config import ShearConfig
@@ -29,6 +31,7 @@ class ErrorCurve:
     sigma_3_m: np.ndarray
 
     def sigma_3_at(self, radius_m: float) -> float:
+        """The 3σ shear error (m) at a lateral offset `radius_m` (m), interpolated in the table."""
         return float(np.interp(radius_m, self.radius_m, self.sigma_3_m))
 
 
@@ -39,6 +42,13 @@ def load_conservative_curve(best_sigma_3_m: float) -> ErrorCurve:
     radius = np.asarray(data['radius_m'], float)
     raw = np.asarray(data['sigma_3_m'], float)
     return ErrorCurve(radius, raw * (best_sigma_3_m / raw.min()))
+
+
+class ShearErrorModel(Protocol):
+    """What a shear error model does: the measured offset and its covariance, or None (no fix)."""
+
+    def measure(self, true_xy: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
+        """Measure the lateral offset `true_xy` (m)."""
 
 
 class ConservativeShearModel:
@@ -86,18 +96,21 @@ class ShearSensor:
         self._timer = SampleTimer(config.timing, timing_rng)
         t = config.timing
         self._history = TruthHistory(span_s=t.systematic_delay_s + 3 * (t.sample_period_s + 1.0))
+        self.model: ShearErrorModel
         if config.sensor_model == 'conservative':
             self.model = ConservativeShearModel(config)
         else:
-            from .lowfs.sensor import ImageShearModel   # heavy (library build), only when chosen
+            from .lowfs.sensor import ImageShearModel  # noqa: PLC0415  (heavy: library build; only when chosen)
             self.model = ImageShearModel(config)
         self.rejected_samples = 0
 
     @property
     def dropped_samples(self) -> int:
+        """Samples lost so far (the sensor clock skipped a tick)."""
         return self._timer.dropped_samples
 
     def observe(self, relative: RelativeState, accel: RelativeAcceleration) -> ShearMeasurement | None:
+        """One measurement of the current truth (None when no sample this tick)."""
         t_k = self._history.add(relative, accel)
         sample = self._timer.poll(t_k)
         if sample is None:

@@ -1,6 +1,6 @@
 """Sample timing of the shear and range sensors, and the truth at the true sample instants.
 
-Timing model (DESIGN.md section 5, seeds' parameter table; everything here is unknown to the
+Timing model (docs/design.md section 3, the seeds' parameter table; everything here is unknown to the
 flight software). All times are sim time, seconds unless suffixed `_ns`.
 
 - The sensor runs on its own clock. Its schedule is s_n = t_first + n·(P + δ), n = 0, 1, ...,
@@ -36,6 +36,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+
 from starshade_msgs_py.types import NS_PER_S, RelativeAcceleration, RelativeState, s_to_ns
 
 from .config import TimingConfig
@@ -66,11 +67,13 @@ class SampleTimer:
 
     @property
     def true_period_s(self) -> float:
+        """The sensor clock's true sample period (s): nominal + the per-run error."""
         return self._cfg.sample_period_s + self._cfg.clock_period_error_s
 
     def _draw_next(self) -> Sample:
         n = self._next_index
         self._next_index += 1
+        assert self._t_first is not None, 'poll() sets the first sample time before any draw'
         scheduled = self._t_first + n * self.true_period_s
         jitter = self._rng.normal(0.0, self._cfg.sample_time_noise_sigma_s)
         cfg = self._cfg

@@ -11,7 +11,7 @@ from starshade_gnc.allocator import ThrustAllocator
 from starshade_gnc.config import ALLOCATOR_PARAMS, AllocatorConfig
 from starshade_msgs_py.params import ParameterError, validate
 from starshade_msgs_py.spacecraft import tilted_directions
-from starshade_msgs_py.types import NS_PER_S, N_THRUSTERS, Attitude, DeltaVCommand, Level
+from starshade_msgs_py.types import N_THRUSTERS, NS_PER_S, Attitude, DeltaVCommand, Level
 
 SPIN = math.radians(2.0)        # rad/s about body z
 PRECESSION = math.radians(4.0)  # rad/s of the spin axis about F z

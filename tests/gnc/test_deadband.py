@@ -1,5 +1,5 @@
-"""Disk deadband controller: the nondimensional targeting problem against DESIGN.md's reference
-solutions, containment of every planned trajectory, convergence of repeated drifts to the
+"""Disk deadband controller: the nondimensional targeting problem against the reference
+solutions of docs/design.md section 6, containment of every planned trajectory, convergence of repeated drifts to the
 vertical trajectory on ideal dynamics, the double-threshold logic and longitudinal rate damping."""
 import math
 
@@ -53,7 +53,7 @@ def check_plan(p0, plan, inside=1.0):
 ])
 def test_reference_solutions(p0, T_ref):
     plan = plan_drift(p0)
-    # DESIGN.md quotes 4 decimals; the exact values are reproduced to 1e-6 below for the cases
+    # docs/design.md quotes 4 decimals; the exact values are reproduced to 1e-6 below for the cases
     # with a closed form, and these agree with the quoted digits.
     assert plan.drift_time == pytest.approx(T_ref, abs=5e-5)
     check_plan(p0, plan)
@@ -83,7 +83,7 @@ def _time_at(p0, plan, q):
 
 
 def test_reference_values_to_1e6():
-    """The exact reference values behind DESIGN.md's rounded digits: the well (4, v0 = (0, 2)),
+    """The exact reference values behind the rounded reference digits: the well (4, v0 = (0, 2)),
     the centre (2 + √2), and the three off-axis starts, recomputed by an independent brute-force
     maximisation over tangent points."""
     plan = plan_drift((0.0, -1.0))
@@ -94,7 +94,7 @@ def test_reference_values_to_1e6():
         assert plan_drift(p0).drift_time == pytest.approx(_brute_force_T(p0), abs=1e-6)
 
 
-def _brute_force_T(p0):
+def _brute_force_T(p0):  # noqa: N802  (T: the drift time of the notation)
     """Independent solution: for each tangent angle φ, the arc q → well fixes the velocity at q;
     integrate backward and find the φ whose backward arc passes through p0 (root of the
     perpendicular miss distance), by bisection on a fine grid."""

@@ -11,8 +11,7 @@ from scipy import stats
 from starshade_gnc.config import ESTIMATOR_PARAMS, EstimatorConfig
 from starshade_gnc.estimator import Estimator
 from starshade_msgs_py.params import ParameterError, validate
-from starshade_msgs_py.types import (NS_PER_S, DeltaVCommand, Level, RangeMeasurement, ShearMeasurement,
-                                     StateEstimate)
+from starshade_msgs_py.types import NS_PER_S, DeltaVCommand, Level, RangeMeasurement, ShearMeasurement, StateEstimate
 
 D = 38.8e6
 SHEAR_SIGMA = 0.1          # 0.3 m 3σ

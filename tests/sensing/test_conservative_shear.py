@@ -2,9 +2,9 @@
 scaled to a best 3σ of 0.30 m. Statistics over many samples with tolerances from the sample size."""
 import numpy as np
 import pytest
+
 from starshade_msgs_py.params import validate
 from starshade_msgs_py.types import NS_PER_S, RelativeAcceleration, RelativeState
-
 from starshade_sensing.config import SHEAR_PARAMS, ShearConfig
 from starshade_sensing.shear import ShearSensor, load_conservative_curve
 

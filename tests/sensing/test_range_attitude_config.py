@@ -1,12 +1,19 @@
 """Range and attitude sensor noise as specified, and the parameter contract of the sensing cores."""
 import numpy as np
 import pytest
+
 from starshade_msgs_py.params import ParameterError, validate
 from starshade_msgs_py.types import NS_PER_S, Attitude, RelativeAcceleration, RelativeState
-
 from starshade_sensing.attitude import AttitudeSensor, quat_multiply
-from starshade_sensing.config import (ATTITUDE_PARAMS, CACHE_ENV_VAR, RANGE_PARAMS, SHEAR_PARAMS,
-                                      AttitudeSensorConfig, RangeConfig, ShearConfig)
+from starshade_sensing.config import (
+    ATTITUDE_PARAMS,
+    CACHE_ENV_VAR,
+    RANGE_PARAMS,
+    SHEAR_PARAMS,
+    AttitudeSensorConfig,
+    RangeConfig,
+    ShearConfig,
+)
 from starshade_sensing.range import RangeSensor
 
 ARCSEC = np.pi / 180 / 3600

@@ -3,9 +3,9 @@ instants show the configured bias, clock drift, jitter and delay; the measured s
 at the true sample instant. Tolerances come from the sample statistics of the draws."""
 import numpy as np
 import pytest
+
 from starshade_msgs_py.params import ParameterError, validate
 from starshade_msgs_py.types import NS_PER_S, RelativeAcceleration, RelativeState
-
 from starshade_sensing.config import RANGE_PARAMS, RangeConfig, TimingConfig
 from starshade_sensing.range import RangeSensor
 from starshade_sensing.timing import SampleTimer, TruthHistory
@@ -102,8 +102,12 @@ def test_nominal_clock_delivers_every_tick_despite_jitter():
 def test_hermite_interpolation_exact_for_cubic_motion():
     hist = TruthHistory(span_s=10.0)
     c = np.array([0.3, -0.2, 1e3]), np.array([1e-3, 2e-3, 0.2]), np.array([1e-6, -2e-6, 3e-6]), 1e-7
-    pos = lambda t: c[0] + c[1] * t + c[2] * t ** 2 + c[3] * t ** 3
-    vel = lambda t: c[1] + 2 * c[2] * t + 3 * c[3] * t ** 2
+
+    def pos(t):
+        return c[0] + c[1] * t + c[2] * t ** 2 + c[3] * t ** 3
+
+    def vel(t):
+        return c[1] + 2 * c[2] * t + 3 * c[3] * t ** 2
     for k in range(6):
         hist.add(RelativeState(k * NS_PER_S, pos(k), vel(k)),
                  RelativeAcceleration(k * NS_PER_S, 2 * c[2] + 6 * c[3] * k))

@@ -156,12 +156,12 @@ def rerun(rec: Recorded, estimator_raw: dict, controller_raw: dict | None = None
         command = rec.commands.get(t - NS)
         diags = []
         while len(shears) > 1 or len(ranges) > 1:   # late samples first, as the node does
-            _, d = est.step(t, shears.pop(0) if len(shears) > 1 else None,
+            late = est.step(t, shears.pop(0) if len(shears) > 1 else None,
                             ranges.pop(0) if len(ranges) > 1 else None, None)
-            diags += d
-        e, d = est.step(t, shears[0] if shears else None, ranges[0] if ranges else None, command)
-        diags += d
-        produced[t] = e
+            diags += late.diagnostics
+        step = est.step(t, shears[0] if shears else None, ranges[0] if ranges else None, command)
+        diags += step.diagnostics
+        produced[t] = step.estimate
         for g in diags:
             if is_rejection(g.message):
                 key = f'{g.values.get("topic")}: {g.values.get("reason")}'
@@ -206,11 +206,12 @@ def _controller_compare(ctrl, estimates: list, recorded_cmds: dict) -> dict:
     """Step the controller over `estimates` and compare its burns with the recorded commands."""
     burns, agree, dv_diff = [], 0, 0.0
     for e in estimates:
-        cmd, reason, _ = ctrl.step(e)
+        step = ctrl.step(e)
+        cmd = step.command
         rec = recorded_cmds.get(e.stamp_ns)
         rec_burn = rec is not None and bool(np.any(rec.delta_v != 0))
         if cmd.is_burn:
-            burns.append({'t_s': e.stamp_ns / NS, 'reason': getattr(reason, 'name', str(reason)).lower(),
+            burns.append({'t_s': e.stamp_ns / NS, 'reason': step.reason.name.lower(),
                           'dv_mps': [float(x) for x in cmd.delta_v]})
         if rec is not None:
             agree += int(cmd.is_burn == rec_burn)

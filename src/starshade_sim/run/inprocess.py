@@ -64,20 +64,22 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
             shear = shear_sensor.observe(truth.relative, truth.relative_accel)
             range_ = range_sensor.observe(truth.relative, truth.relative_accel)
             attitude = attitude_sensor.observe(truth.attitude)
-            estimate, d_est = estimator.step(t_ns, shear, range_, previous_command)
-            estimate = published_estimate(estimate)
-            command, _reason, d_ctl = controller.step(estimate)
+            est = estimator.step(t_ns, shear, range_, previous_command)
+            estimate = published_estimate(est.estimate)
+            ctl = controller.step(estimate)     # its reason reaches the summary in its 'burn' diagnostic
+            command = ctl.command
             if observer is not None:
                 observer(truth, estimate, command, estimator)
-            thrusters, d_alloc = allocator.step(command, attitude)
+            alloc = allocator.step(command, attitude)
+            thrusters = alloc.thrusters
             d_env = env.step(thrusters)
             stats.add_truth(truth.relative, truth.relative_accel)
             stats.add_thruster_command(thrusters)
-            for diags in (d_est, d_ctl, d_alloc, d_env):
+            diagnostics = (est.diagnostics, ctl.diagnostics, alloc.diagnostics, d_env)
+            for diags in diagnostics:
                 stats.add_diagnostics(diags)
             if recorder is not None:
-                recorder.tick(t_ns, truth, shear, range_, attitude, estimate, command, thrusters,
-                              (d_est, d_ctl, d_alloc, d_env))
+                recorder.tick(t_ns, truth, shear, range_, attitude, estimate, command, thrusters, diagnostics)
             previous_command = command
             if progress is not None and (k % 60 == 0 or k == setup.ticks - 1):
                 progress(k + 1.0, stats.last_lateral_m)

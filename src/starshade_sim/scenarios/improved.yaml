@@ -1,4 +1,6 @@
-# Worst-case WFIRST/Roman starshade scenario (seeds: AAS GNC 2019 paper tables; DESIGN.md section 9).
+# The seeds' worst-case scenario with every addition beyond the seeds switched on (README, "beyond the seeds").
+# Worst-case WFIRST/Roman geometry: the parameter table of "Precise and Efficient Formation Keeping at
+# Earth-Sun L2 for Starshade Missions" (our readings of it: docs/design.md, section 7).
 # improved.yaml: worst_case.yaml (the seeds' system) with every addition beyond the seeds switched on
 # (README "Beyond the seeds"). Everything else is identical to worst_case.yaml.
 # ROS 2 params file: every section is a node name; `/**` applies to every node that declares the key;
