@@ -313,13 +313,9 @@ def results_table(report: dict[str, Any]) -> str:
     return '| quantity | value |\n|---|---|\n' + ''.join(f'| {k} | {v} |\n' for k, v in rows)
 
 
-def markdown(report: dict[str, Any]) -> str:
-    """The report as Markdown."""
-    c = report['config']
-    lines = [f"# Monte Carlo campaign: {c['runs']} × {c['duration_s']:.0f} s, seed {c['seed']}", '',
-             f"Scenario: `{c['scenario'] or 'worst_case.yaml (packaged)'}`, mode {c['mode']}"
-             + (f", overrides {c['overrides']}" if c['overrides'] else '') + '.', '']
-    lines += [results_table(report), '']
+def _md_timing(report: dict[str, Any]) -> list[str]:
+    """Sessions and per-run cost."""
+    lines: list[str] = []
     t = report['timing']
     if t['sessions']:
         lines += ['Sessions (runs of sensitivity variants included):', '']
@@ -339,9 +335,21 @@ def markdown(report: dict[str, Any]) -> str:
         lines += [f"Per baseline run: {t['run_wall_s']['mean']:.1f} s wall (max {t['run_wall_s']['max']:.1f} s){cpu}; "
                   f"peak RSS {t['peak_rss_mb_max']:.0f} MB (in-process: of the worker process; DDS: of all "
                   f"node processes of one run).", '']
+    return lines
+
+
+def _md_failed(report: dict[str, Any]) -> list[str]:
+    """The runs that failed, with their errors."""
+    lines: list[str] = []
     if report['runs']['failed']:
         lines += ['## Failed runs', ''] + [f"- run {f['index']} (seed {f['seed']}): {f['error']}"
                                            for f in report['runs']['failed']] + ['']
+    return lines
+
+
+def _md_sensitivity(report: dict[str, Any]) -> list[str]:
+    """Correlation and one-factor-at-a-time sensitivity tables."""
+    lines: list[str] = []
     corr = report['sensitivity']['correlation']
     ls = corr['loss_s']
     lines += ['## Sensitivity: correlation of drift-time loss with each drawn parameter', '',
@@ -367,6 +375,12 @@ def markdown(report: dict[str, Any]) -> str:
                          f"{v['mean_drift_change_s']:+.1f} s | {v['steady_drift_s']:.1f} s ({v['baseline_steady_drift_s']:.1f} s) | "
                          f"{v['steady_drift_spread_s']:.1f} s ({v['baseline_steady_drift_spread_s']:.1f} s) | "
                          f"{v['correction_burns']} ({v['baseline_correction_burns']}) | {v['requirement_met']} / {v['n_runs']} |")
+    return lines
+
+
+def _md_convergence(report: dict[str, Any]) -> list[str]:
+    """The statistics against the number of runs."""
+    lines: list[str] = []
     conv = report['convergence']
     if conv['n']:
         lines += ['', '## Convergence', '', '| runs | pooled mean drift | mean of run means ± 95 % | worst max radius |',
@@ -375,6 +389,17 @@ def markdown(report: dict[str, Any]) -> str:
         for k in sorted({max(1, round(n * f)) for f in (0.25, 0.5, 0.75, 1.0)}):
             lines.append(f"| {k} | {conv['pooled_mean_drift_s'][k - 1]:.0f} s | {conv['mean_of_run_means_s'][k - 1]:.0f}"
                          f" ± {conv['run_means_95ci_s'][k - 1]:.0f} s | {conv['max_lateral_m'][k - 1]:.3f} m |")
+    return lines
+
+
+def markdown(report: dict[str, Any]) -> str:
+    """The report as Markdown."""
+    c = report['config']
+    lines = [f"# Monte Carlo campaign: {c['runs']} × {c['duration_s']:.0f} s, seed {c['seed']}", '',
+             f"Scenario: `{c['scenario'] or 'worst_case.yaml (packaged)'}`, mode {c['mode']}"
+             + (f", overrides {c['overrides']}" if c['overrides'] else '') + '.', '']
+    lines += [results_table(report), '']
+    lines += _md_timing(report) + _md_failed(report) + _md_sensitivity(report) + _md_convergence(report)
     lines += ['', '## Plots', ''] + [f'- {title}: ![{name}](plots/{name}.png)' for name, title in PLOTS.items()]
     return '\n'.join(lines) + '\n'
 
@@ -388,23 +413,9 @@ def _code_note(code: dict[str, Any] | None) -> str:
 
 # ----------------------------------------------------------------------------- plots
 
-def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]], folder: Path) -> None:
-    # Imported only when plotting (matplotlib is the slowest import of the campaign tools); the
-    # backend must be chosen before pyplot is imported.
-    import matplotlib  # noqa: PLC0415
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    ok = [r for r in by_variant.get(BASELINE, []) if is_complete(r)]
-    idx = [r['index'] for r in ok]
-    q, d = report['requirements'], report['drift']
-    n = report['runs']['completed']
-
-    def save(fig, name):
-        fig.tight_layout()
-        fig.savefig(folder / f'{name}.png', dpi=110)
-        plt.close(fig)
-
+def _fig_requirements(plt: Any, report: dict[str, Any], ok: list[dict[str, Any]], idx: list[int]) -> Any:
+    """Runs meeting each requirement."""
+    q, n = report['requirements'], report['runs']['completed']
     fig, ax = plt.subplots(figsize=(5, 3.5))
     labels = ['lateral ≤ 1 m', 'longitudinal ≤ ±250 km', 'both']
     counts = [q['lateral_met'], q['longitudinal_met'], q['both_met']]
@@ -414,8 +425,11 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
         ax.text(i, c, f'{c}/{n}', ha='center', va='bottom')
     ax.set_ylabel('runs meeting the requirement')
     ax.legend(loc='lower right')
-    save(fig, 'requirements')
+    return fig
 
+
+def _fig_max_lateral(plt: Any, report: dict[str, Any], ok: list[dict[str, Any]], idx: list[int]) -> Any:
+    """Largest lateral radius of every run against the thresholds."""
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.bar(idx, report['max_lateral_m']['per_run'], color='C0')
     for y, style, label in ((1.0, 'r-', 'requirement 1 m'), (0.9, 'k--', 'outer threshold 0.9 m'),
@@ -425,8 +439,12 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
     ax.set_ylabel('max lateral radius (m)')
     ax.set_ylim(0, 1.1)
     ax.legend(loc='lower right', fontsize=8)
-    save(fig, 'max_lateral')
+    return fig
 
+
+def _fig_drift_histogram(plt: Any, report: dict[str, Any], ok: list[dict[str, Any]], idx: list[int]) -> Any:
+    """The seeds' histogram over all runs: drifts split by whether a correction ended them."""
+    d = report['drift']
     nominal, corrected = [], []
     for r in ok:
         a, b = split_drifts(r['summary'])
@@ -443,8 +461,12 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
     ax.set_xlabel('drift time between burns (s)')
     ax.set_ylabel('drifts')
     ax.legend(fontsize=8)
-    save(fig, 'drift_histogram')
+    return fig
 
+
+def _fig_drift_vs_ideal(plt: Any, report: dict[str, Any], ok: list[dict[str, Any]], idx: list[int]) -> Any:
+    """Each run's mean drift against its ideal 4√(R/a)."""
+    d = report['drift']
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ideal = np.array(d['per_run_ideal_s'])
     ax.plot(idx, d['per_run_mean_s'], 'o', ms=4, label='mean drift of the run')
@@ -453,8 +475,11 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
     ax.set_xlabel('run index')
     ax.set_ylabel('drift time (s)')
     ax.legend(fontsize=8)
-    save(fig, 'drift_vs_ideal')
+    return fig
 
+
+def _fig_delta_v(plt: Any, report: dict[str, Any], ok: list[dict[str, Any]], idx: list[int]) -> Any:
+    """Δv and propellant of every run."""
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.5))
     hours = report['config']['duration_s'] / 3600.0
     a1.bar(idx, np.array(report['delta_v_mps']['values']) * 1e3, color='C0')
@@ -464,8 +489,11 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
     for a, key, unit in ((a1, 'delta_v_mps', 'mm/s/h'), (a2, 'propellant_kg', 'g/h')):
         a.set_xlabel('run index')
         a.set_title(f"mean {report[key]['per_hour']['mean'] * 1e3:.1f} {unit} over {hours:g} h", fontsize=9)
-    save(fig, 'delta_v')
+    return fig
 
+
+def _fig_sensitivity(plt: Any, report: dict[str, Any], ok: list[dict[str, Any]], idx: list[int]) -> Any:
+    """Which drawn parameter drives the drift-time loss (correlation; one factor at a time)."""
     corr, ofat = report['sensitivity']['correlation'], report['sensitivity']['ofat']
     fig, axes = plt.subplots(1, 2 if ofat else 1, figsize=(11 if ofat else 6, 4), squeeze=False)
     feats = corr['features']
@@ -488,8 +516,12 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
         a.set_xlabel('against the baseline runs of the same seeds (s)')
         a.invert_yaxis()
         a.legend(fontsize=8)
-    save(fig, 'sensitivity')
+    return fig
 
+
+def _fig_convergence(plt: Any, report: dict[str, Any], ok: list[dict[str, Any]], idx: list[int]) -> Any:
+    """The statistics against the number of runs."""
+    d = report['drift']
     conv = report['convergence']
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.5))
     if conv['n']:
@@ -507,4 +539,24 @@ def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]
     a2.set_ylim(0.6, 1.05)
     a2.set_ylabel('max lateral radius (m)')
     a2.legend(fontsize=8)
-    save(fig, 'convergence')
+    return fig
+
+
+def _plot_all(report: dict[str, Any], by_variant: dict[str, list[dict[str, Any]]], folder: Path) -> None:
+    """Write every figure of PLOTS into `folder`."""
+    # Imported only when plotting (matplotlib is the slowest import of the campaign tools); the
+    # backend must be chosen before pyplot is imported.
+    import matplotlib  # noqa: PLC0415
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    ok = [r for r in by_variant.get(BASELINE, []) if is_complete(r)]
+    idx = [r['index'] for r in ok]
+    for name, figure in (('requirements', _fig_requirements), ('max_lateral', _fig_max_lateral),
+                         ('drift_histogram', _fig_drift_histogram), ('drift_vs_ideal', _fig_drift_vs_ideal),
+                         ('delta_v', _fig_delta_v), ('sensitivity', _fig_sensitivity),
+                         ('convergence', _fig_convergence)):
+        fig = figure(plt, report, ok, idx)
+        fig.tight_layout()
+        fig.savefig(folder / f'{name}.png', dpi=110)
+        plt.close(fig)
