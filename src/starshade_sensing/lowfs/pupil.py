@@ -2,7 +2,7 @@
 
 The pupil image maps the 2.4 m telescope aperture onto 32×32 pixels (7.5 cm per pixel in the
 pupil plane). The aperture has a central obscuration (0.32 D, which hides the central spot at
-zero offset, DESIGN.md section 5) and thin spider struts. Each pixel integrates the shadow
+zero offset, docs/design.md section 5) and thin spider struts. Each pixel integrates the shadow
 intensity over its area; we sample it on a `subsample`×`subsample` grid of sub-pixel centres, and
 only the open sub-pixels (inside the aperture, outside obscuration and struts) are kept.
 Pupil coordinates are the lateral x, y of frame F, metres, origin on the telescope axis.

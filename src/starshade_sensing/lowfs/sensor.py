@@ -21,7 +21,7 @@ from .library import Library, LibrarySpec, Renderer, load_or_build
 from .matcher import Match, match
 from .pupil import PupilGeometry
 
-#: Below ~3 e⁻ at the spot peak the matcher breaks down (DESIGN.md section 5; our Monte Carlo at
+#: Below ~3 e⁻ at the spot peak the matcher breaks down (docs/design.md section 5; our Monte Carlo at
 #: 2.6 e⁻ gave occasional gross mismatches with a small covariance). The peak is estimated from
 #: the image itself (its mean signal over the matched library image's mean, in spot-peak units),
 #: so it measures the star's brightness even when the obscuration hides the spot.
