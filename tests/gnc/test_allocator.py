@@ -157,13 +157,40 @@ def test_no_burn_and_rejections():
 
 def test_tiny_delta_v_respects_minimum_on_time():
     """A Δv needing on-times below the minimum is dropped thruster by thruster, never commanded
-    below 5.25 ms; what cannot be realised shows in the residual (WARN)."""
-    alloc = allocator()
+    below 5.25 ms; what cannot be realised shows in the residual (WARN).
+
+    References: the same command allocated without a minimum on-time (it does need thrusters
+    below 5.25 ms, so the rule is exercised), and the relative impulse error recomputed here
+    from the on-times (`realised_dv`, 64-midpoint integration of the rotating thrusters). The
+    allocator's own residual uses the half-burn rotation model; the two agree to ~1e-4 of the
+    target for ≤ 20 ms burns at 2°/s (rotation over a burn ≤ 0.04°), so 2e-3 absolute."""
     att = measured_attitude(0.0, 0.0, 0.0)
+    delay = allocator().config.command_delay_s
     for mag in (1e-5, 5e-5, 2e-4):
-        cmd, diags = alloc.step(DeltaVCommand(0, np.array([mag, 0.0, 0.0])), att)
+        dv = np.array([mag, 0.0, 0.0])
+        free, _ = allocator(min_on_time_s=0.0).step(DeltaVCommand(0, dv), att)
+        short = (free.on_times > 0.0) & (free.on_times < 0.00525)
+        alloc = allocator()
+        mass = alloc.mass_kg
+        cmd, (diag,) = alloc.step(DeltaVCommand(0, dv), att)
         check_rules(alloc, cmd.on_times)
-        assert diags[0].message == 'allocation'
+        real = realised_dv(alloc, cmd.on_times, delay, 0.0, 0.0, mass)
+        rel = float(np.linalg.norm(real - dv) / mag)
+        print(f'|dv| {mag:g} m/s: free allocation {free.on_times[free.on_times > 0]} s, constrained '
+              f'{cmd.on_times[cmd.on_times > 0]} s, relative impulse error {rel:.4f}')
+        if mag <= 5e-5:
+            assert short.any(), 'the case must need thrusters below the minimum on-time'
+        assert diag.message == 'allocation'
+        assert float(diag.values['relative_impulse_error']) == pytest.approx(rel, abs=2e-3)
+        assert diag.level == (Level.WARN if rel > 0.01 else Level.OK)
+        assert int(diag.values['active_thrusters']) == np.count_nonzero(cmd.on_times)
+    # 1e-5 m/s × 1300 kg = 0.013 N·s; one thruster at the minimum on-time gives 22 N × 5.25 ms =
+    # 0.116 N·s, so any burn misses the target by more than the target itself: nothing fires and
+    # the whole command is the residual.
+    alloc = allocator()
+    cmd, (diag,) = alloc.step(DeltaVCommand(0, np.array([1e-5, 0.0, 0.0])), att)
+    assert not cmd.is_burn
+    assert diag.level == Level.WARN and float(diag.values['relative_impulse_error']) == pytest.approx(1.0)
 
 
 def test_mass_bookkeeping_and_determinism():
@@ -176,9 +203,27 @@ def test_mass_bookkeeping_and_determinism():
         assert np.array_equal(cmd1.on_times, cmd2.on_times)
     assert a1.mass_kg < m0
     assert m0 - a1.mass_kg == pytest.approx(a1.propellant_used_kg)
-    # Propellant of one ~13 N·s burn: impulse / (Isp g0) ≈ 13 / 2256 kg, plus the cant losses.
-    per_burn = a1.propellant_used_kg / 5
-    assert 0.004 < per_burn < 0.02
+
+
+def test_propellant_per_burn_from_the_rocket_equation():
+    """Propellant of a lateral burn against Δm = m|Δv| / (Isp g0) (rocket equation to first
+    order; |Δv|/(Isp g0) ~ 4e-6, so the second order is negligible). Every thruster is canted 45°
+    from the spin axis, so at most sin 45° of its impulse is lateral: the ratio to the ideal is
+    at least 1/sin 45° = 1.414 (a physical bound, 0.5 % margin for the 1° coning that tilts the
+    body's z off the LOS). With 8 azimuths 45° apart the L1-best split costs at most
+    1/(sin 45° cos 22.5°) = 1.531; the QP also weighs torque and quantizes to 0.5 ms (measured
+    1.495-1.553), so the upper bound is 1.6. A factor-2 error in Isp, g0 or a thruster's force
+    gives 0.75 or 3.0 and fails."""
+    alloc = allocator()
+    isp_g0 = alloc.config.layout.isp_s * 9.80665
+    for k, azimuth in enumerate(np.radians([0.0, 10.0, 22.5, 33.0, 100.0])):
+        dv = 0.01 * np.array([math.cos(azimuth), math.sin(azimuth), 0.0])
+        att = measured_attitude(100.0 * k, 0.0, 0.0)
+        mass, used = alloc.mass_kg, alloc.propellant_used_kg
+        alloc.step(DeltaVCommand(int(100.0 * k * NS_PER_S), dv), att)
+        ratio = (alloc.propellant_used_kg - used) / (mass * 0.01 / isp_g0)
+        print(f'azimuth {math.degrees(azimuth):.1f}°: propellant / ideal = {ratio:.4f}')
+        assert 0.995 / math.sin(math.pi / 4) < ratio < 1.6
 
 
 def test_cross_field_checks():
