@@ -173,6 +173,7 @@ class DeadbandController:
         self.config = config
         self._last_burn_s = -math.inf
         self.dv_scale = 1.0
+        self.rejected_total = 0
         # (thrust start s, lateral velocity before the burn at thrust start, lateral Δv sent)
         self._calibrating: tuple[float, np.ndarray, np.ndarray] | None = None
 
@@ -190,9 +191,11 @@ class DeadbandController:
         ax, ay, az = float(a[0]), float(a[1]), float(a[2])
         zero = DeltaVCommand(stamp, np.zeros(3))
         if not all(map(math.isfinite, (px, py, pz, vx, vy, vz, ax, ay, az))):
+            self.rejected_total += 1
             return ControlStep(zero, BurnReason.NONE, [Diagnostic(
                 stamp, Level.ERROR, NAME, rejection('/gnc/estimate', 'non-finite'),
-                {'topic': '/gnc/estimate', 'reason': 'non-finite', 'rejected_total': '1'})])
+                {'topic': '/gnc/estimate', 'reason': 'non-finite',
+                 'rejected_total': str(self.rejected_total)})])
         t_s = ns_to_s(stamp)
         cal = self._calibrating
         if cal is not None and t_s >= cal[0] + cfg.calibration_delay_s:

@@ -293,18 +293,27 @@ def test_threshold_logic(p, v, expected):
 
 def test_plans_from_thrust_time_state():
     """At r = 0.695 m moving outward at 6 mm/s the threshold is crossed only at thrust time; the
-    commanded Δv makes the thrust-time velocity equal the planned one."""
+    commanded Δv makes the thrust-time velocity equal the planned one.
+
+    Independent reference: on the line x = 0 through the well the plan is the vertical throw
+    whose apex is the top of the targeting circle (the tangent point φ = 0), so from the
+    thrust-time height y_t the velocity is v0 = (0, √(2a(R − y_t))) (energy), and the drift is the
+    rise v0/a plus the fall from +R to the well at −R, √(4R/a). The start is 1 s of motion ahead
+    of the estimate, p_t = p + v·1 s + ½a·(1 s)², v_t = v + a·1 s (constant acceleration: exact).
+    Tolerance: double-precision roots of the targeting quartic, ~1e-9 relative."""
     ctl = controller()
     p, v = np.array([0.0, -0.695]), np.array([0.0, -6e-3])
-    cmd, reason, _ = ctl.step(estimate(p, v, A))
+    cmd, reason, (diag,) = ctl.step(estimate(p, v, A))
     assert reason == BurnReason.INNER
-    p_t = p + v + 0.5 * A
-    v_t = v + A
-    v0, _ = ctl.plan_lateral(p_t, A)
-    assert np.allclose(cmd.delta_v[:2], v0 - v_t, atol=1e-12)
-    # From just below the well the plan is the vertical throw: v0 ≈ (0, +2√(aR)).
-    assert v0[0] == pytest.approx(0.0, abs=1e-9)
-    assert v0[1] == pytest.approx(2.0 * math.sqrt(15.2e-6 * 0.7), rel=0.01)
+    a, R = 15.2e-6, 0.7
+    y_t = p[1] + v[1] + 0.5 * A[1]
+    vy_t = v[1] + A[1]
+    v0 = math.sqrt(2.0 * a * (R - y_t))
+    assert cmd.delta_v[0] == pytest.approx(0.0, abs=1e-12)
+    assert cmd.delta_v[1] == pytest.approx(v0 - vy_t, rel=1e-9)
+    assert float(diag.values['planned_drift_s']) == pytest.approx(v0 / a + math.sqrt(4.0 * R / a), rel=1e-5)
+    # The shorthand: from just below the well v0 ≈ 2√(aR).
+    assert v0 == pytest.approx(2.0 * math.sqrt(a * R), rel=0.01)
 
 
 def test_disabled_and_min_interval():
@@ -331,6 +340,16 @@ def test_non_finite_estimate_never_burns():
     cmd, reason, diags = controller().step(est)
     assert not cmd.is_burn and np.isfinite(cmd.delta_v).all()
     assert diags[0].level == Level.ERROR and diags[0].message.startswith('rejected /gnc/estimate')
+
+
+def test_rejections_are_counted():
+    """`rejected_total` counts every rejected estimate of the run (not a constant)."""
+    ctl = controller()
+    bad = estimate((0.0, -0.8), (0.0, -1e-3), A)
+    bad.acceleration[1] = np.inf
+    totals = [ctl.step(bad)[2][0].values['rejected_total'] for _ in range(3)]
+    assert ctl.step(estimate((0.1, 0.1), (0.0, 0.0), A))[2] == []
+    assert totals == ['1', '2', '3'] and ctl.rejected_total == 3
 
 
 # ----------------------------------------------------------------------------- longitudinal
