@@ -1,6 +1,8 @@
 """Relative dynamics against independent facts: DE421 evaluated directly (not through the
 environment's table), the naive two-body difference in extended precision, an absolute
 propagation of both spacecraft, and plain kinematics."""
+import math
+
 import de421
 import numpy as np
 import pytest
@@ -79,7 +81,18 @@ def test_nominal_l2_lateral_acceleration():
     ref = independent_differential_gravity(env.epoch_tdb_jd, 0.0, tr.telescope.position,
                                            env.formation_frame_icrf, tr.relative.position)
     assert lateral(ref['earth']) == pytest.approx(7.1e-6, rel=0.10)
-    assert lateral(ref['sun']) == pytest.approx(2.1e-6, rel=0.15)
+    # The Sun's term against its closed-form tidal (first-order) value: for a separation ρ
+    # small against the distance d, a = GM/d³ (3(d̂·ρ)d̂ − ρ), whose part perpendicular to the
+    # LOS (ρ along ẑ, θ the Sun's angle from the LOS) is 3 GM |ρ| sin θ cos θ / d³. The next
+    # order is ~(3/2)|ρ|/d = 4e-4 of it, hence rtol 1e-3.
+    sun = EPH.position('sun', env.epoch_tdb_jd, 0.0).ravel() * 1e3 - tr.telescope.position
+    d = float(np.linalg.norm(sun))
+    cos_theta = float(sun @ env.formation_frame_icrf[2]) / d
+    gm_sun = EPH.GMS * (EPH.AU * 1e3) ** 3 / DAY ** 2
+    rho = float(np.linalg.norm(tr.relative.position))
+    tidal = 3.0 * gm_sun * rho * cos_theta * math.sqrt(1.0 - cos_theta ** 2) / d ** 3
+    print(f'Sun: {lateral(ref["sun"]):.5g} m/s² lateral, tidal closed form {tidal:.5g} m/s²')
+    assert lateral(ref['sun']) == pytest.approx(tidal, rel=1e-3)
     assert lateral(ref['moon']) < 0.2e-6
 
 
@@ -107,15 +120,31 @@ def test_frame_geometry(worst):
 
 
 def test_six_hour_coast_acceleration_is_nearly_constant():
+    """Over a 6 h coast the lateral acceleration keeps its size to 1e-3 and turns by what the
+    bodies' motion gives: the direction of the independent differential gravity (jplephem, long
+    double) at the two telescope positions, ~0.84°. The SRP (~0.6 µm/s² of 15.5, modulated by
+    ~1 % by the 1° coning) moves the total's direction by at most ~0.02° against that, hence
+    abs 0.03°."""
     env = Environment(default_config(), np.random.default_rng(0))
-    a0 = env.truth().relative_accel.acceleration
+    frame = env.formation_frame_icrf
+    t0 = env.truth()
     for _ in range(6 * 3600):
         env.step(None)
-    a1 = env.truth().relative_accel.acceleration
+    t1 = env.truth()
+    a0, a1 = t0.relative_accel.acceleration, t1.relative_accel.acceleration
+    g0 = sum(independent_differential_gravity(env.epoch_tdb_jd, 0.0, t0.telescope.position, frame,
+                                              t0.relative.position).values())
+    g1 = sum(independent_differential_gravity(env.epoch_tdb_jd, 6 * 3600.0, t1.telescope.position, frame,
+                                              t1.relative.position).values())
+
+    def turn(u, w):
+        return math.degrees(abs(math.atan2(w[1], w[0]) - math.atan2(u[1], u[0])))
+
     size_change = abs(lateral(a1) / lateral(a0) - 1.0)
-    angle = np.degrees(abs(np.arctan2(a1[1], a1[0]) - np.arctan2(a0[1], a0[0])))
+    print(f'6 h: size change {size_change:.2e}, direction {turn(a0, a1):.3f}° '
+          f'(gravity alone, independent: {turn(g0, g1):.3f}°)')
     assert size_change < 1e-3
-    assert 0.01 < angle < 1.0                      # the Earth direction does move (~0.4°)
+    assert turn(a0, a1) == pytest.approx(turn(g0, g1), abs=0.03)
 
 
 def test_coasting_from_rest_follows_half_a_t_squared():
