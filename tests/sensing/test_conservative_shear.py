@@ -1,5 +1,6 @@
 """Conservative shear model: Gaussian errors with the position-dependent σ of the shipped curve
-scaled to a best 3σ of 0.30 m. Statistics over many samples with tolerances from the sample size."""
+scaled to a best 3σ of 0.30 m. Statistics over many samples with tolerances from the sample size.
+Its cost per sample is measured by scripts/bench.py (`shear_and_range_observe`), not asserted here."""
 import numpy as np
 import pytest
 

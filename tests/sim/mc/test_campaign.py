@@ -3,6 +3,8 @@ resume, failed runs, and the report against an independent computation from the 
 import json
 import math
 import os
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -42,9 +44,20 @@ def campaigns(tmp_path_factory):
 
 
 def test_run_seed_depends_on_campaign_seed_and_index_only():
+    """Distinct for distinct pairs, and the same in another interpreter (other hash seed, other
+    global NumPy state, other calls before it): nothing but (campaign seed, index) enters. The
+    values are pinned: the seeds of a campaign are part of its results (resume refuses a folder
+    whose runs were drawn with other seeds), so a change of the derivation must fail here."""
     seeds = {mc.run_seed(s, i) for s in (1, 2) for i in range(50)}
     assert len(seeds) == 100
-    assert mc.run_seed(1, 3) == mc.run_seed(1, 3)
+    pinned = {(1, 3): 4010755824, (7, 2): 1009178997, (2, 0): 2834126987}
+    assert {pair: mc.run_seed(*pair) for pair in pinned} == pinned
+    code = ('import numpy as np; np.random.seed(99); np.random.random(5); '
+            'from starshade_sim.mc import campaign as mc; [mc.run_seed(5, i) for i in range(7)]; '
+            'print(mc.run_seed(7, 2), mc.run_seed(1, 3), mc.run_seed(2, 0))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,
+                         env={**os.environ, 'PYTHONHASHSEED': '12345'}).stdout.split()
+    assert [int(x) for x in out] == [pinned[(7, 2)], pinned[(1, 3)], pinned[(2, 0)]]
 
 
 def test_same_results_with_one_and_two_workers(campaigns):
