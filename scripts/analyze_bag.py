@@ -6,7 +6,8 @@
 
 Writes OUT/report.json, OUT/report.md and the PNG figures. Reads intact rosbag2 bags (mcap or
 sqlite3) and recovers what it can from damaged ones (warning on stderr). Exit 0 when analysed,
-1 when the bag is unreadable or has no truth (one line on stderr, no traceback).
+1 when the bag is unreadable or has no truth, 2 for a bad flag (one line on stderr, no traceback,
+nothing written).
 """
 import sys
 

@@ -16,6 +16,9 @@ import shlex
 import time
 from pathlib import Path
 
+from dask.utils import parse_bytes
+
+from starshade_msgs_py.params import ParameterError
 from starshade_sim.mc.campaign import (
     MODES,
     CampaignConfig,
@@ -25,10 +28,13 @@ from starshade_sim.mc.campaign import (
     load_config,
     parse_override,
     run_campaign,
+    run_seed,
     scenario_with,
 )
 from starshade_sim.mc.report import results_table, write_report
+from starshade_sim.run.orchestrator import MAX_SEED
 from starshade_sim.run.scenario import ScenarioError
+from starshade_sim.run.setup import prepare_run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -63,17 +69,28 @@ def main(argv: list[str]) -> int:
     if args.runs < 1 or args.workers < 1 or args.sensitivity_runs < 1:
         print('error: --runs, --workers and --sensitivity-runs must be at least 1', file=sys.stderr)
         return 2
-    if args.seed < 0:
-        print(f'error: --seed {args.seed}: must be non-negative', file=sys.stderr)
+    if not 0 <= args.seed <= MAX_SEED:
+        print(f'error: --seed {args.seed}: must be 0..{MAX_SEED}', file=sys.stderr)
+        return 2
+    if args.mode == 'dds' and not (args.domain_base >= 0 and args.domain_base + args.workers - 1 <= 232):
+        print(f'error: --domain-base {args.domain_base}: domains base..base+workers-1 must lie in 0..232',
+              file=sys.stderr)
         return 2
     if not 1 <= args.duration <= 30 * 86400:
         print(f'error: --duration {args.duration}: must be between 1 s and 30 days', file=sys.stderr)
+        return 2
+    try:
+        parse_bytes(args.memory_limit)
+    except ValueError:
+        print(f'error: --memory-limit {args.memory_limit}: not a size (e.g. 1GB, 800MiB)', file=sys.stderr)
         return 2
     out = args.out or Path('runs') / f'mc-{time.strftime("%Y%m%d-%H%M%S")}'
     try:
         overrides = [parse_override(s) for s in args.set]
         scenario = str(args.scenario.resolve()) if args.scenario else None
-        scenario_with(scenario, tuple(overrides))      # fail here, not in every run
+        # Fail here, not in every run: the scenario, and every value of a run (its first seed's
+        # dispersions drawn and checked as run_formation.py checks them).
+        prepare_run(scenario_with(scenario, tuple(overrides)), run_seed(args.seed, 0), args.duration)
         config = CampaignConfig(runs=args.runs, duration_s=args.duration, seed=args.seed, scenario=scenario,
                                 mode=args.mode, overrides=overrides, sensitivity=args.sensitivity,
                                 sensitivity_runs=args.sensitivity_runs, domain_base=args.domain_base)
@@ -84,7 +101,7 @@ def main(argv: list[str]) -> int:
             with dask_client(args.workers, args.scheduler, args.memory_limit) as client:
                 timing = run_campaign(config, out, client, progress=not args.no_progress,
                                       command='python scripts/monte_carlo.py ' + shlex.join(argv))
-    except (CampaignError, ScenarioError) as e:
+    except (CampaignError, ScenarioError, ParameterError) as e:
         print(f'error: {e}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:

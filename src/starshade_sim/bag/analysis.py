@@ -500,10 +500,10 @@ def run(bag_path: str | Path, out_dir: str | Path, *, distance_m: float | None =
     """Analyse `bag_path` into `out_dir` (report.json, report.md and the PNGs). Raises BagError
     for an unreadable bag and ValueError for a bag without the truth."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     data = load(bag_path)
     report = analyze(data, distance_m=distance_m, targeting_radius_m=targeting_radius_m,
                      summary=find_summary(bag_path), run_params=find_run_params(bag_path))
+    out.mkdir(parents=True, exist_ok=True)     # only once there is something to write
     pngs = []
     if plots:
         # Imported only when plotting: matplotlib costs more start-up time than the analysis.
@@ -528,6 +528,13 @@ def main(argv: list[str] | None = None) -> int:
                          'else of its params.yaml, else 0.7')
     ap.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     args = ap.parse_args(argv)
+    for flag, value in (('--distance', args.distance), ('--targeting-radius', args.targeting_radius)):
+        if value is not None and not (math.isfinite(value) and value > 0.0):
+            print(f'analyze_bag: error: {flag} {value}: must be a positive number of metres', file=sys.stderr)
+            return 2
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        print(f'analyze_bag: error: --out {args.out}: exists and is not a directory', file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     try:
         report = run(args.bag, args.out, distance_m=args.distance,

@@ -18,6 +18,7 @@ from typing import Any
 import yaml
 from tqdm import tqdm
 
+from starshade_msgs_py.params import ParameterError
 from starshade_sim.bag.writer import BagWriter
 from starshade_sim.run.graph import DomainBusy, GraphRun, Interrupted
 from starshade_sim.run.inprocess import run_inprocess
@@ -26,6 +27,7 @@ from starshade_sim.run.setup import RunSetup, prepare_run
 from starshade_sim.run.summary import write_summary
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_DOMAIN_BUSY = 0, 1, 2, 3
+MAX_SEED = 2 ** 63 - 1      # the seed is an int64 ROS parameter of every node
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,25 +64,32 @@ def _apply_sets(scenario, sets: list[str]):
 def main(argv: list[str] | None = None) -> int:
     """Command line entry point; returns the exit code."""
     args = build_parser().parse_args(argv)
-    if args.duration < 1 or args.duration > 30 * 86400:
+    if not 1 <= args.duration <= 30 * 86400:     # also refuses nan
         print(f'error: --duration {args.duration}: must be between 1 s and 30 days', file=sys.stderr)
+        return EXIT_USAGE
+    if not 0 <= args.seed <= MAX_SEED:
+        print(f'error: --seed {args.seed}: must be 0..{MAX_SEED}', file=sys.stderr)
         return EXIT_USAGE
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         print(f'error: --domain-id {args.domain_id}: must be 0..232', file=sys.stderr)
         return EXIT_USAGE
     try:
         scenario = _apply_sets(load_scenario(args.scenario), args.set)
-    except ScenarioError as e:
+        # Every value the run will use, the drawn dispersions included, before anything is written.
+        setup = prepare_run(scenario, args.seed, args.duration)
+    except (ScenarioError, ParameterError) as e:
         print(f'error: {e}', file=sys.stderr)
         return EXIT_USAGE
     out = args.out or Path('runs') / f'{time.strftime("%Y%m%d-%H%M%S")}-seed{args.seed}'
     bag_path = None if args.no_bag else out / 'bag'
+    if out.exists() and not out.is_dir():
+        print(f'error: --out {out}: exists and is not a directory', file=sys.stderr)
+        return EXIT_USAGE
     if bag_path is not None and bag_path.exists():
         print(f'error: {bag_path} already exists; choose another --out', file=sys.stderr)
         return EXIT_USAGE
     out.mkdir(parents=True, exist_ok=True)
 
-    setup = prepare_run(scenario, args.seed, args.duration)
     if args.in_process:     # a DDS run writes its own, the recorder's parameters included
         write_params_file(out / 'params.yaml', setup.node_params)
     progress = None if args.no_progress else _Progress(args.duration)
