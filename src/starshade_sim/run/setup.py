@@ -10,9 +10,11 @@ import numpy as np
 from starshade_env.config import EnvConfig
 from starshade_env.environment import Environment
 from starshade_msgs_py.params import component_rng, validate
-from starshade_msgs_py.topics import GRAPH_NODES, NODE_ENV, NODE_ESTIMATOR
+from starshade_msgs_py.topics import GRAPH_NODES, NODE_ALLOCATOR, NODE_ENV, NODE_ESTIMATOR
 from starshade_sim.run import dispersions
 from starshade_sim.run.scenario import Scenario, node_specs
+
+NOMINAL_MASS_KEY = 'burn.nominal_mass_kg'
 
 
 @dataclass
@@ -46,6 +48,11 @@ class RunSetup:
 def prepare_run(scenario: Scenario, seed: int, duration_s: float) -> RunSetup:
     """Resolve and validate every node's parameters for `seed` and build the environment core."""
     params = {node: scenario.params(node) for node in GRAPH_NODES}
+    if NOMINAL_MASS_KEY not in scenario.raw.get(NODE_ESTIMATOR, {}):
+        # The estimator's Δv-scale prior is the mass knowledge relative to the spacecraft's mass:
+        # the mass the flight software knows (dry + known propellant), unless the scenario sets it.
+        alloc = params[NODE_ALLOCATOR]
+        params[NODE_ESTIMATOR][NOMINAL_MASS_KEY] = float(alloc['mass.dry_kg'] + alloc['mass.propellant_kg'])
     draw = dispersions.draw(scenario.dispersions(), seed)
     for node, values in draw.node_params.items():
         params[node].update(values)

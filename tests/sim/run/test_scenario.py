@@ -8,6 +8,7 @@ import yaml
 
 from starshade_sim.run.orchestrator import main
 from starshade_sim.run.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, parse_scenario
+from starshade_sim.run.setup import prepare_run
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -90,3 +91,18 @@ def test_script_exit_code_is_2_for_a_wrong_type(tmp_path):
                         '--out', str(tmp_path / 'o')], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert 'range_sensor.sigma_3_m' in r.stderr
+
+
+def test_estimator_mass_is_the_scenarios_known_mass():
+    """The estimator's Δv-scale prior divides the mass knowledge by the spacecraft's mass: it is
+    the scenario's known mass (dry + propellant on board), not a fixed 1,300 kg, unless the
+    scenario sets it."""
+    for name in ('worst_case', 'habex'):
+        path = DEFAULT_SCENARIO.parent / f'{name}.yaml'
+        mass = yaml.safe_load(path.read_text())['/**']['ros__parameters']['mass']
+        params = prepare_run(load_scenario(path), 1, 10.0).node_params
+        assert params['estimator']['burn.nominal_mass_kg'] == mass['dry_kg'] + mass['propellant_kg']
+    assert prepare_run(load_scenario(DEFAULT_SCENARIO.parent / 'habex.yaml'), 1, 10.0).node_params[
+        'estimator']['burn.nominal_mass_kg'] == 6600.0
+    explicit = load_scenario(None).with_params('estimator', **{'burn.nominal_mass_kg': 2000.0})
+    assert prepare_run(explicit, 1, 10.0).node_params['estimator']['burn.nominal_mass_kg'] == 2000.0
