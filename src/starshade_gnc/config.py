@@ -59,9 +59,10 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
               'initial acceleration uncertainty, 3σ per axis (m/s²)', minimum=1e-12, maximum=1.0),
     ParamSpec('process.jerk_psd', 1e-18,
               'power spectral density of the white jerk driving the constant-acceleration model, '
-              'per axis (m²/s⁵). 1e-18 lets the acceleration wander ~0.03 µm/s² per 1000 s: the '
-              'differential gravity turns by ~0.35° (~0.1 µm/s²) over 6 h, and with 1e-19 the filter '
-              'lagged that ramp by ~1σ in closed-loop runs', minimum=0.0, maximum=1e-6),
+              'per axis (m²/s⁵). 1e-18 lets the acceleration wander √(q·T) ≈ 0.03 µm/s² per 1000 s '
+              '(0.15 µm/s² per 6 h): the worst-case differential gravity turns by ~0.86° (~0.23 µm/s², '
+              'a ramp of ~0.011 µm/s² per 1000 s) over 6 h, and with 1e-19 the filter lagged that '
+              'ramp by ~1σ in closed-loop runs', minimum=0.0, maximum=1e-6),
     ParamSpec('process.velocity_psd', 1e-14,
               'power spectral density of a small white acceleration noise, per axis (m²/s³), covering '
               'unmodelled small forces', minimum=0.0, maximum=1e-3),
