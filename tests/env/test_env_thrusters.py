@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import trapezoid
 
 from starshade_env.config import default_config
 from starshade_env.environment import Environment
@@ -77,11 +78,11 @@ def test_pair_delta_v_is_f_t_over_m_along_the_spun_radial_direction(j, on_time, 
     a = 2 * math.pi * j / 8 + OMEGA * tau
     acc = f_radial / (M0 - 2 * F_N / (ISP * G0) * (tau - delay))[:, None] * np.stack(
         [-np.cos(a), np.sin(a), 0 * a], axis=1)
-    assert np.allclose(dv, np.trapezoid(acc, tau, axis=0), rtol=0, atol=1e-12)
+    assert np.allclose(dv, trapezoid(acc, tau, axis=0), rtol=0, atol=1e-12)
     # (not exact against the twin: the lighter starshade feels ~1e-5 more SRP, ~1e-11 m/s)
     assert np.allclose(env.truth().relative.velocity - twin.truth().relative.velocity, dv, rtol=0, atol=1e-10)
     dp = env.truth().relative.position - twin.truth().relative.position
-    assert np.allclose(dp, np.trapezoid((4.0 - tau)[:, None] * acc, tau, axis=0), rtol=0, atol=1e-10)
+    assert np.allclose(dp, trapezoid((4.0 - tau)[:, None] * acc, tau, axis=0), rtol=0, atol=1e-10)
 
 
 def test_delay_and_spin_rotate_the_realised_delta_v():
