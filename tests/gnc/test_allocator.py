@@ -163,14 +163,17 @@ def test_tiny_delta_v_respects_minimum_on_time():
     below 5.25 ms, so the rule is exercised), and the relative impulse error recomputed here
     from the on-times (`realised_dv`, 64-midpoint integration of the rotating thrusters). The
     allocator's own residual uses the half-burn rotation model; the two agree to ~1e-4 of the
-    target for ≤ 20 ms burns at 2°/s (rotation over a burn ≤ 0.04°), so 2e-3 absolute."""
+    target for ≤ 20 ms burns at 2°/s (rotation over a burn ≤ 0.04°), so 2e-3 absolute. The
+    allocator predicts the attitude at thrust start here (`predict_attitude`), so that its
+    residual and the one realised on the turning body describe the same burn (the seeds'
+    constant-attitude allocator knowingly misses by the 2° turn over the delay)."""
     att = measured_attitude(0.0, 0.0, 0.0)
     delay = allocator().config.command_delay_s
     for mag in (1e-5, 5e-5, 2e-4):
         dv = np.array([mag, 0.0, 0.0])
-        free, _ = allocator(min_on_time_s=0.0).step(DeltaVCommand(0, dv), att)
+        free, _ = allocator(min_on_time_s=0.0, predict_attitude=True).step(DeltaVCommand(0, dv), att)
         short = (free.on_times > 0.0) & (free.on_times < 0.00525)
-        alloc = allocator()
+        alloc = allocator(predict_attitude=True)
         mass = alloc.mass_kg
         cmd, (diag,) = alloc.step(DeltaVCommand(0, dv), att)
         check_rules(alloc, cmd.on_times)
