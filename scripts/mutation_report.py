@@ -1,0 +1,133 @@
+#!/usr/bin/env python3
+"""Mutation score of the core packages with mutmut (a periodic measurement, not part of .ci/run).
+
+    python scripts/mutation_report.py gnc [--only deadband.py longitudinal.py]
+        [--tests tests/gnc/test_deadband.py] [--max-children 1]
+
+For each package (gnc, env, sensing) mutmut mutates src/starshade_<package>/ (or only the listed
+modules) and runs that package's unit tests (tests/<package>/) against every mutant, in the work
+directory .mutation/<package>/ (mutmut's `mutants/` copy lives there; nothing in src/ changes);
+`--tests` narrows the tests to those of the mutated modules.
+Runs under `nice -n 19`: it is CPU-heavy and the machine is shared. Prints a Markdown table of
+killed / survived per module and the score, killed / (mutants − equivalent); the equivalent
+mutants are listed with their reason in scripts/mutation_equivalent.txt (`name<TAB>reason`).
+Needs mutmut in the venv (`.venv/bin/pip install mutmut==3.8.1`). Re-running resumes: mutmut
+keeps its results in the work directory.
+"""
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import _bootstrap
+
+ROOT = _bootstrap.ROOT
+WORK = ROOT / '.mutation'
+EQUIVALENT = ROOT / 'scripts' / 'mutation_equivalent.txt'
+PACKAGES = ('gnc', 'env', 'sensing')
+RESULT = re.compile(r'^\s+(\S+): (.+)$')
+
+
+def _setup_cfg(package: str, only: list[str], tests: list[str]) -> str:
+    others = [p for p in sorted((ROOT / 'src').iterdir()) if p.is_dir() and p.name != f'starshade_{package}'
+              and p.name.startswith('starshade')]
+    lines = ['[mutmut]', f'source_paths = src/starshade_{package}']
+    if only:
+        lines.append('only_mutate =\n' + '\n'.join(f'    src/starshade_{package}/{m}' for m in only))
+    # The packages not mutated are copied as they are: mutmut takes src/ off sys.path.
+    lines.append('also_copy =\n' + '\n'.join(f'    src/{p.name}' for p in others))
+    lines.append('pytest_add_cli_args_test_selection =\n' + '\n'.join(f'    {t}' for t in tests))
+    lines.append('pytest_add_cli_args =\n    -p\n    no:cacheprovider\n    -q')
+    return '\n'.join(lines) + '\n'
+
+
+def _prepare(package: str, only: list[str], tests: list[str]) -> Path:
+    work = WORK / package
+    work.mkdir(parents=True, exist_ok=True)
+    for name in ('src', 'tests'):
+        link = work / name
+        if not link.exists():
+            link.symlink_to(ROOT / name)
+    cfg = work / 'setup.cfg'
+    text = _setup_cfg(package, only, tests)
+    if cfg.is_file() and cfg.read_text() != text and (work / 'mutants').exists():
+        shutil.rmtree(work / 'mutants')         # another selection: start afresh
+    cfg.write_text(text)
+    return work
+
+
+def _equivalent() -> dict[str, str]:
+    if not EQUIVALENT.is_file():
+        return {}
+    out = {}
+    for line in EQUIVALENT.read_text().splitlines():
+        if line.strip() and not line.startswith('#'):
+            name, _, reason = line.partition('\t')
+            out[name.strip()] = reason.strip()
+    return out
+
+
+def _results(work: Path, mutmut: str) -> dict[str, str]:
+    text = subprocess.run([mutmut, 'results', '--all', 'true'], cwd=work, capture_output=True, text=True,
+                          check=True).stdout
+    return {m.group(1): m.group(2) for m in map(RESULT.match, text.splitlines()) if m}
+
+
+def report(package: str, results: dict[str, str], equivalent: dict[str, str]) -> list[str]:
+    """Markdown rows (module, mutants, killed, survived, equivalent, other, score) of one package."""
+    by_module: dict[str, Counter] = defaultdict(Counter)
+    for name, status in results.items():
+        module = name.split('.x_')[0].split('.xǁ')[0]
+        if status == 'survived' and name in equivalent:
+            status = 'equivalent'
+        by_module[module][status] += 1
+    rows = []
+    total = Counter()
+    for module, c in sorted(by_module.items()):
+        total.update(c)
+        rows.append(_row(module, c))
+    rows.append(_row(f'**starshade_{package}**', total))
+    return rows
+
+
+def _row(name: str, c: Counter) -> str:
+    n = sum(c.values())
+    other = n - c['killed'] - c['survived'] - c['equivalent']
+    relevant = n - c['equivalent']
+    score = f'{100.0 * c["killed"] / relevant:.1f} %' if relevant else '–'
+    return f'| {name} | {n} | {c["killed"]} | {c["survived"]} | {c["equivalent"]} | {other} | {score} |'
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('packages', nargs='*', default=list(PACKAGES), choices=PACKAGES)
+    ap.add_argument('--only', nargs='*', default=[], help='modules of the package to mutate (default: all)')
+    ap.add_argument('--tests', nargs='*', default=[], help='test files to run (default: tests/<package>)')
+    ap.add_argument('--max-children', type=int, default=1, help='parallel mutant runs')
+    ap.add_argument('--report-only', action='store_true', help='tabulate the results of earlier runs')
+    args = ap.parse_args()
+    mutmut = str(Path(sys.executable).with_name('mutmut'))
+    if not Path(mutmut).exists():
+        print('error: mutmut is not installed: .venv/bin/pip install mutmut==3.8.1', file=sys.stderr)
+        return 2
+    equivalent = _equivalent()
+    print('| module | mutants | killed | survived | equivalent | no tests / timeout / other | score |')
+    print('|---|---|---|---|---|---|---|')
+    for package in args.packages:
+        work = _prepare(package, args.only, args.tests or [f'tests/{package}'])
+        if not args.report_only:
+            env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
+            subprocess.run(['nice', '-n', '19', mutmut, 'run', '--max-children', str(args.max_children)],
+                           cwd=work, env=env, check=False, stdout=sys.stderr)
+        for row in report(package, _results(work, mutmut), equivalent):
+            print(row)
+    return 0
+
+
+if __name__ == '__main__':
+    _bootstrap.ensure_venv()
+    sys.exit(main())
