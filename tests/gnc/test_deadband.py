@@ -388,3 +388,21 @@ def test_cross_field_checks(overrides, key):
     with pytest.raises(ParameterError) as e:
         ControllerConfig.from_params(validate(CONTROLLER_PARAMS, overrides))
     assert e.value.key == key
+
+
+@pytest.mark.parametrize('p', [(0.3, 0.4), (-0.5, 0.1), (0.0, 0.0)])
+def test_plan_without_acceleration_knowledge_falls_to_the_nearest_boundary(p):
+    """With a zero acceleration estimate the current direction is taken as "down" (the well is the
+    nearest boundary point, straight out from the centre; below the well from the centre) and the
+    acceleration as `min_accel_mps2`. Independent reference: the vertical throw along that line,
+    away from the well, whose apex is the far side of the targeting circle: speed
+    √(2a(R + |p|)) (energy), drift v/a + √(4R/a) (rise, then the fall across the diameter)."""
+    ctl = controller()
+    a, R = ctl.config.min_accel_mps2, ctl.config.targeting_radius_m
+    p = np.array(p)
+    r = float(np.hypot(*p))
+    down = p / r if r > 0 else np.array([0.0, -1.0])
+    v0, drift = ctl.plan_lateral(p, np.zeros(2))
+    speed = math.sqrt(2.0 * a * (R + r))
+    assert np.allclose(v0, -speed * down, rtol=1e-9, atol=1e-15)
+    assert drift == pytest.approx(speed / a + math.sqrt(4.0 * R / a), rel=1e-9)
