@@ -9,8 +9,9 @@ modules) and runs that package's unit tests (tests/<package>/) against every mut
 directory .mutation/<package>/ (mutmut's `mutants/` copy lives there; nothing in src/ changes);
 `--tests` narrows the tests to those of the mutated modules.
 Runs under `nice -n 19`: it is CPU-heavy and the machine is shared. Prints a Markdown table of
-killed / survived per module and the score, killed / (mutants − equivalent); the equivalent
+killed / survived per module and the score; the equivalent
 mutants are listed with their reason in scripts/mutation_equivalent.txt (`name<TAB>reason`).
+Score: killed / (killed + survived) over the mutants run so far, equivalent ones excluded.
 Needs mutmut in the venv (`.venv/bin/pip install mutmut==3.8.1`). Re-running resumes: mutmut
 keeps its results in the work directory.
 """
@@ -96,10 +97,11 @@ def report(package: str, results: dict[str, str], equivalent: dict[str, str]) ->
 
 def _row(name: str, c: Counter) -> str:
     n = sum(c.values())
-    other = n - c['killed'] - c['survived'] - c['equivalent']
-    relevant = n - c['equivalent']
-    score = f'{100.0 * c["killed"] / relevant:.1f} %' if relevant else '–'
-    return f'| {name} | {n} | {c["killed"]} | {c["survived"]} | {c["equivalent"]} | {other} | {score} |'
+    other = n - c['killed'] - c['survived'] - c['equivalent'] - c['not checked']
+    checked = c['killed'] + c['survived']
+    score = f'{100.0 * c["killed"] / checked:.1f} %' if checked else '–'
+    return (f'| {name} | {n} | {c["not checked"]} | {c["killed"]} | {c["survived"]} | {c["equivalent"]} | '
+            f'{other} | {score} |')
 
 
 def main() -> int:
@@ -115,8 +117,8 @@ def main() -> int:
         print('error: mutmut is not installed: .venv/bin/pip install mutmut==3.8.1', file=sys.stderr)
         return 2
     equivalent = _equivalent()
-    print('| module | mutants | killed | survived | equivalent | no tests / timeout / other | score |')
-    print('|---|---|---|---|---|---|---|')
+    print('| module | mutants | not yet run | killed | survived | equivalent | timeout / no tests / other | score |')
+    print('|---|---|---|---|---|---|---|---|')
     for package in args.packages:
         work = _prepare(package, args.only, args.tests or [f'tests/{package}'])
         if not args.report_only:
