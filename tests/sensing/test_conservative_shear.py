@@ -3,6 +3,7 @@ scaled to a best 3σ of 0.30 m. Statistics over many samples with tolerances fro
 Its cost per sample is measured by scripts/bench.py (`shear_and_range_observe`), not asserted here."""
 import numpy as np
 import pytest
+from scipy.integrate import trapezoid
 
 from starshade_msgs_py.params import validate
 from starshade_msgs_py.types import NS_PER_S, RelativeAcceleration, RelativeState
@@ -64,7 +65,7 @@ def test_reported_sigma_near_the_centre_under_reports_as_the_curve_predicts():
     sigma_true = curve.sigma_3_at(0.0) / 3
     r = np.linspace(0.0, 8 * sigma_true, 4001)
     rayleigh = r / sigma_true ** 2 * np.exp(-r ** 2 / (2 * sigma_true ** 2))
-    expected = np.trapezoid(rayleigh * np.array([curve.sigma_3_at(x) / 3 for x in r]), r)
+    expected = trapezoid(rayleigh * np.array([curve.sigma_3_at(x) / 3 for x in r]), r)
     sigma = reported[:, 1]
     assert sigma.mean() < sigma_true
     assert abs(sigma.mean() - expected) < 5 * sigma.std() / np.sqrt(sigma.size)
