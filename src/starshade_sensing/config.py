@@ -56,9 +56,9 @@ SHEAR_PARAMS: tuple[ParamSpec, ...] = (
               minimum=1e-4, maximum=10.0),
     ParamSpec('conservative.sigma_reported_at', 'measured',
               "conservative model: where the reported σ is read off the curve: 'measured' offset (what "
-              "the flight software can know, the default) or 'true' offset (a truth-model diagnostic: "
+              "the flight software can know, the default) or 'truth', the true offset (a truth-model diagnostic: "
               "the noise-dependent weights of 'measured' bias the filter's acceleration estimate, see "
-              "docs/estimator_consistency.md)", choices=('measured', 'true')),
+              "docs/estimator_consistency.md)", choices=('measured', 'truth')),
     ParamSpec('image.band', 'blue', 'LOWFS image model: starshade science band (sets geometry)',
               choices=('blue', 'green', 'red')),
     ParamSpec('image.star_magnitude', 8.0,
@@ -136,7 +136,7 @@ class ShearConfig:
     sensor_model: str
     timing: TimingConfig
     best_sigma_3_m: float           # conservative model, m
-    sigma_reported_at: str          # conservative model: 'measured' or 'true' offset
+    sigma_reported_at: str          # conservative model: 'measured' or 'truth' (offset)
     band: str                       # image model
     star_magnitude: float
     spot_snr: float                 # 0 = from the star magnitude

@@ -56,7 +56,7 @@ class ConservativeShearModel:
 
     def __init__(self, config: ShearConfig):
         self.curve = load_conservative_curve(config.best_sigma_3_m)
-        self._report_at_truth = config.sigma_reported_at == 'true'
+        self._report_at_truth = config.sigma_reported_at == 'truth'
 
     def measure(self, true_xy: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
         """One noisy sample.
@@ -75,7 +75,7 @@ class ConservativeShearModel:
             reported covariance σ_r²·I, m², σ_r being the curve at the measured offset: the sensor
             can only know where it measured the starshade. Near the centre, where the curve has
             its local maximum, that under-reports the error (by 12 % at 0 m). With
-            `conservative.sigma_reported_at: true` (a truth-model diagnostic) σ_r = σ.
+            `conservative.sigma_reported_at: truth` (a truth-model diagnostic) σ_r = σ.
         """
         sigma = self.curve.sigma_3_at(float(np.hypot(*true_xy))) / 3.0
         measured = true_xy + sigma * rng.standard_normal(2)
