@@ -45,9 +45,6 @@ def tracked_text_files() -> list[Path]:
 
 
 FILES = tracked_text_files()
-# Named by code on main whose document is still on its way (issue 11's estimator consistency
-# report); remove the entry once the file exists.
-PENDING = {'docs/estimator_consistency.md'}
 THIS = Path(__file__).resolve()
 
 
@@ -65,7 +62,7 @@ def _problems(path: Path) -> list[str]:
             target = m.group(1).rstrip('.')
             if '*' in target or '<' in target:
                 continue
-            if target not in PENDING and not (ROOT / target).exists() and not (path.parent / target).exists():
+            if not (ROOT / target).exists() and not (path.parent / target).exists():
                 found.append(f'{where}: {target} does not exist')
         if path.suffix == '.md':
             for m in MD_LINK.finditer(line):
