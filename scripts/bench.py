@@ -6,7 +6,6 @@ per-step timings of the cores. Numbers, not assertions: quote them in notes.
     python scripts/bench.py [--duration 21600] [--skip-dds] [--out runs/bench]
 """
 import argparse
-import json
 import os
 import resource
 import subprocess
@@ -17,6 +16,8 @@ from pathlib import Path
 import _bootstrap
 
 _bootstrap.ensure_venv()
+
+from starshade_msgs_py import jsonio
 
 
 def _dir_mb(path: Path) -> float:
@@ -32,7 +33,7 @@ def _run_formation(args: list[str]) -> tuple[dict, float, float]:
     wall = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     out = Path(args[args.index('--out') + 1])
-    return json.loads((out / 'summary.json').read_text()), wall, peak / 1024.0
+    return jsonio.loads((out / 'summary.json').read_text()), wall, peak / 1024.0
 
 
 def _core_timings(n: int = 3000) -> dict[str, float]:

@@ -17,8 +17,8 @@ import _bootstrap
 _bootstrap.ensure_venv()
 
 import argparse
-import json
 
+from starshade_msgs_py import jsonio
 from starshade_sim.live.faults import KINDS, FaultError, RoguePublisher, check_kinds
 
 
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
         print(f'error: {e}', file=sys.stderr)
         return 1
     for s in sent:
-        print(json.dumps({'tick_s': s.tick_ns / 1e9, 'kind': s.kind, 'stamp_ns': s.stamp_ns}), flush=True)
+        print(jsonio.dumps({'tick_s': s.tick_ns / 1e9, 'kind': s.kind, 'stamp_ns': s.stamp_ns}), flush=True)
     return 0 if len(sent) == args.count * len(kinds) else 1
 
 

@@ -19,7 +19,6 @@ report.md; `run()` does all of it plus the plots. Conventions (docs/bag_tools.md
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import re
 import sys
@@ -31,6 +30,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from starshade_msgs_py import jsonio
 from starshade_msgs_py.diagnostics import DiagMessage, is_rejection
 from starshade_msgs_py.requirements import (
     CORRECTION_REASON,
@@ -453,17 +453,6 @@ def render_markdown(report: dict, plots: list[str]) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def _json_safe(obj):
-    """NaN/inf → None everywhere (JSON has no NaN; a rogue NaN thruster command may be recorded)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj
-
-
 def find_run_params(bag_path: str | Path) -> dict:
     """The recorder's parameters (`/**` then `recorder`) from RUN_DIR/params.yaml, or {}."""
     p = Path(bag_path)
@@ -489,7 +478,7 @@ def find_summary(bag_path: str | Path) -> dict | None:
     for cand in (base.parent / 'summary.json', base / 'summary.json'):
         if cand.is_file():
             try:
-                return json.loads(cand.read_text())
+                return jsonio.loads(cand.read_text())
             except (OSError, ValueError):
                 return None
     return None
@@ -510,7 +499,7 @@ def run(bag_path: str | Path, out_dir: str | Path, *, distance_m: float | None =
         from starshade_sim.bag.plots import make_plots  # noqa: PLC0415
         pngs = make_plots(data, report, out)
     report['plots'] = [Path(p).name for p in pngs]
-    (out / 'report.json').write_text(json.dumps(_json_safe(report), indent=1, allow_nan=False))
+    jsonio.write_json(out / 'report.json', report, indent=1)
     (out / 'report.md').write_text(render_markdown(report, pngs))
     return report
 

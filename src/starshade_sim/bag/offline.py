@@ -24,7 +24,6 @@ and on the re-run estimates (the decisions a changed filter would have led to, o
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +35,7 @@ import yaml
 from starshade_gnc.config import CONTROLLER_PARAMS, ESTIMATOR_PARAMS, ControllerConfig, EstimatorConfig
 from starshade_gnc.deadband import DeadbandController
 from starshade_gnc.estimator import Estimator
+from starshade_msgs_py import jsonio
 from starshade_msgs_py.decode import (
     delta_v_from_msg,
     estimate_from_msgs,
@@ -256,7 +256,7 @@ def run(bag_path, out_dir=None, *, params_file=None, from_start: bool = False) -
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / 'offline.json').write_text(json.dumps(rep, indent=1))
+        jsonio.write_json(out / 'offline.json', rep, indent=1)
         (out / 'offline.md').write_text(render_markdown(rep))
     return rep
 

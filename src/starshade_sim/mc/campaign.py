@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
 import logging
 import os
 import subprocess
@@ -35,7 +34,7 @@ import yaml
 from distributed import Client, LocalCluster, as_completed, get_worker
 from tqdm import tqdm
 
-from starshade_msgs_py.jsonio import json_default
+from starshade_msgs_py import jsonio
 from starshade_sim.run import dispersions
 from starshade_sim.run.graph import DomainBusy, GraphRun
 from starshade_sim.run.inprocess import run_inprocess
@@ -217,7 +216,7 @@ def load_config(out: Path) -> CampaignConfig:
     path = out / CONFIG_FILE
     if not path.is_file():
         raise CampaignError(f'{out}: no {CONFIG_FILE}; not a campaign directory')
-    saved = dict(json.loads(path.read_text())['config'])
+    saved = dict(jsonio.loads(path.read_text())['config'])
     saved.pop('scenario_sha256', None)
     saved['overrides'] = [tuple(o) for o in saved['overrides']]
     return CampaignConfig(**saved)
@@ -256,7 +255,7 @@ def load_record(path: Path) -> dict[str, Any] | None:
     """A run file, or None if it is missing or unreadable (a run interrupted while being written
     is simply run again)."""
     try:
-        return json.loads(path.read_text())
+        return jsonio.loads(path.read_text())
     except (OSError, ValueError):
         return None
 
@@ -271,7 +270,7 @@ def write_record(out: Path, record: dict[str, Any]) -> Path:
     path = run_path(out, record)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix('.json.tmp')
-    tmp.write_text(json.dumps(record, indent=1, default=json_default) + '\n')
+    jsonio.write_json(tmp, record, indent=1)
     os.replace(tmp, path)
     return path
 
@@ -280,14 +279,14 @@ def check_resume(config: CampaignConfig, out: Path) -> None:
     """Refuse to add runs of a different campaign to `out`; record the config otherwise."""
     path = out / CONFIG_FILE
     if path.is_file():
-        previous = json.loads(path.read_text())
+        previous = jsonio.loads(path.read_text())
         mine = config.identity()
         diff = [k for k in mine if previous.get('identity', {}).get(k) != mine[k]]
         if diff:
             raise CampaignError(f'{out} holds a different campaign (differs in: {", ".join(diff)}); '
                                 f'choose another --out')
     out.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({'identity': config.identity(), 'config': config.to_json()}, indent=1) + '\n')
+    jsonio.write_json(path, {'identity': config.identity(), 'config': config.to_json()}, indent=1)
 
 
 @contextlib.contextmanager
@@ -342,7 +341,7 @@ def run_campaign(config: CampaignConfig, out: Path, client: Any,
               'wall_s': wall, 'runs_per_min': 60.0 * len(todo) / wall if todo and wall > 0 else None,
               'workers': len(client.scheduler_info().get('workers', {}))}
     with open(out / SESSIONS_FILE, 'a') as f:
-        f.write(json.dumps(timing) + '\n')
+        f.write(jsonio.dumps(timing) + '\n')
     return timing
 
 
@@ -368,7 +367,7 @@ def code_version() -> dict[str, Any]:
 def load_sessions(out: Path) -> list[dict[str, Any]]:
     """Every session that executed runs into `out`, oldest first."""
     path = out / SESSIONS_FILE
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+    return [jsonio.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
 
 
 def collect(config: CampaignConfig, out: Path) -> dict[str, list[dict[str, Any]]]:

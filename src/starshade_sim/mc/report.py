@@ -17,7 +17,6 @@ sensitivity ranks factors on the steady-state loss and also reports the other tw
 """
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from starshade_msgs_py.jsonio import json_default
+from starshade_msgs_py import jsonio
 from starshade_msgs_py.requirements import (
     CORRECTION_REASON,
     LATERAL_REQUIREMENT_M,
@@ -65,7 +64,7 @@ def steady_drifts(summary: dict[str, Any]) -> list[float]:
 def mean_drifts(summary: dict[str, Any]) -> dict[str, float]:
     """A run's mean drift over all its drifts, its nominal ones and its steady-state ones."""
     steady = steady_drifts(summary)
-    return {'all': summary['mean_drift_s'], 'nominal': summary['mean_nominal_drift_s'],
+    return {'all': jsonio.as_float(summary['mean_drift_s']), 'nominal': jsonio.as_float(summary['mean_nominal_drift_s']),
             'steady': float(np.mean(steady)) if steady else math.nan}
 
 
@@ -121,7 +120,7 @@ def correlation_sensitivity(records: list[dict[str, Any]]) -> dict[str, Any]:
     factor scores its best feature on the steady-state loss."""
     runs = [r for r in records if is_complete(r)
             and all(math.isfinite(v) for v in mean_drifts(r['summary']).values())]
-    losses = {k: np.array([r['summary']['ideal_drift_s'] - mean_drifts(r['summary'])[k] for r in runs])
+    losses = {k: np.array([jsonio.as_float(r['summary']['ideal_drift_s']) - mean_drifts(r['summary'])[k] for r in runs])
               for k in LOSSES}
     table = [run_features(r) for r in runs]
     features: list[dict[str, Any]] = []
@@ -162,9 +161,9 @@ def ofat_sensitivity(by_variant: dict[str, list[dict[str, Any]]]) -> dict[str, A
             continue
         variants[name] = {
             'n_runs': len(pairs),
-            'mean_drift_s': float(np.mean([v['mean_drift_s'] for v, _ in pairs])),
-            'baseline_mean_drift_s': float(np.mean([b['mean_drift_s'] for _, b in pairs])),
-            'mean_drift_change_s': float(np.mean([v['mean_drift_s'] - b['mean_drift_s'] for v, b in pairs])),
+            'mean_drift_s': float(np.mean([jsonio.as_float(v['mean_drift_s']) for v, _ in pairs])),
+            'baseline_mean_drift_s': float(np.mean([jsonio.as_float(b['mean_drift_s']) for _, b in pairs])),
+            'mean_drift_change_s': float(np.mean([jsonio.as_float(v['mean_drift_s']) - jsonio.as_float(b['mean_drift_s']) for v, b in pairs])),
             'steady_drift_s': float(np.mean([mean_drifts(v)['steady'] for v, _ in pairs])),
             'baseline_steady_drift_s': float(np.mean([mean_drifts(b)['steady'] for _, b in pairs])),
             'steady_drift_spread_s': spread([mean_drifts(v)['steady'] for v, _ in pairs]),
@@ -191,7 +190,7 @@ def convergence(records: list[dict[str, Any]]) -> dict[str, list[float]]:
     worst, passed = 0.0, 0
     for n, s in enumerate(runs, start=1):
         pooled += s['drift_times_s']
-        if math.isfinite(s['mean_drift_s']):
+        if math.isfinite(jsonio.as_float(s['mean_drift_s'])):
             means.append(s['mean_drift_s'])
         worst = max(worst, s['max_lateral_m'])
         passed += bool(s['requirement_met'])
@@ -219,7 +218,7 @@ def summarize(config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]
         corrected += b
     drifts = nominal + corrected
     steady = [d for x in s for d in steady_drifts(x)]
-    ideal = float(np.mean([x['ideal_drift_s'] for x in s])) if s else math.nan
+    ideal = float(np.mean([jsonio.as_float(x['ideal_drift_s']) for x in s])) if s else math.nan
     pooled = float(np.mean(drifts)) if drifts else math.nan
     dv, prop = [x['delta_v_total_mps'] for x in s], [x['propellant_used_kg'] for x in s]
     rss = [x.get('peak_rss_mb', x.get('peak_rss_total_mb')) for x in s]
@@ -245,7 +244,7 @@ def summarize(config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]
             'all': _stats(drifts), 'nominal': _stats(nominal), 'after_correction': _stats(corrected),
             'steady_nominal': _stats(steady), 'settle_s': SETTLE_S,
             'per_run_mean_s': [x['mean_drift_s'] for x in s], 'per_run_ideal_s': [x['ideal_drift_s'] for x in s],
-            'mean_lateral_accel_mps2': float(np.mean([x['mean_lateral_accel_mps2'] for x in s])) if s else math.nan,
+            'mean_lateral_accel_mps2': float(np.mean([jsonio.as_float(x['mean_lateral_accel_mps2']) for x in s])) if s else math.nan,
         },
         'burns': {'per_run': _stats([x['burns'] for x in s]),
                   'correction_total': int(sum(x['correction_burns'] for x in s)),
@@ -266,7 +265,7 @@ def summarize(config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]
 def write_report(out: Path, config: CampaignConfig, by_variant: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """Write campaign.json, plots/*.png and campaign.md; return the numbers."""
     report = summarize(config, by_variant, load_sessions(out))
-    (out / 'campaign.json').write_text(json.dumps(report, indent=1, default=json_default) + '\n')
+    jsonio.write_json(out / 'campaign.json', report, indent=1)
     plots = out / 'plots'
     plots.mkdir(exist_ok=True)
     _plot_all(report, by_variant, plots)

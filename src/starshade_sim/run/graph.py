@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import json
 import os
 import signal
 import subprocess
@@ -14,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from starshade_msgs_py import jsonio
 from starshade_msgs_py.decode import estimate_from_msgs
 from starshade_msgs_py.stamps import header_ns, ns_to_s
 from starshade_msgs_py.topics import (
@@ -233,7 +233,7 @@ class GraphRun:
             self.stop_all()
             monitor.destroy_node()
             rclpy.try_shutdown()
-        stats = json.loads(self.stats_path.read_text()) if self.stats_path.is_file() else {}
+        stats = jsonio.loads(self.stats_path.read_text()) if self.stats_path.is_file() else {}
         if stats:
             startup = (self._first_tick_wall or wall0) - wall0
             loop = wall - startup
