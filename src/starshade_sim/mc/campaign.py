@@ -86,11 +86,8 @@ class RunSpec:
 
 
 def scenario_with(path: str | None, overrides: tuple[Override, ...]) -> Scenario:
-    """Load a scenario and apply (node, key, value) overrides, revalidating each."""
-    scenario = load_scenario(path)
-    for node, key, value in overrides:
-        scenario = scenario.with_params(node, **{key: value})
-    return scenario
+    """Load a scenario, apply all (node, key, value) overrides, then validate it once."""
+    return load_scenario(path).with_overrides(overrides)
 
 
 def parse_override(text: str) -> Override:

@@ -51,14 +51,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _apply_sets(scenario, sets: list[str]):
-    for item in sets:
-        key, sep, value = item.partition('=')
-        node, dot, name = key.partition('.')
-        if not sep or not dot or not name:
-            raise ScenarioError(f'--set {item}: expected NODE.KEY=VALUE')
-        scenario = scenario.with_params(node, **{name: yaml.safe_load(value)})
-    return scenario
+def _parse_set(item: str) -> tuple[str, str, Any]:
+    key, sep, value = item.partition('=')
+    node, dot, name = key.partition('.')
+    if not sep or not dot or not name:
+        raise ScenarioError(f'--set {item}: expected NODE.KEY=VALUE')
+    return node, name, yaml.safe_load(value)
+
+
+def _apply_sets(scenario: Scenario, sets: list[str]) -> Scenario:
+    """All --set overrides applied together, then the scenario validated once (order-free)."""
+    return scenario.with_overrides([_parse_set(item) for item in sets])
 
 
 def main(argv: list[str] | None = None) -> int:

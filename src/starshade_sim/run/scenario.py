@@ -9,6 +9,7 @@ dispersions, read by the orchestrator only).
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -99,11 +100,28 @@ class Scenario:
 
     def with_params(self, node: str, **values: Any) -> Scenario:
         """A copy with some parameters of one node (or of `dispersions`) replaced, revalidated."""
-        if node not in CORE_SPECS and node != DISPERSIONS:
-            raise ScenarioError(f'{self.source}: {node}: unknown node (known: {", ".join(sorted(CORE_SPECS))}, '
-                                f'{DISPERSIONS})')
+        return self.with_overrides([(node, key, value) for key, value in values.items()])
+
+    def with_overrides(self, overrides: Iterable[tuple[str, str, Any]]) -> Scenario:
+        """A copy with every (node, key, value) applied first and the whole validated once, so
+        the order of the overrides never matters (inner and outer threshold moved together).
+
+        Parameters
+        ----------
+        overrides : iterable of (str, str, Any)
+            Node name (or `dispersions`), parameter name, new value.
+
+        Returns
+        -------
+        Scenario
+            The revalidated copy; raises ScenarioError for an unknown node or a refused value.
+        """
         raw = copy.deepcopy(self.raw)
-        raw.setdefault(node, {}).update(values)
+        for node, key, value in overrides:
+            if node not in CORE_SPECS and node != DISPERSIONS:
+                raise ScenarioError(f'{self.source}: {node}: unknown node (known: '
+                                    f'{", ".join(sorted(CORE_SPECS))}, {DISPERSIONS})')
+            raw.setdefault(node, {})[key] = value
         return _checked(Scenario(self.source, raw))
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from starshade_sim.run.orchestrator import main
+from starshade_sim.run.orchestrator import _apply_sets, main
 from starshade_sim.run.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, parse_scenario
 from starshade_sim.run.setup import prepare_run
 
@@ -106,3 +106,15 @@ def test_estimator_mass_is_the_scenarios_known_mass():
         'estimator']['burn.nominal_mass_kg'] == 6600.0
     explicit = load_scenario(None).with_params('estimator', **{'burn.nominal_mass_kg': 2000.0})
     assert prepare_run(explicit, 1, 10.0).node_params['estimator']['burn.nominal_mass_kg'] == 2000.0
+
+
+def test_set_overrides_apply_together_then_validate_once():
+    # Alone, outer 0.3 is below the default targeting radius 0.7 and is refused; with the radius
+    # lowered by a later --set the whole is valid, whatever the order.
+    sets = ['deadband_controller.inner_threshold_m=0.25', 'deadband_controller.outer_threshold_m=0.3',
+            'deadband_controller.targeting_radius_m=0.25']
+    for order in (sets, sets[::-1]):
+        params = _apply_sets(load_scenario(), order).params('deadband_controller')
+        assert (params['inner_threshold_m'], params['outer_threshold_m'], params['targeting_radius_m']) == (0.25, 0.3, 0.25)
+    with pytest.raises(ScenarioError, match='targeting_radius_m'):
+        _apply_sets(load_scenario(), sets[:2])
