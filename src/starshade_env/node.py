@@ -3,8 +3,14 @@ waits for the allocator's tick-k `/gnc/thruster_cmd` (or a wall-clock timeout, t
 reports), steps the truth model by 1 s, and goes on to tick k+1."""
 from __future__ import annotations
 
-from collections import deque
+from collections import defaultdict, deque
+from dataclasses import dataclass
+from typing import Any
 
+from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.parameter import Parameter
+
+from starshade_msgs_py import jsonio
 from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.params import component_rng
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
@@ -17,12 +23,21 @@ from .config import PARAMS, EnvConfig
 from .environment import Environment
 
 
+@dataclass
+class _ScheduledSet:
+    """The --set-at parameter sets of one node at one tick, on their way to it."""
+    node: str
+    updates: dict[str, Any]
+    client: Any
+    future: Any = None
+
+
 class EnvironmentNode(GraphNode):
     """The environment node shell: sim time, the lockstep and the truth topics."""
     defer_inputs = False     # it starts the chain (see GraphNode)
 
     def __init__(self):
-        super().__init__(NODE_ENV, (*PARAMS, *NODE_SHELL_PARAMS[NODE_ENV]))
+        super().__init__(NODE_ENV, (*PARAMS, *NODE_SHELL_PARAMS[NODE_ENV]))   # no live core parameter
         p = self.params
         self.core = Environment(EnvConfig.from_params(p), component_rng(p['seed'], NODE_ENV))
         self.ticks = int(round(p['duration_s']))
@@ -43,6 +58,12 @@ class EnvironmentNode(GraphNode):
         self.finished = False
         self.exit_code = 0
         self._finish_at: float | None = None
+        # tick -> node -> {key: value}: one atomic set per node and tick (as in-process)
+        self.schedule: dict[int, dict[str, dict[str, Any]]] = defaultdict(dict)
+        for tick, node, key, value in jsonio.loads(p['schedule.sets']):
+            self.schedule[int(tick)].setdefault(node, {})[key] = value
+        self._set_clients: dict[str, object] = {}
+        self._held: tuple[int, list[_ScheduledSet]] | None = None     # a tick waiting for its sets
         self._poll = self.create_timer(0.01, self._tick_timer, clock=STEADY)
 
     # ----------------------------------------------------------------- inputs
@@ -74,6 +95,12 @@ class EnvironmentNode(GraphNode):
                 self.exit_code = 1
                 self._finish(now)
             return
+        if self._held is not None:
+            k, pending = self._held
+            if self._sets_answered(k, pending):
+                self._held = None
+                self._publish_tick(k)
+            return
         if self._waiting_to_publish is not None and now >= self._waiting_to_publish[1]:
             k = self._waiting_to_publish[0]
             self._waiting_to_publish = None
@@ -92,15 +119,57 @@ class EnvironmentNode(GraphNode):
     _waiting_to_publish: tuple[int, float] | None = None
     _awaiting_command = False
 
+    def _hold_for_sets(self, k: int) -> bool:
+        """Start the parameter sets scheduled for tick k; True if tick k must wait for answers.
+        Every node has finished tick k−1 when tick k is due, so a set acknowledged before /clock
+        k goes out is in force at tick k in every node: the same tick as in-process."""
+        sets = self.schedule.pop(k, None)
+        if not sets:
+            return False
+        pending = []
+        for node, updates in sets.items():
+            if node == self.get_name():
+                reason = self.live.propose(updates)
+                if reason is not None:
+                    self.get_logger().error(f'scheduled set at tick {k} refused: {reason}')
+                continue
+            if node not in self._set_clients:
+                self._set_clients[node] = self.create_client(SetParametersAtomically,
+                                                             f'/{node}/set_parameters_atomically')
+            pending.append(_ScheduledSet(node, updates, self._set_clients[node]))
+        self._held = (k, pending)
+        return bool(pending)
+
+    def _sets_answered(self, k: int, pending: list[_ScheduledSet]) -> bool:
+        """Send what can be sent (once the node's service is discovered); True when all answered."""
+        for s in pending:
+            if s.future is None and s.client.service_is_ready():
+                s.future = s.client.call_async(SetParametersAtomically.Request(
+                    parameters=[Parameter(key, value=value).to_parameter_msg() for key, value in s.updates.items()]))
+        if not all(s.future is not None and s.future.done() for s in pending):
+            return False
+        for s in pending:
+            result = s.future.result().result
+            if not result.successful:
+                self.get_logger().error(f'scheduled set of {s.node} at tick {k} refused: {result.reason}')
+        return True
+
     def _publish_tick(self, k: int) -> None:
+        if self._held is None and self._hold_for_sets(k):
+            return
+        self._held = None
         self.k = k
         truth = self.core.truth()
         t = truth.stamp_ns
+        self.tick_handled(t)
+        changes = self.apply_live(t)
+        self.timeout_s = self.params['lockstep.timeout_s']
         self.pub('/clock').publish(ros.clock_msg(t))
         self.pub('/truth/telescope').publish(ros.telescope_msg(truth.telescope))
         self.pub('/truth/relative').publish(ros.relative_msg(truth.relative))
         self.pub('/truth/relative_accel').publish(ros.accel_msg(truth.relative_accel))
         self.pub('/truth/attitude').publish(ros.attitude_msg(truth.attitude))
+        self.publish_diagnostics(changes, t)
         self.t_published = wall_time()
         self._awaiting_command = True
         self._try_advance()

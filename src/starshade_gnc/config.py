@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from starshade_msgs_py.params import ParameterError, ParamSpec
+from starshade_msgs_py.params import ParameterError, ParamSpec, mark_live
 from starshade_msgs_py.spacecraft import THRUSTER_PARAMS, ThrusterLayout, layout_from_params
 from starshade_msgs_py.types import N_THRUSTERS
 
@@ -362,3 +362,17 @@ class AllocatorConfig:
             angle_bias_known_rad=np.array(p['dispersion.thrust_angle_bias_known_rad'],
                                           dtype=float).reshape(N_THRUSTERS, 2),
         )
+
+
+# Settable in flight (`ros2 param set`, `run_formation.py --set-at`): what a tuning engineer
+# touches and the core reads afresh at every step. Everything else is read-only mid-run.
+ESTIMATOR_PARAMS = mark_live(
+    ESTIMATOR_PARAMS, 'process.jerk_psd', 'process.velocity_psd', 'burn.max_delta_v_mps',
+    'burn.magnitude_3sigma_fraction', 'burn.angle_3sigma_rad', 'burn.velocity_floor_3sigma_mps',
+    'burn.window_s', 'burn.margin_s', 'gate.max_shear_m', 'gate.min_range_m', 'gate.max_range_m',
+    'gate.max_sigma_shear_m', 'gate.max_sigma_range_m', 'gate.nis_shear', 'gate.nis_range', 'gate.reopen_after')
+CONTROLLER_PARAMS = mark_live(
+    CONTROLLER_PARAMS, 'enabled', 'control_radius_m', 'inner_threshold_m', 'outer_threshold_m',
+    'targeting_radius_m', 'min_accel_mps2', 'min_burn_interval_s', 'calibration.gain', 'calibration.max_error',
+    'rate_deadzone_mps', 'longitudinal_cap_fraction')
+ALLOCATOR_PARAMS = mark_live(ALLOCATOR_PARAMS, 'max_delta_v_mps', 'propellant_weight')

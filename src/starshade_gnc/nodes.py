@@ -67,7 +67,8 @@ class EstimatorNode(GraphNode):
     estimates without what is missing and reports it."""
 
     def __init__(self):
-        super().__init__(NODE_ESTIMATOR, (*ESTIMATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ESTIMATOR]))
+        super().__init__(NODE_ESTIMATOR, (*ESTIMATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ESTIMATOR]),
+                         EstimatorConfig.from_params)
         self.core = load_plugin(NODE_ESTIMATOR, self.params['plugin'])(EstimatorConfig.from_params(self.params))
         p = self.params
         if p['restore.stamp_ns'] >= 0:      # restarted after a crash: resume from the last estimate
@@ -129,7 +130,7 @@ class EstimatorNode(GraphNode):
             msg = self.commands.take(previous_tick)
             command = ros.delta_v_from_msg(msg) if msg is not None else None
             self.clocks.popleft()
-            diags: list[Diagnostic] = []
+            diags: list[Diagnostic] = self.apply_live(t_ns)
             if command is None and not self.first_tick:
                 # The controller is dead or restarting: a burn it commanded may go unmodelled;
                 # the measurements (and, if need be, the gate's reset) correct the estimate.
@@ -137,6 +138,7 @@ class EstimatorNode(GraphNode):
                                         'no /gnc/delta_v_cmd message this tick',
                                         {'topic': '/gnc/delta_v_cmd', 'reason': 'input timeout'}))
             self.first_tick = False
+            self.tick_handled(t_ns)
             for queue, topic in ((self.shear, '/sensors/shear'), (self.range, '/sensors/range')):
                 if not queue:
                     diags.append(Diagnostic(t_ns, Level.WARN, NODE_ESTIMATOR, f'no {topic} message this tick',
@@ -160,7 +162,8 @@ class EstimatorNode(GraphNode):
 class ControllerNode(GraphNode):
     """The controller node shell: /gnc/estimate + /gnc/accel_estimate in, /gnc/delta_v_cmd out."""
     def __init__(self):
-        super().__init__(NODE_CONTROLLER, (*CONTROLLER_PARAMS, *NODE_SHELL_PARAMS[NODE_CONTROLLER]))
+        super().__init__(NODE_CONTROLLER, (*CONTROLLER_PARAMS, *NODE_SHELL_PARAMS[NODE_CONTROLLER]),
+                         ControllerConfig.from_params)
         self.core = load_plugin(NODE_CONTROLLER, self.params['plugin'])(ControllerConfig.from_params(self.params))
         self.pub('/gnc/delta_v_cmd')
         self.odom = StampedInbox()
@@ -173,15 +176,18 @@ class ControllerNode(GraphNode):
         inbox.put(msg)
         while (pair := _take_pair(self.odom, self.accel)) is not None:
             estimate = ros.estimate_from_msgs(*pair)
+            changes = self.apply_live(estimate.stamp_ns)
             step = self.core.step(estimate)     # the reason travels in its 'burn' diagnostic
+            self.tick_handled(estimate.stamp_ns)
             self.pub('/gnc/delta_v_cmd').publish(ros.delta_v_msg(step.command))
-            self.publish_diagnostics(step.diagnostics, estimate.stamp_ns)
+            self.publish_diagnostics(changes + step.diagnostics, estimate.stamp_ns)
 
 
 class AllocatorNode(GraphNode):
     """The allocator node shell: /gnc/delta_v_cmd + /sensors/attitude in, /gnc/thruster_cmd out."""
     def __init__(self):
-        super().__init__(NODE_ALLOCATOR, (*ALLOCATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ALLOCATOR]))
+        super().__init__(NODE_ALLOCATOR, (*ALLOCATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ALLOCATOR]),
+                         AllocatorConfig.from_params)
         self.core = load_plugin(NODE_ALLOCATOR, self.params['plugin'])(AllocatorConfig.from_params(self.params))
         self.pub('/gnc/thruster_cmd')
         self.commands = StampedInbox()
@@ -194,9 +200,11 @@ class AllocatorNode(GraphNode):
         inbox.put(msg)
         while (pair := _take_pair(self.commands, self.attitudes)) is not None:
             command = ros.delta_v_from_msg(pair[0])
+            changes = self.apply_live(command.stamp_ns)
             step = self.core.step(command, ros.attitude_from_msg(pair[1]))
+            self.tick_handled(command.stamp_ns)
             self.pub('/gnc/thruster_cmd').publish(ros.thruster_msg(step.thrusters))
-            self.publish_diagnostics(step.diagnostics, command.stamp_ns)
+            self.publish_diagnostics(changes + step.diagnostics, command.stamp_ns)
 
 
 def estimator_main(args=None) -> int:

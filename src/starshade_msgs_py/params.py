@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -29,7 +29,9 @@ class ParameterError(ValueError):
 class ParamSpec:
     """One parameter. Its type is the type of `default` (bool, int, float, str, or a list of
     float/int/str). `minimum`/`maximum` bound numbers and every element of number lists;
-    `length` fixes a list's length; `choices` restricts strings."""
+    `length` fixes a list's length; `choices` restricts strings. `live` parameters may change in
+    flight (`ros2 param set`, `run_formation.py --set-at`); every other one is read-only once the
+    node runs."""
     name: str
     default: Any
     description: str
@@ -37,6 +39,7 @@ class ParamSpec:
     maximum: float | None = None
     length: int | None = None
     choices: tuple[str, ...] | None = None
+    live: bool = False
 
     @property
     def kind(self) -> str:
@@ -109,6 +112,27 @@ COMMON_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('use_sim_time', True, 'follow /clock (always true in this graph)'),
     ParamSpec('seed', 0, 'run seed: every per-event random stream is derived from it', minimum=0),
 )
+
+
+def mark_live(specs: Sequence[ParamSpec], *names: str) -> tuple[ParamSpec, ...]:
+    """`specs` with the parameters `names` marked live (settable in flight).
+
+    Parameters
+    ----------
+    specs : sequence of ParamSpec
+        A component's parameters.
+    *names : str
+        The ones its core reads afresh at every step, so a new config takes effect at once.
+
+    Returns
+    -------
+    tuple of ParamSpec
+        The same specs, those named with `live=True`; an unknown name raises KeyError.
+    """
+    unknown = set(names) - {s.name for s in specs}
+    if unknown:
+        raise KeyError(f'no such parameter: {", ".join(sorted(unknown))}')
+    return tuple(replace(s, live=True) if s.name in names else s for s in specs)
 
 
 def validate(specs: Sequence[ParamSpec], values: dict[str, Any], where: str = '') -> dict[str, Any]:

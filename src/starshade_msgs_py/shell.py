@@ -34,10 +34,13 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
                   minimum=1.0, maximum=30 * 86400.0),
         ParamSpec('lockstep.timeout_s', 5.0,
                   'wall time to wait for the allocator\'s command before coasting a tick without a burn (s)',
-                  minimum=0.01, maximum=600.0),
+                  minimum=0.01, maximum=600.0, live=True),
         ParamSpec('lockstep.start_timeout_s', 60.0,
                   'wall time to wait for every node to report ready before giving up (s)', minimum=1.0,
                   maximum=3600.0),
+        ParamSpec('schedule.sets', '[]',
+                  'live parameter sets to make before publishing a tick, as JSON [[tick, node, key, value], ...] '
+                  '(run_formation.py --set-at): the tick is held until every node acknowledged its set'),
         ParamSpec('realtime', False, 'pace ticks to the wall clock at 1 Hz (for watching with topic echo)'),
         ParamSpec('wait_for_nodes', [NODE_SHEAR, NODE_RANGE, NODE_ATTITUDE, NODE_ESTIMATOR, NODE_CONTROLLER,
                                      NODE_ALLOCATOR, NODE_RECORDER],
@@ -50,7 +53,7 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
     NODE_ESTIMATOR: (
         ParamSpec('input_timeout_s', 1.0,
                   'wall time to wait for a tick\'s shear and range messages before estimating without them (s)',
-                  minimum=0.001, maximum=600.0),
+                  minimum=0.001, maximum=600.0, live=True),
         ParamSpec('restore.stamp_ns', -1, 'restart from a published estimate at this sim time (ns); -1 = no',
                   minimum=-1),
         ParamSpec('restore.position_m', [0.0, 0.0, 0.0], 'restored position estimate, F (m)', length=3),

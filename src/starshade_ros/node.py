@@ -1,8 +1,10 @@
 """What every node shell shares: parameter declaration from `ParamSpec`s, reliable QoS, the
-start-up "ready" handshake, diagnostics publishing, wall-clock timers, and a `main` that turns
-parameter errors into exit code 2 and SIGINT/SIGTERM into a clean shutdown."""
+start-up "ready" handshake, diagnostics publishing (events, logged through the node's ROS logger
+to /rosout as well, and a 1 Hz heartbeat), wall-clock timers, and a `main` that turns parameter
+errors into exit code 2 and SIGINT/SIGTERM into a clean shutdown."""
 from __future__ import annotations
 
+import array
 import importlib
 import sys
 import time
@@ -10,15 +12,17 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from starshade_msgs_py.diagnostics import DiagMessage
+from starshade_msgs_py.diagnostics import DiagMessage, NodeHealth, is_rejection
+from starshade_msgs_py.live import LiveParameters
 from starshade_msgs_py.params import COMMON_PARAMS, ParameterError, ParamSpec, validate
+from starshade_msgs_py.stamps import ns_to_s
 from starshade_msgs_py.topics import QOS_DEPTH, SUBSCRIBERS, TOPIC_BY_NAME
 from starshade_msgs_py.types import Diagnostic, Level
 from starshade_ros import messages as ros
@@ -27,6 +31,9 @@ RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH, reliabil
                       durability=DurabilityPolicy.VOLATILE)
 STEADY = Clock(clock_type=ClockType.STEADY_TIME)
 READY_REPORT_PERIOD_S = 0.5
+HEARTBEAT_PERIOD_S = 1.0     # diagnostic_updater's default rate
+# Event statuses that are routine bookkeeping: logged at DEBUG, not INFO.
+_ROUTINE = (DiagMessage.READY, DiagMessage.ALLOCATION)
 
 
 def message_class(type_name: str) -> Any:
@@ -36,7 +43,8 @@ def message_class(type_name: str) -> Any:
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=spec.description)
+    # Read-only unless live: `ros2 param set` is then refused by rclpy itself, with its reason.
+    d = ParameterDescriptor(description=spec.description, read_only=not spec.live)
     if spec.minimum is not None and spec.maximum is not None and spec.kind in ('int', 'float'):
         if spec.kind == 'int':
             d.integer_range = [IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum), step=0)]
@@ -55,15 +63,23 @@ class GraphNode(Node):
     orchestrator restarts it mid-run. The environment and the recorder, which start the chain,
     set `defer_inputs = False`."""
     defer_inputs = True
+    core: Any = None        # the node's core; a live parameter set replaces its `config`
 
-    def __init__(self, name: str, specs: Sequence[ParamSpec]):
+    def __init__(self, name: str, specs: Sequence[ParamSpec], make_config: Callable[[dict], Any] | None = None):
         super().__init__(name, automatically_declare_parameters_from_overrides=False)
         self.params = self._declare(specs)
+        # Live parameters (see starshade_msgs_py.live): checked on set, put in force by
+        # `apply_live` at the node's next tick; `make_config` is its core's Config.from_params.
+        self.live = LiveParameters(name, specs, self.params, make_config)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._topic_publishers: dict[str, Any] = {}
         self._deferred_inputs: list[tuple[str, Callable[[Any], None], bool]] = []
         self._started = False
         self._last_ready_report = -READY_REPORT_PERIOD_S
         self.diagnostics_pub = self.pub('/diagnostics')
+        self.health = NodeHealth(name)
+        # Wall clock, not sim time: a monitor must hear a node whether or not sim time advances.
+        self._heartbeat_timer = self.create_timer(HEARTBEAT_PERIOD_S, self.publish_heartbeat, clock=STEADY)
         self._ready_timer = self.create_timer(self.params.get('ready_period_s', 0.2), self._report_ready,
                                               clock=STEADY)
 
@@ -78,9 +94,30 @@ class GraphNode(Node):
             default = list(spec.default) if isinstance(spec.default, (list, tuple)) else spec.default
             values[spec.name] = self.declare_parameter(spec.name, default, _descriptor(spec)).value
         values['seed'] = self.declare_parameter('seed', 0, ParameterDescriptor(
-            description='run seed')).value
+            description='run seed', read_only=True)).value
         values['use_sim_time'] = self.get_parameter('use_sim_time').value
         return validate(specs, values, where=self.get_name())
+
+    def _on_set_parameters(self, parameters: list) -> SetParametersResult:
+        if any(p.name == 'use_sim_time' for p in parameters):
+            return SetParametersResult(successful=False,
+                                       reason='use_sim_time: read-only: this graph always runs on /clock')
+        updates = {p.name: list(p.value) if isinstance(p.value, array.array) else p.value for p in parameters}
+        reason = self.live.propose(updates)
+        if reason is not None:
+            self.get_logger().warning(f'parameter set refused: {reason}')
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def apply_live(self, stamp_ns: int) -> list[Diagnostic]:
+        """Put accepted parameter sets in force at the tick stamped `stamp_ns` (the core gets its
+        new config); returns their `parameter set` diagnostics, to publish with the tick's."""
+        config, diags = self.live.apply(stamp_ns)
+        if diags:
+            self.params.update(self.live.values)
+            if config is not None:
+                self.core.config = config
+        return diags
 
     # --------------------------------------------------------------------- topics
     def pub(self, topic: str) -> Any:
@@ -102,9 +139,37 @@ class GraphNode(Node):
         self.create_subscription(message_class(TOPIC_BY_NAME[topic].type), topic, callback, RELIABLE, raw=raw)
 
     def publish_diagnostics(self, diags: list[Diagnostic], stamp_ns: int) -> None:
-        """Publish `diags` on /diagnostics (nothing when empty)."""
-        if diags:
-            self.diagnostics_pub.publish(ros.diagnostics_msg(diags, stamp_ns))
+        """Publish the event diagnostics `diags` on /diagnostics (nothing when empty), log each
+        through the node's logger, and publish a heartbeat at once if the node's level changed."""
+        if not diags:
+            return
+        self.diagnostics_pub.publish(ros.diagnostics_msg(diags, stamp_ns))
+        for d in diags:
+            self._log_event(d)
+        if self.health.events(diags):
+            self.publish_heartbeat()
+
+    def _log_event(self, d: Diagnostic) -> None:
+        values = ', '.join(f'{k}={v}' for k, v in d.values.items())
+        text = f'{d.message} at {ns_to_s(d.stamp_ns):.0f} s' + (f' ({values})' if values else '')
+        logger = self.get_logger()
+        if d.level >= Level.ERROR:
+            logger.error(text)
+        elif d.level == Level.WARN or is_rejection(d.message):
+            logger.warning(text)
+        elif d.message in _ROUTINE:
+            logger.debug(text)
+        else:
+            logger.info(text)
+
+    def tick_handled(self, stamp_ns: int) -> None:
+        """Account one tick this node handled (for its heartbeat only)."""
+        self.health.tick(stamp_ns)
+
+    def publish_heartbeat(self) -> None:
+        """Publish the node's status summary on /diagnostics (see `NodeHealth`)."""
+        status = self.health.heartbeat()
+        self.diagnostics_pub.publish(ros.diagnostics_msg([status], status.stamp_ns))
 
     # --------------------------------------------------------------------- start-up handshake
     def links_matched(self) -> bool:

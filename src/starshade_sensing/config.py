@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from starshade_msgs_py.params import ParameterError, ParamSpec
+from starshade_msgs_py.params import ParameterError, ParamSpec, mark_live
 
 ARCSEC_TO_RAD = math.pi / (180.0 * 3600.0)
 DEG_TO_RAD = math.pi / 180.0
@@ -189,3 +189,8 @@ class AttitudeSensorConfig:
         """Build from a dict returned by `validate(PARAMS, raw)`; cross-field checks raise ParameterError naming the key."""
         return cls(attitude_sigma_rad=p['attitude_sigma_3_arcsec'] / 3.0 * ARCSEC_TO_RAD,
                    rate_sigma_rad_s=p['rate_sigma_3_deg_s'] / 3.0 * DEG_TO_RAD)
+
+
+# Settable in flight (see starshade_gnc.config): the range noise level, which the core reads at
+# every sample. The shear and attitude models precompute from their noise levels: read-only.
+RANGE_PARAMS = mark_live(RANGE_PARAMS, 'sigma_3_m')

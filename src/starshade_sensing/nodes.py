@@ -22,8 +22,8 @@ class _TruthPairNode(GraphNode):
     """Pairs /truth/relative and /truth/relative_accel of the same tick, then `measure()`."""
     topic = ''
 
-    def __init__(self, name, specs):
-        super().__init__(name, specs)
+    def __init__(self, name, specs, make_config):
+        super().__init__(name, specs, make_config)
         self.pub(self.topic)
         self._relative: deque = deque()
         self._accel: deque = deque()
@@ -37,7 +37,9 @@ class _TruthPairNode(GraphNode):
         while self._relative and self._accel:
             relative = ros.relative_from_msg(self._relative.popleft())
             accel = ros.accel_from_msg(self._accel.popleft())
+            self.publish_diagnostics(self.apply_live(relative.stamp_ns), relative.stamp_ns)
             msg_out = self.measure(relative, accel)
+            self.tick_handled(relative.stamp_ns)
             if self._faults.random() >= self.params['fault.drop_fraction']:
                 self.pub(self.topic).publish(msg_out)
 
@@ -50,7 +52,7 @@ class ShearSensorNode(_TruthPairNode):
     topic = '/sensors/shear'
 
     def __init__(self):
-        super().__init__(NODE_SHEAR, (*SHEAR_PARAMS, *NODE_SHELL_PARAMS[NODE_SHEAR]))
+        super().__init__(NODE_SHEAR, (*SHEAR_PARAMS, *NODE_SHELL_PARAMS[NODE_SHEAR]), ShearConfig.from_params)
         self.core = ShearSensor(ShearConfig.from_params(self.params), component_rng(self.params['seed'], NODE_SHEAR))
 
     def measure(self, relative, accel):
@@ -63,7 +65,7 @@ class RangeSensorNode(_TruthPairNode):
     topic = '/sensors/range'
 
     def __init__(self):
-        super().__init__(NODE_RANGE, (*RANGE_PARAMS, *NODE_SHELL_PARAMS[NODE_RANGE]))
+        super().__init__(NODE_RANGE, (*RANGE_PARAMS, *NODE_SHELL_PARAMS[NODE_RANGE]), RangeConfig.from_params)
         self.core = RangeSensor(RangeConfig.from_params(self.params), component_rng(self.params['seed'], NODE_RANGE))
 
     def measure(self, relative, accel):
@@ -74,7 +76,8 @@ class RangeSensorNode(_TruthPairNode):
 class AttitudeSensorNode(GraphNode):
     """The attitude sensor node shell: /truth/attitude in, /sensors/attitude out."""
     def __init__(self):
-        super().__init__(NODE_ATTITUDE, (*ATTITUDE_PARAMS, *NODE_SHELL_PARAMS[NODE_ATTITUDE]))
+        super().__init__(NODE_ATTITUDE, (*ATTITUDE_PARAMS, *NODE_SHELL_PARAMS[NODE_ATTITUDE]),
+                         AttitudeSensorConfig.from_params)
         self.core = AttitudeSensor(AttitudeSensorConfig.from_params(self.params),
                                    component_rng(self.params['seed'], NODE_ATTITUDE))
         self.pub('/sensors/attitude')
@@ -82,7 +85,10 @@ class AttitudeSensorNode(GraphNode):
 
     def _on_attitude(self, msg) -> None:
         self.mark_started()
-        measured = self.core.observe(ros.attitude_from_msg(msg))
+        attitude = ros.attitude_from_msg(msg)
+        self.publish_diagnostics(self.apply_live(attitude.stamp_ns), attitude.stamp_ns)
+        measured = self.core.observe(attitude)
+        self.tick_handled(measured.stamp_ns)
         self.pub('/sensors/attitude').publish(ros.attitude_msg(measured))
 
 

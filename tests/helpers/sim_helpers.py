@@ -6,6 +6,8 @@ import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from starshade_msgs_py.diagnostics import HEARTBEAT_KEY
+
 
 def read_bag(bag: Path):
     counts, truth = {}, []
@@ -21,12 +23,14 @@ def read_bag(bag: Path):
 
 
 def read_diagnostics(bag: Path):
-    """(stamp ns, name, message, values) of every status on /diagnostics, sorted."""
+    """(stamp ns, name, message, values) of every event status on /diagnostics (heartbeats left
+    out: they follow the wall clock), sorted."""
     out = []
     with AnyReader([Path(bag)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         conns = [c for c in reader.connections if c.topic == '/diagnostics']
         for c, _, raw in reader.messages(connections=conns):
             m = reader.deserialize(raw, c.msgtype)
             t = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-            out += [(t, s.name, s.message, tuple((kv.key, kv.value) for kv in s.values)) for s in m.status]
+            out += [(t, s.name, s.message, tuple((kv.key, kv.value) for kv in s.values)) for s in m.status
+                    if not any(kv.key == HEARTBEAT_KEY for kv in s.values)]
     return sorted(out)

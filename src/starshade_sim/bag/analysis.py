@@ -183,6 +183,9 @@ def diagnostics_summary(data: RunData) -> dict:
         'rejected': dict(sorted(rejected.items())),
         'faults_total': int(sum(faults.values())),
         'faults': [{'status': k, 'count': n, 'first_t_s': first_seen[k]} for k, n in sorted(faults.items())],
+        'parameter_changes': [{'t_s': s.t_ns / NS, 'node': s.name, 'key': s.values.get('key'),
+                               'old': s.values.get('old'), 'new': s.values.get('new')}
+                              for s in data.statuses if s.message == DiagMessage.PARAMETER_SET],
     }
 
 
@@ -430,6 +433,8 @@ def _md_diagnostics(d: dict) -> list[str]:
     lines += [f'- {k}: {n}' for k, n in d['rejected'].items()]
     lines += ['', f'Faults (WARN/ERROR other than rejections): {d["faults_total"]}.']
     lines += [f'- {f["status"]}: {f["count"]} (first at t = {f["first_t_s"]:.0f} s)' for f in d['faults']]
+    lines += ['', f'Parameter changes in flight: {len(d["parameter_changes"])}.']
+    lines += [f'- t = {c["t_s"]:.0f} s {c["node"]}.{c["key"]}: {c["old"]} → {c["new"]}' for c in d['parameter_changes']]
     return lines
 
 

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from starshade_msgs_py.diagnostics import is_heartbeat
 from starshade_msgs_py.stamps import header_ns
 from starshade_msgs_py.topics import TOPIC_BY_NAME
 from starshade_sim.bag.reader import BagReader, decode_columns, open_bag
@@ -94,8 +95,10 @@ def load(bag: BagReader | str | Path) -> RunData:
                 continue
             t = header_ns(msg.header)
             for s in msg.status:
-                data.statuses.append(Status(t, int(s.level), s.name, s.message,
-                                            {kv.key: kv.value for kv in s.values}))
+                values = {kv.key: kv.value for kv in s.values}
+                if is_heartbeat(values):
+                    continue        # a node's periodic status summary, not an event
+                data.statuses.append(Status(t, int(s.level), s.name, s.message, values))
             continue
         payloads[m.topic].append(m.data)
         if m.topic == '/gnc/thruster_cmd':

@@ -24,6 +24,7 @@ and on the re-run estimates (the decisions a changed filter would have led to, o
 from __future__ import annotations
 
 import argparse
+import ast
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,13 +39,15 @@ from starshade_gnc.estimator import Estimator
 from starshade_msgs_py import jsonio
 from starshade_msgs_py.decode import (
     delta_v_from_msg,
+    diagnostics_from_msg,
     estimate_from_msgs,
     measurement_frame_ok,
     published_estimate,
     range_from_msg,
     shear_from_msg,
 )
-from starshade_msgs_py.diagnostics import is_rejection
+from starshade_msgs_py.diagnostics import DiagMessage, is_heartbeat, is_rejection
+from starshade_msgs_py.live import LiveParameters
 from starshade_msgs_py.params import COMMON_PARAMS, ParameterError, flatten, validate
 from starshade_msgs_py.stamps import NS_PER_S as NS
 from starshade_msgs_py.stamps import header_ns
@@ -52,7 +55,7 @@ from starshade_msgs_py.topics import NODE_CONTROLLER, NODE_ESTIMATOR
 from starshade_msgs_py.types import DeltaVCommand, RangeMeasurement, ShearMeasurement, StateEstimate
 from starshade_sim.bag.reader import BagError, open_bag
 
-TOPICS = ('/sensors/shear', '/sensors/range', '/gnc/delta_v_cmd', '/gnc/estimate', '/gnc/accel_estimate')
+TOPICS = ('/sensors/shear', '/sensors/range', '/gnc/delta_v_cmd', '/gnc/estimate', '/gnc/accel_estimate', '/diagnostics')
 
 
 # ----------------------------------------------------------------------------- parameters
@@ -90,6 +93,8 @@ class Recorded:
     estimates: dict[int, StateEstimate] = field(default_factory=dict)  # stamp ns
     skipped_frame: int = 0
     warning: str | None = None
+    # live parameter sets recorded on /diagnostics: node → tick ns → {key: new value}
+    parameter_changes: dict[str, dict[int, dict[str, Any]]] = field(default_factory=dict)
 
 
 def load_recorded(bag_path) -> Recorded:
@@ -99,6 +104,7 @@ def load_recorded(bag_path) -> Recorded:
     cmds: dict[int, DeltaVCommand] = {}
     odoms: dict[int, Any] = {}
     accels: dict[int, Any] = {}
+    changes: dict[str, dict[int, dict[str, Any]]] = {}
     skipped = undecodable = 0
     with open_bag(bag_path) as bag:
         read = {t: 0 for t in TOPICS}
@@ -123,6 +129,11 @@ def load_recorded(bag_path) -> Recorded:
                 cmds[c.stamp_ns] = c
             elif m.topic == '/gnc/estimate':
                 odoms[header_ns(msg.header)] = msg
+            elif m.topic == '/diagnostics':
+                for status in diagnostics_from_msg(msg):
+                    if status.message == DiagMessage.PARAMETER_SET and not is_heartbeat(status.values):
+                        by_tick = changes.setdefault(status.name, {}).setdefault(status.stamp_ns, {})
+                        by_tick[status.values['key']] = ast.literal_eval(status.values['new'])
             else:
                 accels[header_ns(msg.header)] = msg
         bag.check_counts(read)
@@ -137,13 +148,15 @@ def load_recorded(bag_path) -> Recorded:
     for d in (shear, rng):
         for v in d.values():
             v.sort(key=lambda s: s.stamp_ns)
-    return Recorded(ticks, shear, rng, cmds, estimates, skipped, warning)
+    return Recorded(ticks, shear, rng, cmds, estimates, skipped, warning, changes)
 
 
 def rerun(rec: Recorded, estimator_raw: dict, controller_raw: dict | None = None, *,
           from_start: bool = False) -> dict:
     """Run the estimator (and controller) over `rec`; the comparison report as a dict."""
-    est = Estimator(EstimatorConfig.from_params(validate(ESTIMATOR_PARAMS, estimator_raw)))
+    est_params = validate(ESTIMATOR_PARAMS, estimator_raw)
+    est = Estimator(EstimatorConfig.from_params(est_params))
+    est_live = _Replay(rec, NODE_ESTIMATOR, ESTIMATOR_PARAMS, est_params, EstimatorConfig.from_params)
     ticks = rec.ticks
     if not from_start:
         est.restore(rec.estimates[ticks[0]])
@@ -151,6 +164,7 @@ def rerun(rec: Recorded, estimator_raw: dict, controller_raw: dict | None = None
     produced: dict[int, StateEstimate] = {}
     rejected: dict[str, int] = {}
     for t in ticks:
+        est_live.apply(est, t)
         shears = list(rec.shear.get(t, []))
         ranges = list(rec.range.get(t, []))
         command = rec.commands.get(t - NS)
@@ -170,13 +184,41 @@ def rerun(rec: Recorded, estimator_raw: dict, controller_raw: dict | None = None
     report = {'mode': 'from parameters at the first tick' if from_start else 'restored from the first recorded estimate',
               'ticks_compared': len(produced), 'rejected_in_rerun': dict(sorted(rejected.items())),
               'estimate_difference': _differences(produced, rec.estimates)}
+    report['parameter_changes_replayed'] = {node: len(c) for node, c in rec.parameter_changes.items()
+                                            if node in (NODE_ESTIMATOR, NODE_CONTROLLER)}
     if controller_raw is not None:
-        cfg = ControllerConfig.from_params(validate(CONTROLLER_PARAMS, controller_raw))
-        report['controller_on_recorded_estimates'] = _controller_compare(
-            DeadbandController(cfg), [rec.estimates[t] for t in rec.ticks], rec.commands)
-        report['controller_on_rerun_estimates'] = _controller_compare(
-            DeadbandController(cfg), [published_estimate(produced[t]) for t in ticks], rec.commands)
+        ctl_params = validate(CONTROLLER_PARAMS, controller_raw)
+
+        for key, estimates in (('controller_on_recorded_estimates', [rec.estimates[t] for t in rec.ticks]),
+                               ('controller_on_rerun_estimates', [published_estimate(produced[t]) for t in ticks])):
+            report[key] = _controller_compare(
+                DeadbandController(ControllerConfig.from_params(ctl_params)),
+                _Replay(rec, NODE_CONTROLLER, CONTROLLER_PARAMS, ctl_params, ControllerConfig.from_params),
+                estimates, rec.commands)
     return report
+
+
+class _Replay:
+    """The live parameter sets a node made during the recorded run, put in force at the same
+    ticks in the re-run (the node's own LiveParameters logic); keys of the node shell, which the
+    re-run does not model, are left out."""
+
+    def __init__(self, rec: Recorded, node: str, specs, params: dict, make_config):
+        names = {s.name for s in specs}
+        self.changes = {t: {k: v for k, v in c.items() if k in names}
+                        for t, c in rec.parameter_changes.get(node, {}).items()}
+        self.live = LiveParameters(node, specs, params, make_config)
+
+    def apply(self, core, t_ns: int) -> None:
+        """Before the core's step at tick `t_ns`."""
+        updates = self.changes.get(t_ns)
+        if updates:
+            reason = self.live.propose(updates)
+            if reason is not None:
+                raise ValueError(f'recorded parameter set refused in the re-run: {reason}')
+        config, _ = self.live.apply(t_ns)
+        if config is not None:
+            core.config = config
 
 
 def _differences(produced: dict, recorded: dict) -> dict:
@@ -202,10 +244,11 @@ def _differences(produced: dict, recorded: dict) -> dict:
     return out
 
 
-def _controller_compare(ctrl, estimates: list, recorded_cmds: dict) -> dict:
+def _controller_compare(ctrl, replay: _Replay, estimates: list, recorded_cmds: dict) -> dict:
     """Step the controller over `estimates` and compare its burns with the recorded commands."""
     burns, agree, dv_diff = [], 0, 0.0
     for e in estimates:
+        replay.apply(ctrl, e.stamp_ns)
         step = ctrl.step(e)
         cmd = step.command
         rec = recorded_cmds.get(e.stamp_ns)

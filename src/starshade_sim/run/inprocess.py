@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from starshade_gnc.config import AllocatorConfig, ControllerConfig, EstimatorConfig
+from starshade_msgs_py import jsonio
 from starshade_msgs_py.decode import published_estimate
 from starshade_msgs_py.interfaces import EstimatorCore
 from starshade_msgs_py.params import component_rng
@@ -29,7 +30,7 @@ from starshade_sensing.config import AttitudeSensorConfig, RangeConfig, ShearCon
 from starshade_sensing.range import RangeSensor
 from starshade_sensing.shear import ShearSensor
 from starshade_sim.bag.writer import BagWriter
-from starshade_sim.run.setup import RunSetup
+from starshade_sim.run.setup import SCHEDULE_KEY, RunSetup, live_parameters
 from starshade_sim.run.summary import RunStats
 
 
@@ -54,28 +55,54 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
     allocator = load_plugin(NODE_ALLOCATOR, p[NODE_ALLOCATOR]['plugin'])(AllocatorConfig.from_params(p[NODE_ALLOCATOR]))
     stats = RunStats(p[NODE_ENV]['formation.distance_m'], p[NODE_CONTROLLER]['targeting_radius_m'])
     recorder = _InProcessRecorder(bag_path, storage) if bag_path is not None else None
+    # Live parameter sets (--set-at): queued before tick T, put in force by each node at the
+    # start of its tick T, exactly as the node shells do (starshade_msgs_py.live).
+    live = live_parameters(p)
+    schedule: dict[int, dict[str, dict[str, Any]]] = {}
+    for tick, node, key, value in jsonio.loads(p[NODE_ENV][SCHEDULE_KEY]):
+        schedule.setdefault(int(tick), {}).setdefault(node, {})[key] = value
+    cores: dict[str, Any] = {NODE_SHEAR: shear_sensor, NODE_RANGE: range_sensor, NODE_ATTITUDE: attitude_sensor,
+                             NODE_ESTIMATOR: estimator, NODE_CONTROLLER: controller, NODE_ALLOCATOR: allocator}
+
+    def changes(node: str, t_ns: int) -> list[Diagnostic]:
+        config, diags = live[node].apply(t_ns)
+        if config is not None:
+            cores[node].config = config
+        return diags
 
     wall0 = time.perf_counter()
     previous_command = None
     try:
         for k in range(setup.ticks):
+            for node, updates in schedule.pop(k, {}).items():
+                reason = live[node].propose(updates)
+                if reason is not None:      # build_schedule checked the same sets in this order
+                    raise RuntimeError(f'scheduled set refused: {reason}')
             truth = env.truth()
             t_ns = truth.stamp_ns
+            d_env = changes(NODE_ENV, t_ns)
+            d_sensors = changes(NODE_SHEAR, t_ns) + changes(NODE_RANGE, t_ns) + changes(NODE_ATTITUDE, t_ns)
             shear = shear_sensor.observe(truth.relative, truth.relative_accel)
             range_ = range_sensor.observe(truth.relative, truth.relative_accel)
             attitude = attitude_sensor.observe(truth.attitude)
+            d_est = changes(NODE_ESTIMATOR, t_ns)
             est = estimator.step(t_ns, shear, range_, previous_command)
+            d_est += est.diagnostics
             estimate = published_estimate(est.estimate)
+            d_ctl = changes(NODE_CONTROLLER, t_ns)
             ctl = controller.step(estimate)     # its reason reaches the summary in its 'burn' diagnostic
+            d_ctl += ctl.diagnostics
             command = ctl.command
             if observer is not None:
                 observer(truth, estimate, command, estimator)
+            d_alloc = changes(NODE_ALLOCATOR, t_ns)
             alloc = allocator.step(command, attitude)
+            d_alloc += alloc.diagnostics
             thrusters = alloc.thrusters
-            d_env = env.step(thrusters)
+            d_env += env.step(thrusters)
             stats.add_truth(truth.relative, truth.relative_accel)
             stats.add_thruster_command(thrusters)
-            diagnostics = (est.diagnostics, ctl.diagnostics, alloc.diagnostics, d_env)
+            diagnostics = (d_sensors, d_est, d_ctl, d_alloc, d_env)
             for diags in diagnostics:
                 stats.add_diagnostics(diags)
             if recorder is not None:

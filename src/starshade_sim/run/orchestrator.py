@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--set', action='append', default=[], metavar='NODE.KEY=VALUE',
                    help='override one scenario parameter (VALUE parsed as YAML), e.g. '
                         'deadband_controller.enabled=false; repeatable')
+    p.add_argument('--set-at', action='append', nargs=2, default=[], metavar=('T', 'NODE.KEY=VALUE'),
+                   help='set a live parameter at sim time T s (a whole second), e.g. --set-at 600 '
+                        'deadband_controller.targeting_radius_m=0.5; repeatable; same tick in both modes')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p
 
@@ -57,6 +60,14 @@ def _parse_set(item: str) -> tuple[str, str, Any]:
     if not sep or not dot or not name:
         raise ScenarioError(f'--set {item}: expected NODE.KEY=VALUE')
     return node, name, yaml.safe_load(value)
+
+
+def _parse_set_at(t: str, item: str) -> tuple[float, str, str, Any]:
+    try:
+        t_s = float(t)
+    except ValueError:
+        raise ScenarioError(f'--set-at {t} {item}: T must be a time in seconds') from None
+    return (t_s, *_parse_set(item))
 
 
 def _apply_sets(scenario: Scenario, sets: list[str]) -> Scenario:
@@ -78,8 +89,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         scenario = _apply_sets(load_scenario(args.scenario), args.set)
+        set_at = [_parse_set_at(t, item) for t, item in args.set_at]
         # Every value the run will use, the drawn dispersions included, before anything is written.
-        setup = prepare_run(scenario, args.seed, args.duration)
+        setup = prepare_run(scenario, args.seed, args.duration, set_at)
     except (ScenarioError, ParameterError) as e:
         print(f'error: {e}', file=sys.stderr)
         return EXIT_USAGE
@@ -147,10 +159,14 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
           f"({s['realtime_factor']:.0f}x real time)")
     print(f"  max lateral {s['max_lateral_m']:.3f} m, max |z-d| {s['max_abs_longitudinal_m'] / 1e3:.1f} km "
           f"-> requirement {verdict}")
-    print(f"  burns {s['burns']} ({s['correction_burns']} correction), mean drift {s['mean_drift_s']:.0f} s "
-          f"(ideal 4*sqrt(R/a) = {s['ideal_drift_s']:.0f} s), dv {s['delta_v_total_mps'] * 1e3:.1f} mm/s, "
+    print(f"  burns {s['burns']} ({s['correction_burns']} correction), mean drift {_seconds(s['mean_drift_s'])} "
+          f"(ideal 4*sqrt(R/a) = {_seconds(s['ideal_drift_s'])}), dv {s['delta_v_total_mps'] * 1e3:.1f} mm/s, "
           f"propellant {s['propellant_used_kg'] * 1e3:.1f} g")
     print(f'  output: {out}/summary.json' + (f', {out}/bag' if s.get('bag') else ''))
+
+
+def _seconds(value: float | None) -> str:
+    return 'n/a' if value is None else f'{value:.0f} s'
 
 
 class _Progress:

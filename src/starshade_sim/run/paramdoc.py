@@ -27,8 +27,9 @@ def _range(spec: ParamSpec) -> str:
 
 
 def _table(specs) -> list[str]:
-    rows = ['| parameter | default | range | description |', '|---|---|---|---|']
-    rows += [f'| `{s.name}` | {_default(s)} | {_range(s)} | {s.description} |' for s in specs]
+    rows = ['| parameter | default | range | live | description |', '|---|---|---|---|---|']
+    rows += [f'| `{s.name}` | {_default(s)} | {_range(s)} | {"live" if s.live else ""} | {s.description} |'
+             for s in specs]
     return rows
 
 
@@ -39,7 +40,14 @@ def markdown() -> str:
              '(a test checks this file is current). Every node also takes '
              + ', '.join(f'`{s.name}`' for s in COMMON_PARAMS) + '.',
              'Names with dots are nested YAML keys (`formation: {distance_m: …}`). Keys under `/**` in a',
-             'scenario go to every node that declares them.', '']
+             'scenario go to every node that declares them.', '',
+             '**live**: settable in flight (`ros2 param set`, the SetParameters services, or',
+             '`run_formation.py --set-at T NODE.KEY=VALUE`): checked like at start-up (range, then the',
+             "core's cross-checks; a refused set answers `successful: false` with the reason and changes",
+             'nothing), in force from the next tick, reported on /diagnostics (`parameter set`) and in the bag.',
+             'Every other parameter is declared read-only: a set is refused. Several parameters that must',
+             'move together (inner/outer threshold, targeting radius) go in one atomic set',
+             '(`set_parameters_atomically`; `--set-at` does this for the sets of one node at one tick).', '']
     for node in (*GRAPH_NODES, NODE_RECORDER):
         lines += [f'## `{node}`', '', *_table(node_specs(node)), '']
     lines += ['## `dispersions` (per-run Monte Carlo 3σ values, read by the orchestrator)', '',

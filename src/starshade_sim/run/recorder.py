@@ -43,9 +43,12 @@ class RecorderNode(GraphNode):
 
     def _callback(self, topic: str, cls):
         def on_message(raw: bytes) -> None:
+            if self._closed:
+                return      # heartbeats go on after the run's last tick closed the bag
             if topic == '/clock':
                 self.mark_started()
                 self.t_ns = ros.from_time(deserialize_message(raw, cls).clock)
+                self.tick_handled(self.t_ns)
             self.counts[topic] += 1
             if self.writer is not None:
                 self.writer.write(topic, self.t_ns, raw)

@@ -2,6 +2,7 @@
 per-run dispersions included) and the environment core built from them at t = 0."""
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -9,10 +10,13 @@ import numpy as np
 
 from starshade_env.config import EnvConfig
 from starshade_env.environment import Environment
+from starshade_msgs_py import jsonio
+from starshade_msgs_py.live import LiveParameters
 from starshade_msgs_py.params import component_rng, validate
+from starshade_msgs_py.stamps import NS_PER_S
 from starshade_msgs_py.topics import GRAPH_NODES, NODE_ALLOCATOR, NODE_ENV, NODE_ESTIMATOR
 from starshade_sim.run import dispersions
-from starshade_sim.run.scenario import Scenario, node_specs
+from starshade_sim.run.scenario import CORE_CONFIGS, Scenario, ScenarioError, node_specs
 
 NOMINAL_MASS_KEY = 'burn.nominal_mass_kg'
 
@@ -42,11 +46,68 @@ class RunSetup:
             'formation_frame_icrf': {axis: [float(x) for x in row]
                                      for axis, row in zip('xyz', np.asarray(env.formation_frame_icrf))},
             'dispersions': self.drawn,
+            'parameter_schedule': jsonio.loads(self.node_params[NODE_ENV][SCHEDULE_KEY]),
         }
 
 
-def prepare_run(scenario: Scenario, seed: int, duration_s: float) -> RunSetup:
-    """Resolve and validate every node's parameters for `seed` and build the environment core."""
+SCHEDULE_KEY = 'schedule.sets'      # the environment's parameter holding the --set-at schedule
+
+
+def live_parameters(node_params: dict[str, dict[str, Any]]) -> dict[str, LiveParameters]:
+    """Every node's live parameters as the node shells hold them (same specs, same config
+    factory), for the in-process loop and for checking a schedule."""
+    return {node: LiveParameters(node, node_specs(node), p, _config_factory(node)) for node, p in node_params.items()}
+
+
+def _config_factory(node: str) -> Callable[[dict[str, Any]], Any] | None:
+    if node == NODE_ENV or node not in CORE_CONFIGS:    # the environment has no live core parameter
+        return None
+    return CORE_CONFIGS[node].from_params
+
+
+def build_schedule(node_params: dict[str, dict[str, Any]], ticks: int,
+                   sets: Sequence[tuple[float, str, str, Any]]) -> list[list[Any]]:
+    """Check a --set-at schedule the way the nodes will, in time order, before any node starts.
+
+    Parameters
+    ----------
+    node_params : dict
+        Every node's resolved start-up parameters.
+    ticks : int
+        The run's number of 1 s ticks; a set goes at a whole second in 1 .. ticks − 1.
+    sets : sequence of (time s, node, key, value)
+
+    Returns
+    -------
+    list of [tick, node, key, value]
+        The schedule with values coerced to their declared types (the environment's
+        `schedule.sets`); ScenarioError names the first set refused and why. The sets of one
+        node at one tick are checked and applied together (an atomic set), so their order
+        never matters.
+    """
+    live = live_parameters(node_params)
+    grouped: dict[tuple[int, str], dict[str, Any]] = {}
+    for t_s, node, key, value in sets:
+        where = f'--set-at {t_s:g} {node}.{key}'
+        if t_s != round(t_s) or not 1 <= t_s < ticks:
+            raise ScenarioError(f'{where}: the time must be a whole second from 1 to {ticks - 1}')
+        if node not in live:
+            raise ScenarioError(f'{where}: unknown node')
+        grouped.setdefault((int(t_s), node), {})[key] = value
+    out = []
+    for (tick, node), updates in sorted(grouped.items()):
+        reason = live[node].propose(updates)     # one node's sets of one tick go together
+        if reason is not None:
+            raise ScenarioError(f'--set-at {tick} {node}: {reason}')
+        out += [[tick, node, key, live[node].current(key)] for key in updates]
+        live[node].apply(tick * NS_PER_S)
+    return out
+
+
+def prepare_run(scenario: Scenario, seed: int, duration_s: float,
+                set_at: Sequence[tuple[float, str, str, Any]] = ()) -> RunSetup:
+    """Resolve and validate every node's parameters for `seed` and build the environment core;
+    `set_at` (time s, node, key, value) schedules live parameter sets (see `build_schedule`)."""
     params = {node: scenario.params(node) for node in GRAPH_NODES}
     if NOMINAL_MASS_KEY not in scenario.raw.get(NODE_ESTIMATOR, {}):
         # The estimator's Δv-scale prior is the mass knowledge relative to the spacecraft's mass:
@@ -63,4 +124,5 @@ def prepare_run(scenario: Scenario, seed: int, duration_s: float) -> RunSetup:
     drawn = {**draw.node_params, NODE_ESTIMATOR: draw.initial_estimate_params(env.truth())}
     params[NODE_ESTIMATOR].update(drawn[NODE_ESTIMATOR])
     params = {node: validate(node_specs(node), p, where=node) for node, p in params.items()}
+    params[NODE_ENV][SCHEDULE_KEY] = jsonio.dumps(build_schedule(params, int(round(duration_s)), set_at))
     return RunSetup(int(seed), float(duration_s), params, drawn, env)

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from starshade_msgs_py.diagnostics import DiagMessage, is_rejection
+from starshade_msgs_py.diagnostics import DiagMessage, is_heartbeat, is_rejection
 from starshade_msgs_py.jsonio import write_json
 from starshade_msgs_py.requirements import CORRECTION_REASON, classify_drifts, lateral_met, longitudinal_met
 from starshade_msgs_py.stamps import ns_to_s
@@ -41,6 +41,7 @@ class RunStats:
     propellant_used_kg: float = 0.0
     rejected: dict[str, int] = field(default_factory=dict)
     faults: list[str] = field(default_factory=list)
+    parameter_changes: list[dict[str, Any]] = field(default_factory=list)
     last_lateral_m: float = 0.0
     last_t_s: float = 0.0
 
@@ -62,6 +63,8 @@ class RunStats:
     def add_diagnostics(self, diags: list[Diagnostic]) -> None:
         """Account the diagnostics of one tick (burns, rejections, faults)."""
         for d in diags:
+            if is_heartbeat(d.values):
+                continue
             if d.name == NODE_CONTROLLER and d.message == DiagMessage.BURN:
                 self.burns.append(Burn(ns_to_s(d.stamp_ns), d.values.get('reason', '?'),
                                        float(d.values.get('lateral_dv_mps', 'nan')),
@@ -70,6 +73,9 @@ class RunStats:
                 dv = [float(d.values.get(k, 0.0)) for k in ('delta_v_x_mps', 'delta_v_y_mps', 'delta_v_z_mps')]
                 self.delta_v_total_mps += float(np.linalg.norm(dv))
                 self.propellant_used_kg += float(d.values.get('propellant_kg', 0.0))
+            elif d.message == DiagMessage.PARAMETER_SET:
+                self.parameter_changes.append({'t_s': ns_to_s(d.stamp_ns), 'node': d.name, 'key': d.values.get('key'),
+                                               'old': d.values.get('old'), 'new': d.values.get('new')})
             elif is_rejection(d.message):
                 key = f"{d.name}: {d.values.get('reason', d.message)}"
                 self.rejected[key] = self.rejected.get(key, 0) + 1
@@ -78,13 +84,15 @@ class RunStats:
 
     def summary(self) -> dict:
         """The statistics of summary.json."""
-        mean_accel = self.lateral_accel_sum / self.ticks if self.ticks else float('nan')
-        ideal = 4.0 * math.sqrt(self.targeting_radius_m / mean_accel) if mean_accel > 0 else float('nan')
+        # None where a value does not exist (no tick, no drift): summary.json writes it as null,
+        # so a summary read back from disk is the summary computed.
+        mean_accel = self.lateral_accel_sum / self.ticks if self.ticks else None
+        ideal = 4.0 * math.sqrt(self.targeting_radius_m / mean_accel) if mean_accel else None
         times = [b.t_s for b in self.burns]
         drifts = classify_drifts(times, [b.reason == CORRECTION_REASON for b in self.burns])
 
         def mean(x):
-            return float(np.mean(x)) if len(x) else float('nan')
+            return float(np.mean(x)) if len(x) else None
         lateral_ok = lateral_met(self.max_lateral_m)
         longitudinal_ok = longitudinal_met(self.max_abs_longitudinal_m)
         return {
@@ -110,6 +118,7 @@ class RunStats:
             'propellant_used_kg': self.propellant_used_kg,
             'rejected_inputs': dict(self.rejected),
             'faults': list(self.faults),
+            'parameter_changes': sorted(self.parameter_changes, key=lambda c: (c['t_s'], c['node'], c['key'])),
             'lateral_requirement_met': lateral_ok,
             'longitudinal_requirement_met': longitudinal_ok,
             'requirement_met': lateral_ok and longitudinal_ok,

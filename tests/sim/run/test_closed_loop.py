@@ -36,12 +36,19 @@ def _run(args, timeout=300):
                           capture_output=True, text=True, timeout=timeout)
 
 
+# Live parameter sets mid-run (lockstep holds tick 150 until the controller acknowledged them).
+SET_AT = ['--set-at', '150', 'deadband_controller.inner_threshold_m=0.3', '--set-at', '150',
+          'deadband_controller.outer_threshold_m=0.4', '--set-at', '150', 'deadband_controller.targeting_radius_m=0.3',
+          '--set-at', '200', 'range_sensor.sigma_3_m=300.0']
+
+
 @pytest.mark.slow
 def test_dds_run_equals_inprocess_run(tmp_path, domain_id):
     duration = '300'
-    dds = _run(['--duration', duration, '--seed', '9', '--out', str(tmp_path / 'dds'), '--domain-id', str(domain_id)])
+    dds = _run(['--duration', duration, '--seed', '9', '--out', str(tmp_path / 'dds'), '--domain-id', str(domain_id),
+                *SET_AT])
     assert dds.returncode == 0, dds.stderr[-3000:]
-    inp = _run(['--duration', duration, '--seed', '9', '--out', str(tmp_path / 'inp'), '--in-process'])
+    inp = _run(['--duration', duration, '--seed', '9', '--out', str(tmp_path / 'inp'), '--in-process', *SET_AT])
     assert inp.returncode == 0, inp.stderr[-3000:]
     counts_d, truth_d = read_bag(tmp_path / 'dds' / 'bag')
     counts_i, truth_i = read_bag(tmp_path / 'inp' / 'bag')
@@ -55,8 +62,11 @@ def test_dds_run_equals_inprocess_run(tmp_path, domain_id):
     assert np.max(np.abs(truth_d[:, 1:] - truth_i[:, 1:])) <= 1e-9
     sd = json.loads((tmp_path / 'dds' / 'summary.json').read_text())
     si = json.loads((tmp_path / 'inp' / 'summary.json').read_text())
-    for key in ('max_lateral_m', 'burns', 'correction_burns', 'delta_v_total_mps', 'propellant_used_kg'):
+    for key in ('max_lateral_m', 'burns', 'correction_burns', 'delta_v_total_mps', 'propellant_used_kg',
+                'parameter_changes'):
         assert sd[key] == si[key], key
+    assert [(c['t_s'], c['node']) for c in sd['parameter_changes']] == [(150.0, 'deadband_controller')] * 3 \
+        + [(200.0, 'range_sensor')]
     assert sd['mode'] == 'dds' and si['mode'] == 'inprocess'
 
 
