@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 from mcap.exceptions import EndOfFile
-from mcap.reader import NonSeekingReader
+from mcap.reader import NonSeekingReader, make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
@@ -66,6 +66,8 @@ class BagReader:
     counts: dict[str, int] = field(default_factory=dict)
     warning: str | None = None
     _any: Any = None                            # rosbags AnyReader for intact bags
+    # per topic, the first offered QoS profile recorded (rosbags Qos); none for recovered bags
+    qos: dict[str, Any] = field(default_factory=dict)
     _mcap_files: list[Path] = field(default_factory=list)
     _db3_files: list[Path] = field(default_factory=list)
 
@@ -167,10 +169,14 @@ def _open_rosbag2(path: Path) -> BagReader:
     reader.open()
     topics: dict[str, str] = {}
     counts: dict[str, int] = {}
+    qos: dict[str, Any] = {}
     for c in reader.connections:
         topics[c.topic] = c.msgtype
         counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
-    return BagReader(path, 'rosbag2', topics, counts, None, reader)
+        profiles = getattr(c.ext, 'offered_qos_profiles', None)
+        if profiles:
+            qos[c.topic] = profiles[0]
+    return BagReader(path, 'rosbag2', topics, counts, None, reader, qos=qos)
 
 
 def _open_fallback(path: Path, mcaps: list[Path], db3s: list[Path], why: str) -> BagReader:
@@ -223,6 +229,26 @@ def _iter_mcap(files: list[Path], wanted: set[str] | None, stats: dict | None = 
                     break
                 msgtype = schema.name if schema is not None else ''
                 yield RawMessage(channel.topic, msgtype, message.log_time, message.data)
+
+
+def mcap_channel_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """The metadata of every channel of an mcap file, by topic (rosbag2 keeps the offered QoS
+    profiles and the topic type hash there).
+
+    Parameters
+    ----------
+    path : str or Path
+        An mcap file (one storage file of a bag).
+
+    Returns
+    -------
+    dict
+        topic → {metadata key: value}.
+    """
+    with open(path, 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    channels = summary.channels.values() if summary is not None else ()
+    return {c.topic: dict(c.metadata) for c in channels}
 
 
 def _iter_db3(files: list[Path], wanted: set[str] | None, stats: dict | None = None) -> Iterator[RawMessage]:

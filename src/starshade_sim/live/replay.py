@@ -17,10 +17,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from typing import Any
 
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
@@ -66,7 +68,8 @@ def replay(bag_path: str, *, rate: float = 1.0, topics: list[str] | None = None,
         pubs = {}
         for topic, type_name in selected.items():
             try:
-                pubs[topic] = node.create_publisher(import_message(type_name), topic, RELIABLE)
+                pubs[topic] = node.create_publisher(import_message(type_name), topic,
+                                                    recorded_qos(bag.qos.get(topic)))
             except ValueError as exc:
                 print(f'replay_bag: warning: skipping {topic}: {exc}', file=sys.stderr)
         synth_clock = CLOCK_TOPIC not in pubs
@@ -94,6 +97,23 @@ def replay(bag_path: str, *, rate: float = 1.0, topics: list[str] | None = None,
     finally:
         bag.close()
         rclpy.try_shutdown()
+
+
+def recorded_qos(profile: Any) -> QoSProfile:
+    """The rclpy profile of a recorded offered QoS profile (rosbags `Qos`), as `ros2 bag play`
+    republishes; the graph's own profile when the bag has none (a recovered bag)."""
+    if profile is None:
+        return RELIABLE
+
+    def duration(t) -> Duration:
+        # rmw's "infinite" is what rclpy's default (0 = unspecified) means for a publisher.
+        return Duration() if (t.sec, t.nsec) == (9223372036, 854775807) else Duration(seconds=t.sec, nanoseconds=t.nsec)
+    return QoSProfile(history=HistoryPolicy(profile.history.value), depth=profile.depth or RELIABLE.depth,
+                      reliability=ReliabilityPolicy(profile.reliability.value),
+                      durability=DurabilityPolicy(profile.durability.value),
+                      deadline=duration(profile.deadline), lifespan=duration(profile.lifespan),
+                      liveliness=LivelinessPolicy(profile.liveliness.value),
+                      liveliness_lease_duration=duration(profile.liveliness_lease_duration))
 
 
 def _wait_acked(pubs, timeout_s: float) -> None:
