@@ -14,7 +14,7 @@ import contextlib
 import sqlite3
 from io import BytesIO
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
@@ -68,8 +68,10 @@ class _JazzySqlite3Writer(Sqlite3Writer):
 
 
 class _JazzyWriter(Writer):
-    STORAGE_PLUGINS: ClassVar = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _JazzyMcapWriter,
-                       StoragePlugin.SQLITE3: _JazzySqlite3Writer}
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.STORAGE_PLUGINS = {**self.STORAGE_PLUGINS, StoragePlugin.MCAP: _JazzyMcapWriter,
+                                StoragePlugin.SQLITE3: _JazzySqlite3Writer}
 
     def close(self) -> None:
         super().close()
