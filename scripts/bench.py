@@ -127,6 +127,8 @@ def main() -> int:
     ap.add_argument('--duration', type=float, default=21600.0, help='sim time per run (s)')
     ap.add_argument('--out', type=Path, default=Path('runs/bench'))
     ap.add_argument('--skip-dds', action='store_true')
+    ap.add_argument('--foxglove-overhead', action='store_true',
+                    help='only the DDS run, without and with the Foxglove bridge (--foxglove), and the slow-down')
     ap.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '42')))
     args = ap.parse_args()
     stamp = time.strftime('%H%M%S')
@@ -135,6 +137,10 @@ def main() -> int:
     runs = [('in-process, no bag', ['--in-process', '--no-bag']), ('in-process + bag', ['--in-process'])]
     if not args.skip_dds:
         runs.append(('DDS graph + bag', ['--domain-id', str(args.domain_id)]))
+    if args.foxglove_overhead:
+        # port 0: any free port; the bridge is one more reliable reader of every topic
+        runs = [('DDS graph + bag', ['--domain-id', str(args.domain_id)]),
+                ('DDS + bag + Foxglove', ['--domain-id', str(args.domain_id), '--foxglove', '0'])]
     for label, extra in runs:
         out = args.out / f'{stamp}-{label.split()[0].strip(",")}-{len(rows)}'
         summary, wall, peak = _run_formation(['--duration', d, '--seed', '1', '--out', str(out), *extra])
@@ -145,6 +151,9 @@ def main() -> int:
     for label, loop_wall, rtf, wall, peak, bag in rows:
         print(f'{label:<22}{loop_wall:>12.1f}{rtf:>11.0f}{wall:>13.1f}{peak:>13.0f}{bag:>9.1f}')
     print('(peak RSS: in-process = the run process; DDS = all node processes together, sampled each 0.5 s)')
+    if args.foxglove_overhead:
+        print(f'Foxglove bridge slow-down of the loop: {100.0 * (rows[1][1] / rows[0][1] - 1.0):+.1f} %')
+        return 0
     timings = _core_timings()
     print('\ncore step timings (µs per 1 s tick, mean over 3000 ticks):')
     for k, v in timings.items():

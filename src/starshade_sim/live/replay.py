@@ -31,6 +31,7 @@ from starshade_ros.messages import clock_msg
 from starshade_ros.node import RELIABLE
 from starshade_sim.bag.reader import BagError, open_bag
 from starshade_sim.live.echo import import_message, set_domain
+from starshade_sim.live.foxglove_bridge import DEFAULT_PORT, FoxgloveBridge
 
 CLOCK_TOPIC = '/clock'
 
@@ -41,8 +42,9 @@ def _clock_bytes(t_ns: int) -> bytes:
 
 def replay(bag_path: str, *, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,
            domain_id: int | None = None, wait_subscribers: int = 0, wait_s: float = 10.0,
-           ack_timeout_s: float = 30.0, quiet: bool = False) -> int:
-    """Replay `bag_path`; returns the exit code (0 done or interrupted, 1 unreadable bag)."""
+           ack_timeout_s: float = 30.0, quiet: bool = False, foxglove_port: int | None = None) -> int:
+    """Replay `bag_path`; returns the exit code (0 done or interrupted, 1 unreadable bag). With
+    `foxglove_port`, the replayed messages are also served to Foxglove (see foxglove_bridge)."""
     if rate < 0:
         print('replay_bag: error: --rate must be >= 0', file=sys.stderr)
         return 1
@@ -62,10 +64,11 @@ def replay(bag_path: str, *, rate: float = 1.0, topics: list[str] | None = None,
         bag.close()
         return 1
     set_domain(domain_id)
+    bridge = None
     rclpy.init()
     try:
         node = rclpy.create_node('starshade_bag_replay', enable_rosout=False, start_parameter_services=False)
-        pubs = {}
+        pubs: dict[str, Any] = {}
         for topic, type_name in selected.items():
             try:
                 pubs[topic] = node.create_publisher(import_message(type_name), topic,
@@ -75,6 +78,10 @@ def replay(bag_path: str, *, rate: float = 1.0, topics: list[str] | None = None,
         synth_clock = CLOCK_TOPIC not in pubs
         if synth_clock:
             pubs[CLOCK_TOPIC] = node.create_publisher(Clock, CLOCK_TOPIC, RELIABLE)
+        if foxglove_port is not None:
+            bridge = FoxgloveBridge(foxglove_port, topics=[*selected.items(), (CLOCK_TOPIC, 'rosgraph_msgs/msg/Clock')])
+            print(f'replay_bag: Foxglove: ws://localhost:{bridge.port}', file=sys.stderr, flush=True)
+            pubs = {topic: _Tee(pub, topic, bridge) for topic, pub in pubs.items()}
         if wait_subscribers:
             _wait_for_subscribers(node, rclpy, pubs, wait_subscribers, wait_s)
         sent = 0
@@ -96,7 +103,24 @@ def replay(bag_path: str, *, rate: float = 1.0, topics: list[str] | None = None,
         return 0
     finally:
         bag.close()
+        if bridge is not None:
+            bridge.close()
         rclpy.try_shutdown()
+
+
+class _Tee:
+    """A publisher that also hands each message, as the same bytes, to the Foxglove bridge."""
+
+    def __init__(self, publisher: Any, topic: str, bridge: FoxgloveBridge):
+        self.publisher, self.topic, self.bridge = publisher, topic, bridge
+
+    def publish(self, raw: bytes) -> None:
+        """Publish on DDS and forward to Foxglove."""
+        self.publisher.publish(raw)
+        self.bridge.log(self.topic, raw)
+
+    def __getattr__(self, name: str) -> Any:     # matched-subscription counts, acks: the publisher's
+        return getattr(self.publisher, name)
 
 
 def recorded_qos(profile: Any) -> QoSProfile:
@@ -183,9 +207,11 @@ def main(argv: list[str] | None = None) -> int:
                     help='before playing, wait until N subscriptions (summed over the replayed topics) '
                          'matched, at most --wait seconds')
     ap.add_argument('--wait', type=float, default=10.0, help='seconds --wait-subscribers waits at most (default 10)')
+    ap.add_argument('--foxglove', type=int, nargs='?', const=DEFAULT_PORT, default=None, metavar='PORT',
+                    help=f'also serve the replayed topics to Foxglove on ws://localhost:PORT (default {DEFAULT_PORT})')
     a = ap.parse_args(argv)
     return replay(a.bag, rate=a.rate, topics=a.topics, loop=a.loop, domain_id=a.domain_id,
-                  wait_subscribers=a.wait_subscribers, wait_s=a.wait)
+                  wait_subscribers=a.wait_subscribers, wait_s=a.wait, foxglove_port=a.foxglove)
 
 
 if __name__ == "__main__":     # python -m starshade_sim.live.replay (the docker image has no scripts/ venv)

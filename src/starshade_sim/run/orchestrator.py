@@ -8,10 +8,13 @@ Exit codes: 0 run completed, 1 run failed or interrupted, 2 bad scenario or flag
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
+import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--set-at', action='append', nargs=2, default=[], metavar=('T', 'NODE.KEY=VALUE'),
                    help='set a live parameter at sim time T s (a whole second), e.g. --set-at 600 '
                         'deadband_controller.targeting_radius_m=0.5; repeatable; same tick in both modes')
+    p.add_argument('--foxglove', type=int, nargs='?', const=8765, default=None, metavar='PORT',
+                   help='serve every topic live to Foxglove on ws://localhost:PORT (DDS mode; default 8765)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p
 
@@ -83,6 +88,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     if not 0 <= args.seed <= MAX_SEED:
         print(f'error: --seed {args.seed}: must be 0..{MAX_SEED}', file=sys.stderr)
+        return EXIT_USAGE
+    if args.foxglove is not None and args.in_process:
+        print('error: --foxglove serves a live DDS graph; it cannot be combined with --in-process', file=sys.stderr)
         return EXIT_USAGE
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         print(f'error: --domain-id {args.domain_id}: must be 0..232', file=sys.stderr)
@@ -123,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             domain = args.domain_id if args.domain_id is not None else int(os.environ.get('ROS_DOMAIN_ID', '0'))
             graph = GraphRun(setup, out, bag_path, args.storage, args.realtime, domain)
-            stats, completed, interrupted = graph.run(progress)
+            with _foxglove_bridge(args.foxglove, domain, out):
+                stats, completed, interrupted = graph.run(progress)
     except DomainBusy as e:
         print(f'error: {e}', file=sys.stderr)
         return EXIT_DOMAIN_BUSY
@@ -163,6 +172,27 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
           f"(ideal 4*sqrt(R/a) = {_seconds(s['ideal_drift_s'])}), dv {s['delta_v_total_mps'] * 1e3:.1f} mm/s, "
           f"propellant {s['propellant_used_kg'] * 1e3:.1f} g")
     print(f'  output: {out}/summary.json' + (f', {out}/bag' if s.get('bag') else ''))
+
+
+@contextlib.contextmanager
+def _foxglove_bridge(port: int | None, domain: int, out: Path) -> Iterator[None]:
+    """The Foxglove bridge process beside the graph (starshade_sim.live.foxglove_bridge), if asked."""
+    if port is None:
+        yield
+        return
+    log = open(out / 'foxglove_bridge.log', 'w')  # noqa: SIM115  (closed below, after the process)
+    bridge = subprocess.Popen([sys.executable, '-m', 'starshade_sim.live.foxglove_bridge', '--port', str(port),
+                               '--domain-id', str(domain)], stdout=log, stderr=subprocess.STDOUT)
+    try:
+        yield
+    finally:
+        bridge.terminate()
+        try:
+            bridge.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            bridge.kill()
+            bridge.wait()
+        log.close()
 
 
 def _seconds(value: float | None) -> str:
