@@ -11,6 +11,7 @@ import numpy as np
 from starshade_env.config import EnvConfig
 from starshade_env.environment import Environment
 from starshade_msgs_py import jsonio
+from starshade_msgs_py.epoch import tdb_jd_to_utc
 from starshade_msgs_py.live import LiveParameters
 from starshade_msgs_py.params import component_rng, validate
 from starshade_msgs_py.stamps import NS_PER_S
@@ -43,6 +44,7 @@ class RunSetup:
             'seed': self.seed,
             'duration_s': self.duration_s,
             'epoch_tdb_jd': float(env.epoch_tdb_jd),
+            'epoch_utc': tdb_jd_to_utc(env.epoch_tdb_jd)[0],
             'formation_frame_icrf': {axis: [float(x) for x in row]
                                      for axis, row in zip('xyz', np.asarray(env.formation_frame_icrf))},
             'dispersions': self.drawn,
