@@ -83,16 +83,20 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     import rclpy  # noqa: PLC0415  (the server half above needs no ROS: replay_bag and tests use it)
     from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415
 
-    from starshade_ros.node import RELIABLE, message_class  # noqa: PLC0415
+    from starshade_ros.node import message_class  # noqa: PLC0415
     from starshade_sim.live.echo import set_domain  # noqa: PLC0415
     set_domain(args.domain_id)
     rclpy.init()
     bridge = FoxgloveBridge(args.port)
     try:
         node = rclpy.create_node('starshade_foxglove_bridge', enable_rosout=False, start_parameter_services=False)
+        # Best effort: a view may drop a sample, but the graph's publishers never wait for (or
+        # resend to) the bridge, so it costs the lockstep as little as one more reader can.
+        view = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
         for t in ALL_TOPICS:
-            node.create_subscription(message_class(t.type), t.name, _forwarder(bridge, t.name), RELIABLE, raw=True)
+            node.create_subscription(message_class(t.type), t.name, _forwarder(bridge, t.name), view, raw=True)
         print(f'foxglove bridge: ws://localhost:{bridge.port}', file=sys.stderr, flush=True)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
