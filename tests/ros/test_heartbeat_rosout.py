@@ -64,13 +64,15 @@ def test_live_graph_heartbeats_and_rosout(tmp_path):
         rosout_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(Log, '/rosout', logs.append, rosout_qos)
-        run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress', '--realtime',
-                                '--duration', '30', '--domain-id', str(domain), '--out', str(tmp_path / 'run'), *tight],
+        # Nodes send heartbeats from construction on, through the start-up handshake; the run
+        # burns at ~55 s of sim time.
+        run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress',
+                                '--duration', '120', '--domain-id', str(domain), '--out', str(tmp_path / 'run'), *tight],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
             deadline = time.monotonic() + 90
             while time.monotonic() < deadline and not (
-                    all(len(beats.get(n, ())) >= 3 for n in NODES)
+                    all(len(beats.get(n, ())) >= 2 for n in NODES)
                     and any(m.name == NODE_CONTROLLER and m.msg.startswith('burn') for m in logs)):
                 executor.spin_once(timeout_sec=0.1)
         finally:

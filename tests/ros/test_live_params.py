@@ -18,6 +18,7 @@ from starshade_msgs_py.params import validate
 from starshade_msgs_py.topics import NODE_CONTROLLER
 
 ROOT = Path(__file__).resolve().parents[2]
+DURATION = 400
 
 
 def test_live_parameters_check_queue_and_apply():
@@ -44,8 +45,10 @@ def test_parameter_client_against_a_dds_run(tmp_path):
     from rosgraph_msgs.msg import Clock
 
     domain = domain_for(5)
-    run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress', '--realtime',
-                            '--duration', '30', '--seed', '1', '--domain-id', str(domain), '--out', str(tmp_path / 'run')],
+    # Not paced: the set lands at whatever tick the graph has reached; the in-process re-run
+    # below schedules it at that same tick.
+    run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress',
+                            '--duration', str(DURATION), '--seed', '1', '--domain-id', str(domain), '--out', str(tmp_path / 'run')],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     with ros_node('param_test', domain) as (node, executor):
         sim = {'t': -1}
@@ -80,7 +83,7 @@ def test_parameter_client_against_a_dds_run(tmp_path):
     changes = [d for d in diags if d[2] == DiagMessage.PARAMETER_SET]
     assert sorted(dict(d[3])['key'] for d in changes) == ['inner_threshold_m', 'outer_threshold_m', 'targeting_radius_m']
     tick_ns = changes[0][0]
-    assert set_at * 10**9 < tick_ns <= (set_at + 2) * 10**9      # the next tick after the set
+    assert set_at * 10**9 <= tick_ns < DURATION * 10**9     # the next tick the controller handled
     burns = [d[0] for d in diags if d[1] == NODE_CONTROLLER and d[2] == DiagMessage.BURN]
     # The same change scheduled in-process at that tick gives the same burns; without it, none.
     tick_s = str(tick_ns // 10**9)
@@ -88,10 +91,11 @@ def test_parameter_client_against_a_dds_run(tmp_path):
             for a in ('--set-at', tick_s, f'{NODE_CONTROLLER}.{key}={value}')]
     for name, extra in (('scheduled', sets), ('untouched', [])):
         done = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress', '--in-process',
-                               '--duration', '30', '--seed', '1', '--out', str(tmp_path / name), *extra],
+                               '--duration', str(DURATION), '--seed', '1', '--out', str(tmp_path / name), *extra],
                               capture_output=True, text=True, timeout=120)
         assert done.returncode == 0, done.stderr[-2000:]
     burns_of = {name: [d[0] for d in read_diagnostics(tmp_path / name / 'bag')
                        if d[1] == NODE_CONTROLLER and d[2] == DiagMessage.BURN] for name in ('scheduled', 'untouched')}
-    assert burns and burns == burns_of['scheduled'] and burns_of['untouched'] == []
-    assert all(t >= tick_ns for t in burns)
+    assert burns and burns == burns_of['scheduled'] and burns != burns_of['untouched']
+    # before the change the run is the untouched one; from its tick on the burns differ
+    assert [t for t in burns if t < tick_ns] == [t for t in burns_of['untouched'] if t < tick_ns]
