@@ -156,8 +156,7 @@ def _run_dds(scenario: Scenario, spec: RunSpec) -> tuple[dict, dict]:
     write_summary(out / 'summary.json', summary)
     if not completed:
         raise RuntimeError(f'the DDS run did not complete (domain {domain}); see {out / "logs"}')
-    info_keys = ('seed', 'duration_s', 'epoch_tdb_jd', 'formation_frame_icrf', 'dispersions')
-    return {k: summary.pop(k) for k in info_keys if k in summary}, summary
+    return {k: summary.pop(k) for k in setup.run_info() if k in summary}, summary
 
 
 def _worker_name() -> str | None:
