@@ -17,6 +17,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from starshade_msgs_py.diagnostics import DiagMessage, NodeHealth, is_rejection
@@ -65,7 +66,7 @@ class GraphNode(Node):
     defer_inputs = True
     core: Any = None        # the node's core; a live parameter set replaces its `config`
 
-    def __init__(self, name: str, specs: Sequence[ParamSpec], make_config: Callable[[dict], Any] | None = None):
+    def __init__(self, name: str, specs: Sequence[ParamSpec], make_config: Callable[[dict[str, Any]], Any] | None = None):
         super().__init__(name, automatically_declare_parameters_from_overrides=False)
         self.params = self._declare(specs)
         # Live parameters (see starshade_msgs_py.live): checked on set, put in force by
@@ -98,14 +99,14 @@ class GraphNode(Node):
         values['use_sim_time'] = self.get_parameter('use_sim_time').value
         return validate(specs, values, where=self.get_name())
 
-    def _on_set_parameters(self, parameters: list) -> SetParametersResult:
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         if any(p.name == 'use_sim_time' for p in parameters):
             return SetParametersResult(successful=False,
                                        reason='use_sim_time: read-only: this graph always runs on /clock')
         updates = {p.name: list(p.value) if isinstance(p.value, array.array) else p.value for p in parameters}
         reason = self.live.propose(updates)
         if reason is not None:
-            self.get_logger().warning(f'parameter set refused: {reason}')
+            self.get_logger().warning(f'parameter set refused: {reason}')  # type: ignore[no-untyped-call]
             return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 
@@ -152,7 +153,7 @@ class GraphNode(Node):
     def _log_event(self, d: Diagnostic) -> None:
         values = ', '.join(f'{k}={v}' for k, v in d.values.items())
         text = f'{d.message} at {ns_to_s(d.stamp_ns):.0f} s' + (f' ({values})' if values else '')
-        logger = self.get_logger()
+        logger = self.get_logger()  # type: ignore[no-untyped-call]  # rclpy's Node.get_logger has no annotations
         if d.level >= Level.ERROR:
             logger.error(text)
         elif d.level == Level.WARN or is_rejection(d.message):
