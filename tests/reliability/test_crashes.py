@@ -153,7 +153,9 @@ def test_environment_death_stops_the_run_with_a_readable_bag(tmp_path):
         os.kill(wait_pid(tmp_path, 'starshade_env'), signal.SIGKILL)
         code, stdout, err = finish(run)
     assert code == 1
-    assert 'error: the environment exited with code -9' in err
+    assert 'error: run not completed: the environment exited with code -9 at sim time' in err
+    s = summary(tmp_path)
+    assert s['partial'] and not s['requirement_met'] and 50 <= s['ticks'] < 600
     assert not run_pids(tmp_path)
     assert (tmp_path / 'bag' / 'metadata.yaml').is_file()
     bag = Bag(tmp_path / 'bag')

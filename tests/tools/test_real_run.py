@@ -21,8 +21,9 @@ def _run(out: Path, duration: int, *extra: str) -> Path:
     res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--in-process',
                           '--duration', str(duration), '--seed', '5', '--out', str(out), '--no-progress', *extra],
                          capture_output=True, text=True, timeout=300)
-    if res.returncode != 0 or not (out / 'bag' / 'metadata.yaml').is_file():
-        pytest.skip(f'the in-process run is not available: {res.stderr.strip().splitlines()[-1:]}')
+    # A run that fails is a failure of these tests, never a reason to skip them.
+    assert res.returncode == 0, f'the in-process run failed ({res.returncode}): {res.stderr[-2000:]}'
+    assert (out / 'bag' / 'metadata.yaml').is_file(), 'the in-process run wrote no bag'
     return out
 
 

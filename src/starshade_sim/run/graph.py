@@ -43,10 +43,38 @@ ENTRY_POINTS = {
 }
 MAX_RESTARTS = 3        # per node and run
 STOP_TIMEOUT_S = 10.0   # SIGINT, then SIGKILL after this
+# Without a new tick for 3 lockstep timeouts + this margin (wall s) the orchestrator calls the run
+# stalled: the environment itself coasts after `lockstep.timeout_s`, so only a hung environment
+# (or DDS) gets here; the margin covers a loaded machine.
+STALL_MARGIN_S = 30.0
 
 
 class Interrupted(Exception):
-    """SIGINT or SIGTERM reached the orchestrator."""
+    """SIGINT or SIGTERM reached the orchestrator (`signum`: which one)."""
+
+    def __init__(self, signum: int = signal.SIGINT):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.stats: dict[str, Any] = {}     # an in-process run's statistics of the ticks run
+
+
+class StopRequest:
+    """What a signal handler sets (`request`) and the run loops poll: a handler that only records
+    the signal can fire at any instant, also inside rclpy's C++ calls, without an exception
+    crossing them; the loop then stops the run cleanly."""
+
+    def __init__(self):
+        self.signum: int | None = None
+
+    def request(self, signum: int, frame=None) -> None:
+        """Signal handler: remember the first signal."""
+        if self.signum is None:
+            self.signum = signum
+
+    def check(self) -> None:
+        """Raise `Interrupted` once a stop was requested."""
+        if self.signum is not None:
+            raise Interrupted(self.signum)
 
 
 class DomainBusy(Exception):
@@ -56,8 +84,11 @@ class DomainBusy(Exception):
 def node_command(node: str, params_file: Path) -> list[str]:
     """The command line that starts `node` with `params_file`."""
     module, func = ENTRY_POINTS[node]
-    return [sys.executable, '-c', f'from {module} import {func}; raise SystemExit({func}())',
-            '--ros-args', '--params-file', str(params_file)]
+    # An interrupt while the node still imports (stop_all of a run that is just starting) ends it
+    # with the interrupt's exit code and no traceback.
+    body = (f'try:\n    from {module} import {func}\n    code = {func}()\n'
+            f'except KeyboardInterrupt:\n    code = 130\nraise SystemExit(code)')
+    return [sys.executable, '-c', body, '--ros-args', '--params-file', str(params_file)]
 
 
 def graph_params(setup: RunSetup, bag_path: Path | None, storage: str, stats_path: Path,
@@ -93,6 +124,8 @@ class GraphRun:
         self.sim_time_s = 0.0
         self.lateral_m = 0.0
         self._first_tick_wall: float | None = None
+        self._last_tick_wall = 0.0
+        self.end_reason: str | None = None     # one line: why the run did not complete
         self._odom = None
         self._accel = None
 
@@ -115,7 +148,10 @@ class GraphRun:
             if self._first_tick_wall is None:
                 self._first_tick_wall = time.perf_counter()
             p = msg.pose.pose.position
-            self.sim_time_s = ns_to_s(header_ns(msg.header))
+            t_s = ns_to_s(header_ns(msg.header))
+            if t_s > self.sim_time_s or self._last_tick_wall == 0.0:
+                self._last_tick_wall = time.perf_counter()
+            self.sim_time_s = t_s
             self.lateral_m = float((p.x ** 2 + p.y ** 2) ** 0.5)
 
         def on_odom(msg):
@@ -144,10 +180,12 @@ class GraphRun:
     # ----------------------------------------------------------------- processes
     def _start(self, node: str, params_file: Path) -> None:
         # The child holds its own copy of the log's descriptor; ours can close at once. preexec_fn
-        # only calls prctl (async-signal-safe), the one way to tie a child's life to ours.
+        # only calls prctl (async-signal-safe), the one way to tie a child's life to ours. Its own
+        # process group: a terminal's Ctrl-C reaches the orchestrator alone, which stops the nodes
+        # in order (stop_all) instead of every process at once, some of them still importing.
         with open(self.logs / f'{node}.log', 'ab') as log:
             self.procs[node] = subprocess.Popen(node_command(node, params_file), env=self.child_env, stdout=log,
-                                                stderr=subprocess.STDOUT,
+                                                stderr=subprocess.STDOUT, process_group=0,
                                                 preexec_fn=_die_with_parent)  # noqa: PLW1509
 
     def _restart(self, node: str) -> None:
@@ -184,14 +222,35 @@ class GraphRun:
                 p.wait()
 
     # ----------------------------------------------------------------- the run
-    def run(self, progress=None) -> tuple[dict, bool, bool]:
+    def _stalled(self, now: float, started: float) -> str | None:
+        """Why the run is stalled (no tick 0 long after the environment's own start timeout, or no
+        new tick for long after its lockstep timeout), or None."""
+        env = self.params[NODE_ENV]
+        if self._first_tick_wall is None:
+            if now - started > env['lockstep.start_timeout_s'] + STALL_MARGIN_S:
+                return f'the graph did not reach tick 0 in {now - started:.0f} s'
+        elif now - self._last_tick_wall > 3 * env['lockstep.timeout_s'] + STALL_MARGIN_S:
+            return f'stalled at sim time {self.sim_time_s:.0f} s (no tick for {now - self._last_tick_wall:.0f} s)'
+        return None
+
+    def _env_failure(self, code: int) -> str:
+        log = self.logs / f'{NODE_ENV}.log'
+        if self._first_tick_wall is None:
+            return f'the graph did not reach tick 0: the environment exited with code {code}; see {log}'
+        return f'the environment exited with code {code} at sim time {self.sim_time_s:.0f} s; see {log}'
+
+    def run(self, progress=None, stop: StopRequest | None = None) -> tuple[dict, bool, bool]:
         """Returns the recorder's statistics (of an interrupted run too: the recorder closes its
-        bag and writes them on SIGINT), whether the run completed, and whether it was interrupted."""
+        bag and writes them on SIGINT), whether the run completed, and whether it was interrupted.
+        A run that did not complete leaves its one-line reason in `end_reason`. `stop` (set by
+        the caller's signal handler) is polled between steps: the run then ends as interrupted."""
+        stop = stop or StopRequest()
         rclpy, monitor = self._make_monitor()
         completed = interrupted = False
         wall0 = time.perf_counter()
         cpu: dict[str, float] = {}
         try:
+            stop.check()
             busy = self._our_nodes_in_domain(rclpy, monitor)
             if busy:
                 raise DomainBusy(f'ROS_DOMAIN_ID {self.domain} already has nodes of a formation run '
@@ -201,6 +260,7 @@ class GraphRun:
             wall0 = time.perf_counter()
             next_sample = 0.0
             while True:
+                stop.check()
                 rclpy.spin_once(monitor, timeout_sec=0.1)
                 if progress:
                     progress.update(self.sim_time_s, self.lateral_m)
@@ -211,22 +271,28 @@ class GraphRun:
                 if env_code is not None:
                     completed = env_code == 0
                     if not completed:
-                        print(f'\nerror: the environment exited with code {env_code}; '
-                              f'see {self.logs / "starshade_env.log"}', file=sys.stderr)
+                        self.end_reason = self._env_failure(env_code)
                     break
                 dead = self._dead()
                 fatal = [n for n in dead if n == NODE_RECORDER or len(self.restarts[n]) >= MAX_RESTARTS]
                 if fatal:
-                    print(f'\nerror: node {fatal[0]} exited with code {self.procs[fatal[0]].returncode}; '
-                          f'see {self.logs / (fatal[0] + ".log")}', file=sys.stderr)
+                    self.end_reason = (f'node {fatal[0]} exited with code {self.procs[fatal[0]].returncode} '
+                                       f'at sim time {self.sim_time_s:.0f} s; see {self.logs / (fatal[0] + ".log")}')
+                    break
+                stalled = self._stalled(time.perf_counter(), wall0)
+                if stalled:
+                    self.end_reason = stalled
                     break
                 for node in dead:
                     self._restart(node)
-            if completed:
-                with contextlib.suppress(subprocess.TimeoutExpired):
-                    self.procs[NODE_RECORDER].wait(30.0)
-        except Interrupted:
+            recorder_deadline = time.monotonic() + 30.0
+            while completed and self.procs[NODE_RECORDER].poll() is None and time.monotonic() < recorder_deadline:
+                stop.check()
+                time.sleep(0.05)
+            stop.check()
+        except Interrupted as e:
             interrupted = True
+            self.end_reason = f'interrupted by {e} at sim time {self.sim_time_s:.0f} s'
         finally:
             wall = time.perf_counter() - wall0
             cpu = {n: _cpu_s(p.pid) for n, p in self.procs.items()}
@@ -240,7 +306,11 @@ class GraphRun:
             stats.update(wall_s=loop, startup_s=startup, realtime_factor=stats['ticks'] / loop if loop > 0 else 0.0,
                          mode='dds', domain_id=self.domain, peak_rss_total_mb=self.peak_rss_mb,
                          cpu_s_by_node=cpu, restarts={n: r for n, r in self.restarts.items() if r})
-        return stats, completed and bool(stats), interrupted
+        if completed and stats.get('ticks') != self.setup.ticks:
+            completed = False
+            self.end_reason = (f'the recorder saw {stats.get("ticks", 0)} of {self.setup.ticks} ticks'
+                               if stats else 'the recorder wrote no statistics')
+        return stats, completed, interrupted
 
 
 def restore_params(estimate) -> dict[str, Any]:

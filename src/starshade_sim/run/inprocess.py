@@ -30,6 +30,7 @@ from starshade_sensing.config import AttitudeSensorConfig, RangeConfig, ShearCon
 from starshade_sensing.range import RangeSensor
 from starshade_sensing.shear import ShearSensor
 from starshade_sim.bag.writer import BagWriter
+from starshade_sim.run.graph import Interrupted, StopRequest
 from starshade_sim.run.setup import SCHEDULE_KEY, RunSetup, live_parameters
 from starshade_sim.run.summary import RunStats
 
@@ -37,12 +38,14 @@ from starshade_sim.run.summary import RunStats
 def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 'mcap',
                   progress: Callable[[float, float], None] | None = None,
                   observer: Callable[[Truth, StateEstimate, DeltaVCommand, EstimatorCore], None] | None = None,
-                  ) -> dict[str, Any]:
+                  stop: StopRequest | None = None) -> dict[str, Any]:
     """Run the lockstep loop without DDS. With `bag_path`, every message the nodes would publish
     is serialised with rclpy and written to a rosbag2 bag. `observer(truth, estimate, command,
     estimator)` is called every tick with the truth at the tick, the published estimate, the
     controller's command and the estimator core (e.g. its `last_nis`), for analyses that need more
-    than the summary; it must not change them. Returns the run's statistics."""
+    than the summary; it must not change them. Returns the run's statistics. Once `stop` (set by
+    the caller's signal handler) is requested the loop ends after the current tick and raises
+    `Interrupted` with the statistics of the ticks run in its `stats`, the bag closed."""
     p, seed = setup.node_params, setup.seed
     env = setup.environment
     shear_sensor = ShearSensor(ShearConfig.from_params(p[NODE_SHEAR]), component_rng(seed, NODE_SHEAR))
@@ -74,6 +77,8 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
     previous_command = None
     try:
         for k in range(setup.ticks):
+            if stop is not None:
+                stop.check()
             for node, updates in schedule.pop(k, {}).items():
                 reason = live[node].propose(updates)
                 if reason is not None:      # build_schedule checked the same sets in this order
@@ -110,12 +115,19 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
             previous_command = command
             if progress is not None and (k % 60 == 0 or k == setup.ticks - 1):
                 progress(k + 1.0, stats.last_lateral_m)
+    except Interrupted as e:
+        e.stats = _statistics(stats, setup, env, recorder, wall0)
+        raise
     finally:
         if recorder is not None:
             recorder.close()
+    return _statistics(stats, setup, env, recorder, wall0)
+
+
+def _statistics(stats: RunStats, setup: RunSetup, env, recorder, wall0: float) -> dict[str, Any]:
     wall = time.perf_counter() - wall0
     out = stats.summary()
-    out.update(wall_s=wall, realtime_factor=setup.duration_s / wall if wall > 0 else math.inf,
+    out.update(wall_s=wall, realtime_factor=stats.ticks / wall if wall > 0 else math.inf,
                mode='inprocess', propellant_used_kg_truth=float(env.propellant_used_kg),
                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     if recorder is not None:

@@ -2,8 +2,10 @@
 every node as its own process over DDS (default) or the same cores in-process — and write
 `DIR/params.yaml`, `DIR/bag/`, `DIR/summary.json`.
 
-Exit codes: 0 run completed, 1 run failed or interrupted, 2 bad scenario or flags,
-3 the ROS domain is already in use by another run.
+Exit codes: 0 run completed (every tick ran), 1 run failed (never reached tick 0, stalled, a node
+died for good), 2 bad scenario or flags, 3 the ROS domain is already in use by another run,
+130 interrupted (SIGINT or SIGTERM). A run that did not complete says why in one line and its
+summary has `completed: false`, `requirement_met: false`.
 """
 from __future__ import annotations
 
@@ -23,13 +25,13 @@ from tqdm import tqdm
 
 from starshade_msgs_py.params import ParameterError
 from starshade_sim.bag.writer import BagWriter
-from starshade_sim.run.graph import DomainBusy, GraphRun, Interrupted
+from starshade_sim.run.graph import DomainBusy, GraphRun, Interrupted, StopRequest
 from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.scenario import Scenario, ScenarioError, load_scenario, write_params_file
 from starshade_sim.run.setup import RunSetup, prepare_run
 from starshade_sim.run.summary import write_summary
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_DOMAIN_BUSY = 0, 1, 2, 3
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_DOMAIN_BUSY, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 MAX_SEED = 2 ** 63 - 1      # the seed is an int64 ROS parameter of every node
 
 
@@ -117,22 +119,25 @@ def main(argv: list[str] | None = None) -> int:
         write_params_file(out / 'params.yaml', setup.node_params)
     progress = None if args.no_progress else _Progress(args.duration)
     completed = interrupted = False
+    end_reason = None
 
-    def on_signal(signum, frame):
-        raise Interrupted()
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop = StopRequest()
+    previous = {s: signal.signal(s, stop.request) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         if args.in_process:
             try:
-                stats = run_inprocess(setup, bag_path, args.storage, progress.update if progress else None)
-                completed = True
-            except Interrupted:     # run_inprocess closed the bag on the way out
-                stats, interrupted = {}, True
+                stats = run_inprocess(setup, bag_path, args.storage, progress.update if progress else None,
+                                      stop=stop)
+                completed = stats['ticks'] == setup.ticks
+            except Interrupted as e:     # run_inprocess closed the bag on the way out
+                stats, interrupted = e.stats, True
+                end_reason = f'interrupted by {e} at sim time {stats.get("ticks", 0)} s'
         else:
             domain = args.domain_id if args.domain_id is not None else int(os.environ.get('ROS_DOMAIN_ID', '0'))
             graph = GraphRun(setup, out, bag_path, args.storage, args.realtime, domain)
             with _foxglove_bridge(args.foxglove, domain, out):
-                stats, completed, interrupted = graph.run(progress)
+                stats, completed, interrupted = graph.run(progress, stop)
+            end_reason = graph.end_reason
     except DomainBusy as e:
         print(f'error: {e}', file=sys.stderr)
         return EXIT_DOMAIN_BUSY
@@ -141,21 +146,49 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(s, handler)
         if progress:
             progress.close()
-    if interrupted:
-        if bag_path is not None and not bag_path.exists():
-            BagWriter(bag_path, args.storage).close()    # interrupted before the recorder opened it
-        print('\ninterrupted: nodes stopped, bag closed', file=sys.stderr)
-    summary = run_summary(setup, stats, completed, interrupted, scenario, bag_path)
+    if interrupted and bag_path is not None and not bag_path.exists():
+        BagWriter(bag_path, args.storage).close()    # interrupted before the recorder opened it
+    summary = run_summary(setup, stats, completed, interrupted, scenario, bag_path, end_reason)
     write_summary(out / 'summary.json', summary)
+    if interrupted:
+        print(f"\ninterrupted: nodes stopped, bag closed ({summary['end_reason']})", file=sys.stderr)
+    elif not completed:
+        print(f"\nerror: run not completed: {summary['end_reason']}", file=sys.stderr)
     _print_summary(summary, out)
-    return EXIT_OK if completed else EXIT_FAILED
+    if completed:
+        return EXIT_OK
+    return EXIT_INTERRUPTED if interrupted else EXIT_FAILED
 
 
 def run_summary(setup: RunSetup, stats: dict[str, Any], completed: bool, interrupted: bool, scenario: Scenario,
-                bag_path: Path | None) -> dict[str, Any]:
-    """What summary.json holds: the run's set-up, its statistics and how it ended."""
-    return {**setup.run_info(), **stats, 'completed': completed, 'interrupted': interrupted,
-            'scenario': scenario.source, 'bag': str(bag_path) if bag_path is not None else None}
+                bag_path: Path | None, end_reason: str | None = None) -> dict[str, Any]:
+    """What summary.json holds: the run's set-up, its statistics and how it ended.
+
+    Parameters
+    ----------
+    setup, stats, scenario, bag_path
+        The run's set-up, the statistics of the ticks that ran, its scenario and bag.
+    completed, interrupted
+        How the run ended; a run counts as completed only if every tick of it ran.
+    end_reason
+        One line saying why a run did not complete (None for a completed run).
+
+    Returns
+    -------
+    dict
+        The summary. A run that did not complete has `completed: false` and
+        `requirement_met: false`, and its statistics, kept, are labelled `partial: true` with the
+        ticks they cover and the verdict of those ticks alone in `requirement_met_in_ticks_run`.
+    """
+    completed = completed and stats.get('ticks') == setup.ticks
+    out = {**setup.run_info(), **stats, 'completed': completed, 'interrupted': interrupted,
+           'scenario': scenario.source, 'bag': str(bag_path) if bag_path is not None else None}
+    if not completed:
+        out.update(partial=True, end_reason=end_reason or f'{stats.get("ticks", 0)} of {setup.ticks} ticks ran',
+                   requirement_met=False, lateral_requirement_met=False, longitudinal_requirement_met=False,
+                   requirement_met_in_ticks_run=stats.get('requirement_met'),
+                   ticks_planned=setup.ticks)
+    return out
 
 
 def _print_summary(s: dict[str, Any], out: Path) -> None:
@@ -163,6 +196,8 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
         print(f'run did not produce statistics; see {out}')
         return
     verdict = 'MET' if s['requirement_met'] else 'NOT MET'
+    if s.get('partial'):
+        verdict = f"NOT MET (run incomplete: statistics of {s['ticks']} of {s['ticks_planned']} ticks)"
     startup = f" + {s['startup_s']:.1f} s start-up" if 'startup_s' in s else ''
     print(f"\n{s.get('mode', '?')} run, {s['ticks']:.0f} s sim in {s['wall_s']:.1f} s wall{startup} "
           f"({s['realtime_factor']:.0f}x real time)")
