@@ -1,18 +1,8 @@
 """Helpers of the bag-tool tests: a private rclpy context on a test's own DDS domain. (A plain
 module, not conftest.py: `from conftest import` would find another suite's conftest first.)"""
 import contextlib
-import os
 
 import pytest
-
-# DDS domains of these tests: 60–99, spread by process id so that two test sessions on one
-# machine rarely meet, and away from tests/sim (121–166) and the 50–60 other suites use.
-_DOMAIN_BASE, _DOMAIN_SPAN = 60, 40
-
-
-def domain_for(slot: int) -> int:
-    """The DDS domain of one live test (slot 0, 1, 2, ... per test)."""
-    return _DOMAIN_BASE + (os.getpid() * 4 + slot) % _DOMAIN_SPAN
 
 
 @contextlib.contextmanager

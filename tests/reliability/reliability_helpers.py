@@ -2,10 +2,8 @@
 their node processes, read bags independently of the code under test (plain rosbags)."""
 from __future__ import annotations
 
-import itertools
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -15,17 +13,19 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from domains import free_domain
 
 ROOT = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable
 TIMEOUT_S = 300
 
-_DOMAIN_BASE, _DOMAIN_SPAN = 160, 40
-_slots = itertools.count((os.getpid() * 7) % _DOMAIN_SPAN)
+EXIT_DOMAIN_BUSY = 3
+DOMAIN_ATTEMPTS = 3
 
 
 def next_domain() -> int:
-    return _DOMAIN_BASE + next(_slots) % _DOMAIN_SPAN
+    """A free ROS domain of this test's own (tests/helpers/domains.py)."""
+    return free_domain()
 
 
 def script(name: str) -> list[str]:
@@ -49,7 +49,14 @@ def finish(proc: subprocess.Popen, timeout: float = TIMEOUT_S) -> tuple[int, str
 
 
 def run(out: Path, domain: int, duration: int, *extra: str, seed: int = 3) -> tuple[int, str, str]:
-    return finish(start_run(out, domain, duration, *extra, seed=seed))
+    """Run to the end; a run refused because someone came onto its domain after the probe
+    (exit 3, nothing started) is retried on another free domain."""
+    for _ in range(DOMAIN_ATTEMPTS):
+        code, stdout, err = finish(start_run(out, domain, duration, *extra, seed=seed))
+        if code != EXIT_DOMAIN_BUSY:
+            break
+        domain = next_domain()
+    return code, stdout, err
 
 
 def summary(out: Path) -> dict:

@@ -1,7 +1,7 @@
 """Two runs at once on different ROS domains do not see each other; a third run on a domain that
 already has a run's nodes refuses to start (exit 3)."""
 import pytest
-from reliability_helpers import Bag, ClockProbe, finish, next_domain, run, run_pids, start_run, summary
+from reliability_helpers import Bag, ClockProbe, finish, next_domain, run_pids, start_run, summary
 
 pytestmark = pytest.mark.slow
 
@@ -22,7 +22,7 @@ def test_parallel_runs_are_isolated_and_a_busy_domain_is_refused(tmp_path):
         b = start_run(tmp_path / 'b', db, DURATION, *slow_ok, seed=4)
         try:
             probe.wait_tick(1, proc=a)             # a's nodes are up and its loop runs
-            code_c, _, err_c = run(tmp_path / 'c', da, DURATION, seed=5)
+            code_c, _, err_c = finish(start_run(tmp_path / 'c', da, DURATION, seed=5))   # no retry: refused on purpose
             a_alive = a.poll() is None and probe.tick_s < REALTIME_DURATION - 1
         finally:
             results = [finish(a), finish(b)]

@@ -1,12 +1,8 @@
-import itertools
-import os
-
 import pytest
-
-_domains = itertools.count(int(os.environ.get('STARSHADE_TEST_DOMAIN_BASE', '120')) + os.getpid() % 40)
+from domains import free_domain
 
 
 @pytest.fixture
 def domain_id():
-    """A ROS_DOMAIN_ID of its own for every DDS test, so tests never see each other's graphs."""
-    return next(_domains) % 200 + 1
+    """A ROS_DOMAIN_ID of its own for every DDS test, free when probed (tests/helpers/domains.py)."""
+    return free_domain()

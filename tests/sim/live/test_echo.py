@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from ros_helpers import domain_for, ros_node
+from domains import free_domain
+from ros_helpers import ros_node
 
 from starshade_sim.live.echo import Format, get_field, import_message, to_csv, to_yaml
 
@@ -83,7 +84,7 @@ def test_field_selection_and_type_import():
 
 
 def test_live_echo_and_list():
-    domain = domain_for(0)
+    domain = free_domain()
     from geometry_msgs.msg import Vector3Stamped
     with ros_node('echo_test_pub', domain) as (node, executor):
         pub = node.create_publisher(Vector3Stamped, '/gnc/delta_v_cmd', 10)

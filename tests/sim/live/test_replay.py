@@ -5,7 +5,8 @@ import time
 from pathlib import Path
 
 import synthbag
-from ros_helpers import domain_for, ros_node
+from domains import free_domain
+from ros_helpers import ros_node
 
 from starshade_sim.bag.reader import open_bag
 from starshade_sim.live.echo import import_message
@@ -48,7 +49,7 @@ def test_replay_every_message_with_its_type(tmp_path):
         counts = dict(b.counts)
         first_truth = next(b.deserialize(m.data, m.msgtype) for m in b.messages(['/truth/relative']))
         recorded_bytes = [bytes(m.data) for m in b.messages(['/gnc/estimate'])]
-    got, out, raw = _replay_and_count(bag, domain_for(1), synthbag.TOPIC_TYPES, [], raw_topic='/gnc/estimate')
+    got, out, raw = _replay_and_count(bag, free_domain(), synthbag.TOPIC_TYPES, [], raw_topic='/gnc/estimate')
     assert raw == recorded_bytes            # the CDR bytes on the wire are the recorded ones
     assert {t: len(v) for t, v in got.items()} == counts
     for topic, type_name in synthbag.TOPIC_TYPES.items():
@@ -63,7 +64,7 @@ def test_replay_every_message_with_its_type(tmp_path):
 def test_replay_synthesises_clock(tmp_path):
     bag = synthbag.write_bag(synthbag.simulate(60), tmp_path / 'bag')
     listen = {'/truth/relative': 'nav_msgs/msg/Odometry', '/clock': 'rosgraph_msgs/msg/Clock'}
-    got, out = _replay_and_count(bag, domain_for(2), listen, ['--topics', '/truth/relative'])
+    got, out = _replay_and_count(bag, free_domain(), listen, ['--topics', '/truth/relative'])
     assert len(got['/truth/relative']) == 60
     # One /clock per distinct bag timestamp, from the bag's own log times.
     assert [m.clock.sec for m in got['/clock']] == list(range(60))

@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from domains import free_domain
 
 from starshade_sim.mc import campaign as mc
 from starshade_sim.mc.report import SETTLE_S, write_report
@@ -178,7 +179,7 @@ def test_sensitivity_variants_zero_one_factor_and_keep_the_seeds(tmp_path):
 
 @pytest.mark.slow
 def test_dds_mode_runs_the_node_graph_on_its_own_domain_and_matches_inprocess(tmp_path):
-    base = 150 + os.getpid() % 40      # away from the other suites' domains (tests/sim/conftest.py)
+    base = free_domain()       # worker slot 0 of a LocalCluster runs on domain_base itself
     config = mc.CampaignConfig(runs=1, duration_s=60.0, seed=11, mode='dds', domain_base=base)
     with mc.dask_client(workers=1) as client:
         timing = mc.run_campaign(config, tmp_path, client, progress=False)

@@ -1,0 +1,72 @@
+"""The one place every test finds a ROS domain of its own: a domain is taken only when it is free
+— no other participant's node seen on it during a discovery wait — and locked for this test
+process (a lock file per domain, shared by every test session on the machine), so neither another
+test session nor an engineer's or another helper's graph can meet a test's graph. A run that still
+finds its domain busy (exit 3: someone arrived after the probe) is retried on another one by the
+callers (`reliability_helpers.run`)."""
+from __future__ import annotations
+
+import fcntl
+import os
+import random
+import tempfile
+import time
+from pathlib import Path
+
+# Domains 1–232 (0 is everyone's default); those that older test suites on this machine use
+# without probing (60–99, 120–199) come last.
+_PREFERRED = [d for d in range(1, 233) if not (60 <= d < 100 or 120 <= d < 200)]
+_FALLBACK = [d for d in range(1, 233) if d not in _PREFERRED]
+_LOCK_DIR = Path(tempfile.gettempdir()) / 'starshade-test-domains'
+DISCOVERY_WAIT_S = 1.0
+
+_held: dict[int, int] = {}          # domain -> open lock file descriptor (held for the process)
+_order = random.Random(os.getpid())
+
+
+def _lock(domain: int) -> bool:
+    _LOCK_DIR.mkdir(exist_ok=True)
+    fd = os.open(_LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return False
+    _held[domain] = fd
+    return True
+
+
+def _unlock(domain: int) -> None:
+    os.close(_held.pop(domain))
+
+
+def domain_is_empty(domain: int, wait_s: float = DISCOVERY_WAIT_S) -> bool:
+    """No node but our probe seen on `domain` during `wait_s` of discovery."""
+    import rclpy
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        node = rclpy.create_node(f'domain_probe_{os.getpid()}', context=ctx, enable_rosout=False,
+                                 start_parameter_services=False)
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            if [n for n, _ in node.get_node_names_and_namespaces() if n != node.get_name()]:
+                return False
+            time.sleep(0.05)
+        return True
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def free_domain() -> int:
+    """A ROS domain nobody uses, locked for this process (never handed out twice by it)."""
+    for pool in (_PREFERRED, _FALLBACK):
+        candidates = [d for d in pool if d not in _held]
+        _order.shuffle(candidates)
+        for domain in candidates:
+            if not _lock(domain):
+                continue
+            if domain_is_empty(domain):
+                return domain
+            _unlock(domain)
+    raise RuntimeError(f'no free ROS domain (this process holds {len(_held)})')
