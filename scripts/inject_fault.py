@@ -29,7 +29,9 @@ def main(argv=None) -> int:
     ap.add_argument('--count', type=int, default=1, help='messages of each kind')
     ap.add_argument('--domain-id', type=int, required=True, help="the run's ROS_DOMAIN_ID")
     ap.add_argument('--start-tick', type=int, default=30, help='first sim second to inject at')
-    ap.add_argument('--every', type=int, default=5, help='ticks between rogue messages')
+    ap.add_argument('--every', type=int, default=5, help='ticks between rogue messages (their mean with --seed)')
+    ap.add_argument('--seed', type=int, default=None,
+                    help='random gaps between rogue messages (uniform 1 .. 2*every-1 ticks) drawn from this seed')
     ap.add_argument('--wait', type=float, default=120.0, help='seconds to wait for a running graph')
     args = ap.parse_args(argv)
     kinds = [k for k in args.kind.split(',') if k]
@@ -40,7 +42,7 @@ def main(argv=None) -> int:
     except FaultError as e:
         print(f'error: {e}', file=sys.stderr)
         return 2
-    rogue = RoguePublisher(args.topic, kinds, args.count, args.start_tick, args.every, args.domain_id)
+    rogue = RoguePublisher(args.topic, kinds, args.count, args.start_tick, args.every, args.domain_id, args.seed)
     try:
         sent = rogue.run(wait_s=args.wait)
     except FaultError as e:

@@ -379,6 +379,13 @@ class Estimator:
 
     # ------------------------------------------------------------------------- one measurement
 
+    def screen(self, t_ns: int, m: ShearMeasurement | RangeMeasurement) -> str | None:
+        """Why the filter would reject sample `m` at tick `t_ns` now, or None if it would take it
+        (to the χ² gate). Changes nothing: a node shell uses it to tell which queued message can
+        stand for a sensor's sample of the tick."""
+        sample = self._read(m)
+        return self._implausible(sample) or self._bad_tag(t_ns, sample)
+
     def _process(self, t_ns: int, m: ShearMeasurement | RangeMeasurement, diags: list[Diagnostic]) -> bool:
         """Validate, gate and use one sample; True if the filter state was updated."""
         sample = self._read(m)

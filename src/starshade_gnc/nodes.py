@@ -63,8 +63,14 @@ def _header_ns(msg) -> int:
 
 class EstimatorNode(GraphNode):
     """Tick k = a /clock message; it is processed once the controller's tick k−1 command is in
-    and one shear and one range message arrived, or when `input_timeout_s` has passed: then it
-    estimates without what is missing and reports it."""
+    and each sensor's message of the tick arrived, or when `input_timeout_s` has passed: then it
+    estimates without what is missing and reports it.
+
+    A sensor's message of the tick is its no-sample marker or a sample the filter would take
+    (`Estimator.screen`); a message the filter would reject (a rogue or faulty one) never stands
+    for it, so it cannot complete a tick before the real sample arrives. Rejected messages are
+    given to the core after the tick's own samples, one call each (a rejected sample leaves the
+    filter untouched), so the filter sees exactly the calls of the in-process loop."""
 
     def __init__(self):
         super().__init__(NODE_ESTIMATOR, (*ESTIMATOR_PARAMS, *NODE_SHELL_PARAMS[NODE_ESTIMATOR]),
@@ -118,12 +124,34 @@ class EstimatorNode(GraphNode):
                 out.append(m)
         return out
 
+    def _has_sample(self, queue: deque, t_ns: int) -> bool:
+        """Whether `queue` holds a message that can stand for its sensor's message of tick t_ns."""
+        for msg in queue:
+            if ros.is_no_sample(msg):
+                return True
+            if ros.measurement_frame_ok(msg):
+                sample = ros.shear_from_msg(msg) if queue is self.shear else ros.range_from_msg(msg)
+                if self.core.screen(t_ns, sample) is None:
+                    return True
+        return False
+
+    def _split(self, samples: list, t_ns: int) -> tuple[list, list]:
+        """(samples the filter would take, in tag order, one per tag; the others)."""
+        good, bad = [], []
+        for m in sorted(samples, key=lambda m: m.stamp_ns):
+            if self.core.screen(t_ns, m) is None and not (good and good[-1].stamp_ns == m.stamp_ns):
+                good.append(m)
+            else:
+                bad.append(m)
+        return good, bad
+
     def _process(self) -> None:
         while self.clocks:
             t_ns, arrived = self.clocks[0]
             previous_tick = t_ns - NS_PER_S
             have_command = previous_tick in self.commands.stamps()
-            complete = bool(self.shear) and bool(self.range) and (have_command or self.first_tick)
+            complete = (self._has_sample(self.shear, t_ns) and self._has_sample(self.range, t_ns)
+                        and (have_command or self.first_tick))
             timed_out = wall_time() - arrived >= self.params['input_timeout_s']
             if not complete and not timed_out:
                 return
@@ -143,9 +171,11 @@ class EstimatorNode(GraphNode):
                 if not queue:
                     diags.append(Diagnostic(t_ns, Level.WARN, NODE_ESTIMATOR, f'no {topic} message this tick',
                                             {'topic': topic, 'reason': 'input timeout'}))
-            shears = self._measurements(self.shear, '/sensors/shear', ros.shear_from_msg, t_ns, diags)
-            ranges = self._measurements(self.range, '/sensors/range', ros.range_from_msg, t_ns, diags)
-            # Late messages of earlier ticks first; the tick's burn goes with the last call.
+            shears, bad_shears = self._split(self._measurements(self.shear, '/sensors/shear', ros.shear_from_msg,
+                                                                t_ns, diags), t_ns)
+            ranges, bad_ranges = self._split(self._measurements(self.range, '/sensors/range', ros.range_from_msg,
+                                                                t_ns, diags), t_ns)
+            # Late samples of earlier ticks first; the tick's burn goes with the last call.
             while len(shears) > 1 or len(ranges) > 1:
                 late = self.core.step(t_ns, shears.pop(0) if len(shears) > 1 else None,
                                       ranges.pop(0) if len(ranges) > 1 else None, None)
@@ -153,6 +183,10 @@ class EstimatorNode(GraphNode):
             step = self.core.step(t_ns, shears[0] if shears else None, ranges[0] if ranges else None, command)
             estimate = step.estimate
             diags += step.diagnostics
+            for bad in bad_shears:      # rejected with their reasons; the estimate stands
+                diags += self.core.step(t_ns, bad, None, None).diagnostics
+            for bad in bad_ranges:
+                diags += self.core.step(t_ns, None, bad, None).diagnostics
             odom, accel = ros.estimate_msgs(estimate)
             self.pub('/gnc/estimate').publish(odom)
             self.pub('/gnc/accel_estimate').publish(accel)

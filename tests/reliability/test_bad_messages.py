@@ -3,6 +3,7 @@ bad measurements on /sensors/shear and /sensors/range, bad commands on /gnc/delt
 /gnc/thruster_cmd. Everything is judged from the bag and the exit code."""
 import json
 import math
+import os
 import subprocess
 from collections import Counter
 
@@ -16,12 +17,21 @@ pytestmark = pytest.mark.slow
 
 MEAS_KINDS = ['nan', 'inf', 'neg_inf', 'huge', 'wrong_frame', 'future', 'past', 'duplicate']
 PER_KIND = 2
+MEAS_DURATION = 300
+# The rogue messages go out at random ticks (gaps 1..11 ticks) drawn from this seed, printed by the
+# tests; STARSHADE_FAULT_SEED=N replays another draw.
+FAULT_SEED = int(os.environ.get('STARSHADE_FAULT_SEED', '20261215'))
+# Waits long enough that no real input ever misses its tick on a loaded machine: the run must then
+# equal the in-process run of its seed message for message, rogue messages or not.
+PATIENT = ('--set', 'starshade_env.lockstep.timeout_s=30', '--set', 'estimator.input_timeout_s=30')
 
 
-def _inject(domain, topic, kinds, start, count=1, every=3):
+def _inject(domain, topic, kinds, start, count=1, every=3, seed=None):
+    extra = ['--seed', str(seed)] if seed is not None else []
     return subprocess.Popen([*script('inject_fault.py'), '--topic', topic, '--kind', ','.join(kinds),
                              '--count', str(count), '--every', str(every), '--start-tick', str(start),
-                             '--domain-id', str(domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             '--domain-id', str(domain), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
 
 
 def _sent(proc):
@@ -32,13 +42,16 @@ def _sent(proc):
 
 def _measurement_body(out):
     domain = next_domain()
-    # lockstep timeout 30 s: only a real hang may show up as a fault, not a loaded machine
-    run = start_run(out, domain, 300, '--set', 'starshade_env.lockstep.timeout_s=30')
-    shear = _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND)
-    range_ = _inject(domain, '/sensors/range', MEAS_KINDS, 100, PER_KIND)
+    run = start_run(out / 'dds', domain, MEAS_DURATION, *PATIENT)
+    shear = _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND, every=6, seed=FAULT_SEED)
+    range_ = _inject(domain, '/sensors/range', MEAS_KINDS, 100, PER_KIND, every=6, seed=FAULT_SEED + 1)
     sent = {'/sensors/shear': _sent(shear), '/sensors/range': _sent(range_)}
     code, _, err = finish(run)
-    return code, err, out, sent, Bag(out / 'bag')
+    twin = subprocess.run([*script('run_formation.py'), '--in-process', '--no-progress', '--duration',
+                           str(MEAS_DURATION), '--seed', '3', '--out', str(out / 'inprocess'), *PATIENT],
+                          capture_output=True, text=True, timeout=300)
+    assert twin.returncode == 0, twin.stderr[-2000:]
+    return code, err, out / 'dds', sent, Bag(out / 'dds' / 'bag'), Bag(out / 'inprocess' / 'bag')
 
 
 @pytest.fixture(scope='module')
@@ -47,55 +60,43 @@ def measurement_run(background):
 
 
 def test_every_bad_measurement_is_rejected_with_its_reason(measurement_run):
-    code, err, out, sent, bag = measurement_run
+    code, err, out, sent, bag, _ = measurement_run
     assert code == 0, err[-3000:]
     for topic, msgs in sent.items():
+        print(f'{topic}: rogue messages at ticks {[m["tick_s"] for m in msgs]} (seed {FAULT_SEED})')
         assert len(msgs) == PER_KIND * len(MEAS_KINDS)
         rejected = bag.rejected('estimator', topic)
         expected = Counter(MEASUREMENT_REASON[m['kind']] for m in msgs if m['kind'] != 'duplicate')
-        # No real sample is ever non-finite, absurd, in the wrong frame or from the future: those
-        # counts are exact. A real sample delayed >10 s on a starved machine is stale too: at least.
-        assert {r: rejected[r] for r in expected if r != 'stale time tag'} == \
-            {r: n for r, n in expected.items() if r != 'stale time tag'}, (topic, dict(rejected))
-        assert rejected['stale time tag'] >= expected['stale time tag'], (topic, dict(rejected))
-        # The copy of a real sample is rejected as a duplicate of its tag, as out of order (a newer
-        # real sample was processed first) or, when the original itself had been rejected as
-        # 'older than filter time' (see the collateral loss below), for the same reason.
+        # The copy of a real sample is a duplicate of its tag, or out of order when a newer real
+        # sample was processed first; no real sample is rejected for any reason.
         dups = sum(m['kind'] == 'duplicate' for m in msgs)
-        as_dup = rejected['duplicate time tag'] + rejected['out-of-order time tag']
-        assert as_dup <= dups <= as_dup + rejected['older than filter time'], (topic, dict(rejected))
+        expected['duplicate time tag'] = rejected['duplicate time tag']
+        expected['out-of-order time tag'] = dups - rejected['duplicate time tag']
+        assert +rejected == +expected, (topic, dict(rejected), dict(expected))
         # every rogue message is in the bag besides the one real message per tick
-        assert bag.counts[topic] == 300 + len(msgs)
+        assert bag.counts[topic] == MEAS_DURATION + len(msgs)
 
 
-def test_bad_measurements_cost_at_most_their_tick_and_the_requirement_holds(measurement_run):
-    code, err, out, sent, bag = measurement_run
+def test_rogue_measurements_cost_no_real_sample(measurement_run):
+    # Bug 7 (docs/reliability.md): a rogue message completed the estimator's tick before the real
+    # sample arrived, which then lagged one tick, self-sustaining, and was rejected as 'older than
+    # filter time'. A run with rogue messages at random ticks equals the in-process run of its seed
+    # without any, estimate for estimate: no real sample is lost or used at another tick.
+    code, err, out, sent, bag, twin = measurement_run
+    assert code == 0, err[-3000:]
     s = summary(out)
-    assert s['requirement_met'] and s['completed'] and s['ticks'] == 300
+    assert s['requirement_met'] and s['completed'] and s['ticks'] == MEAS_DURATION
     assert not s['faults'] and not [d for d in bag.diags if d[2].startswith('lockstep timeout')]
-    for topic, msgs in sent.items():
-        collateral = bag.rejected('estimator', topic)['older than filter time']
-        print(f'{topic}: {len(msgs)} rogue, {collateral} real samples rejected as older than filter time')
-    # the estimate stays within the sensors' accuracy after convergence
-    errors = [e for t, e in bag.estimate_errors() if t >= 20e9]
-    assert max(errors) < 0.1
-    assert len(bag.estimates) == 300
-
-
-@pytest.mark.xfail(strict=False, raises=AssertionError, reason='intermittent: a rogue message completes the '
-                   'estimator\'s tick before the real sample arrives (EstimatorNode._process: "complete" = any message '
-                   'in each deque); the real sample then waits for the next tick, which it completes early in turn: '
-                   'a self-sustaining one-tick lag in which every real sample of that sensor is rejected as "older '
-                   'than filter time" (21 range samples lost for 16 rogue messages, ticks 102-124)')
-def test_bad_measurements_cost_at_most_one_real_sample_each(measurement_run):
-    code, err, out, sent, bag = measurement_run
-    for topic, msgs in sent.items():
-        collateral = bag.rejected('estimator', topic)['older than filter time']
-        assert collateral <= len(msgs), (topic, collateral)
+    assert not [d for d in bag.diags if d[2].startswith('no /sensors/')]
+    assert len(bag.estimates) == len(twin.estimates) == MEAS_DURATION
+    differing = [t / 1e9 for (t, e), (u, f) in zip(bag.estimates, twin.estimates) if t != u or not np.array_equal(e, f)]
+    assert not differing, f'estimates differ from the run without rogue messages at {differing[:10]} s'
+    assert len(bag.delta_v) == len(twin.delta_v)
+    assert all(t == u and np.array_equal(a, b) for (t, a), (u, b) in zip(bag.delta_v, twin.delta_v))
 
 
 def test_no_nan_or_inf_reaches_the_commands(measurement_run):
-    _, _, _, _, bag = measurement_run
+    _, _, _, _, bag, _ = measurement_run
     assert len(bag.delta_v) == 300 and len(bag.thruster) == 300
     assert all_finite(v for _, v in bag.delta_v) and all_finite(bag.thruster)
     assert all_finite(e for _, e in bag.estimates)

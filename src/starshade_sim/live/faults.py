@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import math
+import random
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -174,8 +175,9 @@ class RoguePublisher:
     kinds: list[str]
     count: int = 1                  # messages per kind
     start_tick: int = 30
-    every: int = 5                  # ticks between rogue messages
+    every: int = 5                  # ticks between rogue messages (their mean, with `seed`)
     domain_id: int = 0
+    seed: int | None = None         # random gaps: uniform in 1 .. 2·every − 1 ticks, drawn from this seed
     sent: list[Injection] = field(default_factory=list)
 
     def run(self, wait_s: float = 120.0, min_subscribers: int = 1) -> list[Injection]:
@@ -208,6 +210,7 @@ class RoguePublisher:
         """Publish the plan, one rogue message every `every` ticks from `start_tick` on."""
         plan = [k for _ in range(self.count) for k in self.kinds]
         deadline = time.monotonic() + wait_s
+        gaps = random.Random(self.seed) if self.seed is not None else None
         next_tick = self.start_tick
         last_tick = None
         while plan:
@@ -234,7 +237,7 @@ class RoguePublisher:
             plan.pop(0)
             stamp = header_ns(msg.header) if hasattr(msg, 'header') else None
             self.sent.append(Injection(t, kind, stamp))
-            next_tick = tick + self.every
+            next_tick = tick + (gaps.randint(1, 2 * self.every - 1) if gaps else self.every)
 
 
 class _Listener:
