@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -22,8 +23,11 @@ def _wanted_stamp() -> str:
     return hashlib.sha256((ROOT / 'pyproject.toml').read_bytes()).hexdigest()
 
 
-def ensure_venv() -> None:
-    """Return when running inside the project's up-to-date venv; otherwise set it up and re-exec."""
+def ensure_venv(hold_signals: bool = False) -> None:
+    """Return when running inside the project's up-to-date venv; otherwise set it up and re-exec.
+
+    `hold_signals`: block SIGINT and SIGTERM across the re-exec (a blocked signal stays pending
+    through exec), for a script that unblocks them once its own handler is installed."""
     python = VENV / 'bin' / 'python'
     inside = Path(sys.prefix).resolve() == VENV.resolve()
     up_to_date = _STAMP.is_file() and _STAMP.read_text() == _wanted_stamp()
@@ -40,4 +44,6 @@ def ensure_venv() -> None:
     env = dict(os.environ)
     env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)  # let the venv's own ROS bootstrap run
     env.pop('PYTHONHOME', None)
+    if hold_signals:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     os.execve(str(python), [str(python), *sys.argv], env)

@@ -9,7 +9,7 @@ import numpy as np
 from starshade_msgs_py.plugins import load_plugin
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import NODE_ALLOCATOR, NODE_CONTROLLER, NODE_ESTIMATOR
-from starshade_msgs_py.types import NS_PER_S, Diagnostic, Level, StateEstimate
+from starshade_msgs_py.types import NS_PER_S, DeltaVCommand, Diagnostic, Level, StateEstimate
 from starshade_ros import messages as ros
 from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
 
@@ -77,11 +77,16 @@ class EstimatorNode(GraphNode):
                          EstimatorConfig.from_params)
         self.core = load_plugin(NODE_ESTIMATOR, self.params['plugin'])(EstimatorConfig.from_params(self.params))
         p = self.params
+        # The burn the restored estimate does not include yet goes with the first tick's step
+        # (Estimator.restore: the caller gives it again).
+        self.restored_burn: DeltaVCommand | None = None
         if p['restore.stamp_ns'] >= 0:      # restarted after a crash: resume from the last estimate
             self.core.restore(StateEstimate(p['restore.stamp_ns'], np.array(p['restore.position_m']),
                                             np.array(p['restore.velocity_mps']),
                                             np.array(p['restore.acceleration_mps2']),
                                             np.array(p['restore.covariance']).reshape(9, 9)))
+            if p['restore.burn_stamp_ns'] >= 0:
+                self.restored_burn = DeltaVCommand(p['restore.burn_stamp_ns'], np.array(p['restore.burn_delta_v_mps']))
         self.pub('/gnc/estimate')
         self.pub('/gnc/accel_estimate')
         self.clocks: deque = deque()
@@ -156,7 +161,8 @@ class EstimatorNode(GraphNode):
             if not complete and not timed_out:
                 return
             msg = self.commands.take(previous_tick)
-            command = ros.delta_v_from_msg(msg) if msg is not None else None
+            command = ros.delta_v_from_msg(msg) if msg is not None else self.restored_burn
+            self.restored_burn = None
             self.clocks.popleft()
             diags: list[Diagnostic] = self.apply_live(t_ns)
             if command is None and not self.first_tick:

@@ -95,6 +95,28 @@ ENTRY = {'starshade_env': 'from starshade_env.node import main', 'shear_sensor':
          'thrust_allocator': 'import allocator_main', 'recorder': 'from starshade_sim.run.recorder import main'}
 
 
+def wait_graph_started(proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Wait until the orchestrator `proc` started its first node: its check that nobody else uses
+    the domain's topics is then done, so a probe or an injector may join."""
+    deadline = time.monotonic() + timeout
+    while not _children(proc.pid):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise AssertionError(f'the run started no node (exit code {proc.poll()})')
+        time.sleep(0.02)
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for d in Path('/proc').iterdir():
+        if d.name.isdigit():
+            try:
+                if int((d / 'stat').read_text().rsplit(')', 1)[1].split()[1]) == pid:
+                    found.append(int(d.name))
+            except (OSError, IndexError, ValueError):
+                continue
+    return found
+
+
 def wait_pid(out: Path, node: str, timeout: float = 60.0, not_pid: int | None = None) -> int:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -123,8 +145,9 @@ class ClockProbe:
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.tick_s = -1.0
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.node.create_subscription(Clock, '/clock', self._on_clock, qos)
+        self._subscribe = lambda: self.node.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self._subscribed = False
         self._stop = False
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -140,6 +163,14 @@ class ClockProbe:
                 return
 
     def wait_tick(self, tick_s: float, timeout: float = 120.0, proc: subprocess.Popen | None = None) -> float:
+        """Wait for sim time `tick_s`. The /clock subscription opens on the first call, once the
+        run `proc` started its nodes: a subscriber of /clock before that makes the run refuse
+        the domain."""
+        if not self._subscribed:
+            if proc is not None:
+                wait_graph_started(proc, timeout)
+            self._subscribe()
+            self._subscribed = True
         deadline = time.monotonic() + timeout
         while self.tick_s < tick_s:
             if time.monotonic() > deadline or (proc is not None and proc.poll() is not None):

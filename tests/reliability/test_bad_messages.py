@@ -9,7 +9,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from reliability_helpers import Bag, all_finite, finish, next_domain, script, start_run, summary
+from reliability_helpers import Bag, all_finite, finish, next_domain, script, start_run, summary, wait_graph_started
 
 from starshade_sim.live.faults import MEASUREMENT_REASON
 
@@ -43,6 +43,7 @@ def _sent(proc):
 def _measurement_body(out):
     domain = next_domain()
     run = start_run(out / 'dds', domain, MEAS_DURATION, *PATIENT)
+    wait_graph_started(run)         # injectors join once the run has checked its domain
     shear = _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND, every=6, seed=FAULT_SEED)
     range_ = _inject(domain, '/sensors/range', MEAS_KINDS, 100, PER_KIND, every=6, seed=FAULT_SEED + 1)
     sent = {'/sensors/shear': _sent(shear), '/sensors/range': _sent(range_)}
@@ -116,6 +117,7 @@ DURATION = 250
 def _command_body(out):
     domain = next_domain()
     run = start_run(out, domain, DURATION)     # seed 3: first burn at tick 91
+    wait_graph_started(run)         # injectors join once the run has checked its domain
     dv = _inject(domain, '/gnc/delta_v_cmd', DV_KINDS, 20)
     thr = _inject(domain, '/gnc/thruster_cmd', THR_KINDS, 40)
     sent = {'dv': _sent(dv), 'thr': _sent(thr)}
@@ -186,6 +188,7 @@ def test_future_stamped_delta_v_does_not_stall_the_loop(background):
 def _future_dv_body(out):
     domain = next_domain()
     run = start_run(out, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=0.2')
+    wait_graph_started(run)         # injectors join once the run has checked its domain
     rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], 25)
     _sent(rogue)
     code, _, err = finish(run)

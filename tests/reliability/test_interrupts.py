@@ -26,7 +26,9 @@ pytestmark = pytest.mark.slow
 PER_TICK = ['/clock', '/truth/telescope', '/truth/relative', '/truth/relative_accel', '/truth/attitude',
             '/sensors/shear', '/sensors/range', '/sensors/attitude', '/gnc/estimate', '/gnc/accel_estimate',
             '/gnc/delta_v_cmd', '/gnc/thruster_cmd']
-RNG = random.Random(int.from_bytes(os.urandom(4), 'little'))
+# A fresh draw per session, printed with every result: STARSHADE_INTERRUPT_SEED=N replays one.
+SEED = int(os.environ.get('STARSHADE_INTERRUPT_SEED', int.from_bytes(os.urandom(4), 'little')))
+RNG = random.Random(SEED)
 
 
 def _prefix_bag(bag: Bag, expect_metadata: bool = True) -> int:
@@ -51,9 +53,9 @@ def test_signal_mid_run_stops_everything_and_closes_the_bag(tmp_path, sig):
         assert len(pids) == 8
         run.send_signal(sig)
         code, _, err = finish(run)
-    where = f'{sig.name} at sim tick {tick}'
-    assert code == 1, where
-    assert 'interrupted: nodes stopped, bag closed' in err, where
+    where = f'{sig.name} at sim tick {tick} (STARSHADE_INTERRUPT_SEED={SEED})'
+    assert code == 130, where
+    assert f'interrupted: nodes stopped, bag closed (interrupted by {sig.name} at sim time' in err, where
     assert not run_pids(tmp_path), where
     assert not [p for p in pids if os.path.exists(f'/proc/{p}')], where
     assert (tmp_path / 'bag' / 'metadata.yaml').is_file(), where
@@ -62,6 +64,7 @@ def test_signal_mid_run_stops_everything_and_closes_the_bag(tmp_path, sig):
     s = summary(tmp_path)
     # the statistics count a tick once both its truth messages are in: the last one may miss one
     assert s['interrupted'] and not s['completed'] and n - 1 <= s['ticks'] <= n
+    assert s['partial'] and s['requirement_met'] is False and s['ticks_planned'] == 600
     print(f'{where}: {n} ticks in the bag')
 
 
@@ -85,7 +88,7 @@ def startup_interrupt(tmp_path_factory):
 def test_signal_during_start_up_leaves_no_orphans(startup_interrupt):
     out, pids, bag_existed, code, err = startup_interrupt
     assert pids and not bag_existed
-    assert code == 1 and 'interrupted' in err
+    assert code == 130 and 'interrupted' in err
     assert not run_pids(out) and not [p for p in pids if os.path.exists(f'/proc/{p}')]
     assert summary(out)['interrupted']
 
@@ -103,7 +106,7 @@ def test_sigkill_of_the_recorder_is_recovered_by_the_documented_command(tmp_path
         os.kill(wait_pid(tmp_path, 'recorder'), signal.SIGKILL)
         killed_at = probe.tick_s
         code, _, err = finish(run)
-    assert code == 1 and 'error: node recorder exited with code -9' in err
+    assert code == 1 and 'error: run not completed: node recorder exited with code -9' in err
     assert not run_pids(tmp_path)
     assert not (tmp_path / 'bag' / 'metadata.yaml').exists()        # SIGKILL: no footer, no metadata
     rec = subprocess.run([*script('recover_bag.py'), str(tmp_path / 'bag'), str(tmp_path / 'recovered')],
@@ -119,3 +122,27 @@ def test_sigkill_of_the_recorder_is_recovered_by_the_documented_command(tmp_path
     print(f'recorder killed at tick {killed_at:.0f}: recovered ticks 0..{n - 1}, lost {lost:.0f} ticks '
           f'(one chunk = {chunk_ticks:.0f} ticks); '
           f'{rec.stdout.strip()}')
+
+
+@pytest.mark.parametrize('delay_s', [0.05, 0.3, 0.8, 1.5, 3.0, 6.0])
+def test_sigint_at_any_instant_of_start_up_ends_cleanly(tmp_path, delay_s):
+    # From the interpreter's start (the venv and ROS re-execs, imports, scenario, node start-up)
+    # to the first ticks: one line, exit 130, no traceback anywhere, no process left, and a bag,
+    # if there is one, that is readable.
+    run = start_run(tmp_path, next_domain(), 600)
+    time.sleep(delay_s)
+    pids = run_pids(tmp_path)
+    run.send_signal(signal.SIGINT)
+    code, _, err = finish(run)
+    where = f'SIGINT {delay_s} s after the start'
+    assert code == 130, (where, code, err[-2000:])
+    assert 'Traceback' not in err, (where, err[-3000:])
+    assert len([ln for ln in err.splitlines() if ln.strip()]) == 1, (where, err)
+    assert err.strip().startswith(('interrupted by SIGINT before the run started', 'interrupted: nodes stopped')), where
+    assert not run_pids(tmp_path) and not [p for p in pids if os.path.exists(f'/proc/{p}')], where
+    for log in (tmp_path / 'logs').glob('*.log') if (tmp_path / 'logs').is_dir() else ():
+        assert 'Traceback' not in log.read_text(errors='replace'), (where, log.name)
+    if (tmp_path / 'bag').exists():
+        Bag(tmp_path / 'bag')          # readable (raises otherwise)
+        assert summary(tmp_path)['interrupted'], where
+    print(f'{where}: {err.strip()}')

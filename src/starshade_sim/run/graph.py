@@ -14,9 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from starshade_msgs_py import jsonio
-from starshade_msgs_py.decode import estimate_from_msgs
-from starshade_msgs_py.stamps import header_ns, ns_to_s
+from starshade_msgs_py.decode import delta_v_from_msg, estimate_from_msgs
+from starshade_msgs_py.stamps import NS_PER_S, header_ns, ns_to_s
 from starshade_msgs_py.topics import (
+    ALL_TOPICS,
     GRAPH_NODES,
     NODE_ALLOCATOR,
     NODE_ATTITUDE,
@@ -43,6 +44,8 @@ ENTRY_POINTS = {
 }
 MAX_RESTARTS = 3        # per node and run
 STOP_TIMEOUT_S = 10.0   # SIGINT, then SIGKILL after this
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'   # rmw's node name of an endpoint whose node is not known yet
+DISCOVERY_WAIT_S = 3.0  # how long the domain check listens before deciding the domain is free
 # Without a new tick for 3 lockstep timeouts + this margin (wall s) the orchestrator calls the run
 # stalled: the environment itself coasts after `lockstep.timeout_s`, so only a hung environment
 # (or DDS) gets here; the margin covers a loaded machine.
@@ -128,23 +131,28 @@ class GraphRun:
         self.end_reason: str | None = None     # one line: why the run did not complete
         self._odom = None
         self._accel = None
+        self._commands: dict[int, Any] = {}     # the last few /gnc/delta_v_cmd messages by stamp (ns)
+        self._callbacks = 0
 
     # ----------------------------------------------------------------- monitor node
     def _make_monitor(self):
         # rclpy is imported here, not at the top, so that importing this module (the orchestrator
         # and the campaign code do, for an in-process run too) does not need ROS.
         import rclpy  # noqa: PLC0415
-        from geometry_msgs.msg import AccelWithCovarianceStamped  # noqa: PLC0415
+        from geometry_msgs.msg import AccelWithCovarianceStamped, Vector3Stamped  # noqa: PLC0415
         from nav_msgs.msg import Odometry  # noqa: PLC0415
+        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
         from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
         from starshade_ros.node import RELIABLE  # noqa: PLC0415
 
         os.environ['ROS_DOMAIN_ID'] = str(self.domain)
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)   # our own SIGINT/SIGTERM handling
-        node = rclpy.create_node('run_formation_monitor')
+        # A name of its own: the domain check tells this monitor's endpoints from everyone else's.
+        node = rclpy.create_node(f'run_formation_monitor_{os.getpid()}')
 
         def on_truth(msg):
+            self._callbacks += 1
             if self._first_tick_wall is None:
                 self._first_tick_wall = time.perf_counter()
             p = msg.pose.pose.position
@@ -155,14 +163,37 @@ class GraphRun:
             self.lateral_m = float((p.x ** 2 + p.y ** 2) ** 0.5)
 
         def on_odom(msg):
+            self._callbacks += 1
             self._odom = msg
 
         def on_accel(msg):
+            self._callbacks += 1
             self._accel = msg
+
+        def on_command(msg):
+            self._callbacks += 1
+            self._commands[header_ns(msg.header)] = msg
+            while len(self._commands) > 4:
+                del self._commands[min(self._commands)]
         node.create_subscription(Odometry, '/truth/relative', on_truth, RELIABLE)
         node.create_subscription(Odometry, '/gnc/estimate', on_odom, RELIABLE)
         node.create_subscription(AccelWithCovarianceStamped, '/gnc/accel_estimate', on_accel, RELIABLE)
-        return rclpy, node
+        node.create_subscription(Vector3Stamped, '/gnc/delta_v_cmd', on_command, RELIABLE)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        return rclpy, node, executor
+
+    def _spin(self, executor, timeout_s: float) -> None:
+        """Wait up to `timeout_s` for the monitor's messages, then take every one already
+        queued: one callback per spin would let the monitor fall many ticks behind a fast run,
+        and restart an estimator from an estimate that old."""
+        executor.spin_once(timeout_sec=timeout_s)
+        budget = time.monotonic() + 0.2
+        while time.monotonic() < budget:
+            before = self._callbacks
+            executor.spin_once(timeout_sec=0.0)
+            if self._callbacks == before:
+                return
 
     def _last_estimate(self):
         """The last complete published estimate (position/velocity and acceleration of one stamp)."""
@@ -171,11 +202,42 @@ class GraphRun:
             return None
         return estimate_from_msgs(odom, accel)
 
-    def _our_nodes_in_domain(self, rclpy, node, wait_s: float = 1.0) -> list[str]:
+    def _unapplied_burn(self, estimate):
+        """The burn command an estimate does not include yet (the controller's command of its own
+        tick or of the tick before, which a restarted estimator would otherwise never hear of),
+        or None."""
+        recent = [delta_v_from_msg(m) for t, m in sorted(self._commands.items())
+                  if t >= estimate.stamp_ns - NS_PER_S]
+        burns = [c for c in recent if c.is_burn]
+        return burns[-1] if burns else None
+
+    def _domain_in_use(self, node, executor, wait_s: float = DISCOVERY_WAIT_S) -> str | None:
+        """Why the domain cannot hold this run, or None: after a discovery wait, nodes of a
+        formation run, or anyone but this monitor publishing or subscribing a topic of the
+        contract (/clock included): any of them could feed the run or be fed by it."""
         deadline = time.monotonic() + wait_s
+        found = None
         while time.monotonic() < deadline:     # let discovery see whoever is there
-            rclpy.spin_once(node, timeout_sec=0.05)
-        return sorted(set(ENTRY_POINTS) & set(node.get_node_names()))
+            self._spin(executor, 0.05)
+            found = self._domain_users(node)
+            # an endpoint is discovered before its node's name: wait a little for the name
+            if found and UNKNOWN_NODE not in found:
+                break
+        return found.replace(UNKNOWN_NODE, 'a participant without a node name') if found else None
+
+    def _domain_users(self, node) -> str | None:
+        ours = sorted(set(ENTRY_POINTS) & set(node.get_node_names()))
+        if ours:
+            return f'ROS_DOMAIN_ID {self.domain} already has nodes of a formation run ({", ".join(ours)})'
+        me = node.get_name()
+        for topic in ALL_TOPICS:
+            for role, endpoints in (('published', node.get_publishers_info_by_topic(topic.name)),
+                                    ('subscribed', node.get_subscriptions_info_by_topic(topic.name))):
+                others = sorted({e.node_name for e in endpoints if e.node_name != me})
+                if others:
+                    return (f'ROS_DOMAIN_ID {self.domain} is in use: {topic.name} is {role} by '
+                            f'{", ".join(others)}')
+        return None
 
     # ----------------------------------------------------------------- processes
     def _start(self, node: str, params_file: Path) -> None:
@@ -196,7 +258,7 @@ class GraphRun:
         node_params = {node: dict(self.params[node])}
         estimate = self._last_estimate() if node == NODE_ESTIMATOR else None
         if estimate is not None:
-            node_params[node].update(restore_params(estimate))
+            node_params[node].update(restore_params(estimate, self._unapplied_burn(estimate)))
         restart_file = self.out / f'params.restart-{node}-{len(self.restarts[node])}.yaml'
         write_params_file(restart_file, node_params)
         print(f'\nwarning: node {node} died (code {code}) at sim time {self.sim_time_s:.0f} s; restarting it',
@@ -245,23 +307,22 @@ class GraphRun:
         A run that did not complete leaves its one-line reason in `end_reason`. `stop` (set by
         the caller's signal handler) is polled between steps: the run then ends as interrupted."""
         stop = stop or StopRequest()
-        rclpy, monitor = self._make_monitor()
+        rclpy, monitor, executor = self._make_monitor()
         completed = interrupted = False
         wall0 = time.perf_counter()
         cpu: dict[str, float] = {}
         try:
             stop.check()
-            busy = self._our_nodes_in_domain(rclpy, monitor)
+            busy = self._domain_in_use(monitor, executor)
             if busy:
-                raise DomainBusy(f'ROS_DOMAIN_ID {self.domain} already has nodes of a formation run '
-                                 f'({", ".join(busy)}); use another --domain-id')
+                raise DomainBusy(f'{busy}; use another --domain-id')
             for node in (*GRAPH_NODES, NODE_RECORDER):
                 self._start(node, self.params_file)
             wall0 = time.perf_counter()
             next_sample = 0.0
             while True:
                 stop.check()
-                rclpy.spin_once(monitor, timeout_sec=0.1)
+                self._spin(executor, 0.1)
                 if progress:
                     progress.update(self.sim_time_s, self.lateral_m)
                 if time.monotonic() >= next_sample:
@@ -297,6 +358,7 @@ class GraphRun:
             wall = time.perf_counter() - wall0
             cpu = {n: _cpu_s(p.pid) for n, p in self.procs.items()}
             self.stop_all()
+            executor.shutdown()
             monitor.destroy_node()
             rclpy.try_shutdown()
         stats = jsonio.loads(self.stats_path.read_text()) if self.stats_path.is_file() else {}
@@ -313,12 +375,16 @@ class GraphRun:
         return stats, completed, interrupted
 
 
-def restore_params(estimate) -> dict[str, Any]:
-    """Estimator parameters that resume the filter from a published estimate."""
-    return {'restore.stamp_ns': int(estimate.stamp_ns), 'restore.position_m': estimate.position.tolist(),
-            'restore.velocity_mps': estimate.velocity.tolist(),
-            'restore.acceleration_mps2': estimate.acceleration.tolist(),
-            'restore.covariance': estimate.covariance.ravel().tolist()}
+def restore_params(estimate, burn=None) -> dict[str, Any]:
+    """Estimator parameters that resume the filter from a published estimate and, if given, the
+    burn command it does not include yet (a `DeltaVCommand`)."""
+    out = {'restore.stamp_ns': int(estimate.stamp_ns), 'restore.position_m': estimate.position.tolist(),
+           'restore.velocity_mps': estimate.velocity.tolist(),
+           'restore.acceleration_mps2': estimate.acceleration.tolist(),
+           'restore.covariance': estimate.covariance.ravel().tolist()}
+    if burn is not None:
+        out.update({'restore.burn_stamp_ns': int(burn.stamp_ns), 'restore.burn_delta_v_mps': burn.delta_v.tolist()})
+    return out
 
 
 def _die_with_parent() -> None:

@@ -1,0 +1,51 @@
+"""Participants from outside the graph: a run refuses (exit 3, one line naming what it found) a
+domain on which anyone else publishes or subscribes a topic of the contract — a simulator's
+/clock, a subscriber of a sensor topic — before it starts a single node. Another formation run on
+the domain is refused the same way (test_isolation.py)."""
+import time
+
+import pytest
+from domains import free_domain
+from reliability_helpers import finish, run_pids, start_run
+from ros_helpers import ros_node
+
+pytestmark = pytest.mark.slow
+
+
+def _refused(tmp_path, domain) -> str:
+    code, _, err = finish(start_run(tmp_path, domain, 60))
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 3, err[-2000:]
+    assert len(lines) == 1 and lines[0].startswith(f'error: ROS_DOMAIN_ID {domain} is in use: '), lines
+    assert not run_pids(tmp_path) and not (tmp_path / 'bag').exists() and not list((tmp_path / 'logs').glob('*.log'))
+    return lines[0]
+
+
+def test_a_foreign_clock_makes_the_run_refuse_the_domain(tmp_path):
+    from rosgraph_msgs.msg import Clock
+    domain = free_domain()
+    with ros_node('gazebo', domain) as (node, executor):
+        pub = node.create_publisher(Clock, '/clock', 10)
+        msg = Clock()
+        node.create_timer(0.1, lambda: pub.publish(msg))      # a simulator's clock at 10 Hz
+        run = start_run(tmp_path, domain, 60)
+        while run.poll() is None:
+            executor.spin_once(timeout_sec=0.05)
+        code, _, err = finish(run)
+    assert code == 3, err[-2000:]
+    # the node's name follows its endpoints in discovery; on a loaded machine it may not be known yet
+    assert f'error: ROS_DOMAIN_ID {domain} is in use: /clock is published by ' in err
+    assert 'gazebo' in err or 'a participant without a node name' in err
+
+
+def test_a_foreign_subscriber_of_a_sensor_topic_makes_the_run_refuse_the_domain(tmp_path):
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    domain = free_domain()
+    with ros_node('listener', domain) as (node, executor):
+        node.create_subscription(PoseWithCovarianceStamped, '/sensors/shear', lambda m: None, 10)
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        line = _refused(tmp_path, domain)
+    assert line in (f'error: ROS_DOMAIN_ID {domain} is in use: /sensors/shear is subscribed by {who}; '
+                    'use another --domain-id' for who in ('listener', 'a participant without a node name'))
