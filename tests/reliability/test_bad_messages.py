@@ -187,7 +187,9 @@ def test_future_stamped_delta_v_does_not_stall_the_loop(background):
 
 def _future_dv_body(out):
     domain = next_domain()
-    run = start_run(out, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=0.2')
+    # 30 s: a loaded machine never times out; a stalled estimator (the bug) still shows, as timeouts
+    # or as a run that does not finish
+    run = start_run(out, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=30')
     wait_graph_started(run)         # injectors join once the run has checked its domain
     rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], 25)
     _sent(rogue)

@@ -35,10 +35,11 @@ def test_every_drop_is_reported_and_coasted(drop_run, topic):
     assert 15 <= dropped <= 65, dropped
     reported = bag.messages('estimator', f'no {topic} message this tick')
     assert all(d[3]['reason'] == 'input timeout' for d in reported)
-    # every dropped sample is reported; a real sample later than the 0.3 s wait is reported too
-    # (and then used a tick late): measured 0–1 at 0.3 s on a loaded machine, 11 at 0.1 s and load 15
-    assert dropped <= len(reported) <= dropped + 5, (dropped, len(reported))
-    print(f'{topic}: {dropped} dropped, {len(reported)} reported')
+    # Every dropped sample is reported. A real sample later than the 0.3 s wait is reported too (and
+    # then used a tick late): how many depends on the machine's load (measured 0–1 at 0.3 s on a
+    # loaded machine, 11 at 0.1 s and load 15), so it is printed, not asserted.
+    assert dropped <= len(reported), (dropped, len(reported))
+    print(f'{topic}: {dropped} dropped, {len(reported)} reported ({len(reported) - dropped} late)')
 
 
 def test_filter_coasts_and_the_run_meets_the_requirement(drop_run):

@@ -3,7 +3,8 @@ every node as its own process over DDS (default) or the same cores in-process â€
 `DIR/params.yaml`, `DIR/bag/`, `DIR/summary.json`.
 
 Exit codes: 0 run completed (every tick ran), 1 run failed (never reached tick 0, stalled, a node
-died for good), 2 bad scenario or flags, 3 the ROS domain is already in use by another run,
+died for good), 2 bad scenario or flags, 3 the ROS domain is in use (another run's nodes, or anyone
+publishing or subscribing a topic of the contract),
 130 interrupted (SIGINT or SIGTERM). A run that did not complete says why in one line and its
 summary has `completed: false`, `requirement_met: false`.
 """
