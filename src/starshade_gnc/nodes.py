@@ -8,6 +8,7 @@ import numpy as np
 
 from starshade_msgs_py.plugins import load_plugin
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
+from starshade_msgs_py.stamps import TickSequence
 from starshade_msgs_py.topics import NODE_ALLOCATOR, NODE_CONTROLLER, NODE_ESTIMATOR
 from starshade_msgs_py.types import NS_PER_S, DeltaVCommand, Diagnostic, Level, StateEstimate
 from starshade_ros import messages as ros
@@ -90,6 +91,7 @@ class EstimatorNode(GraphNode):
         self.pub('/gnc/estimate')
         self.pub('/gnc/accel_estimate')
         self.clocks: deque = deque()
+        self.ticks = TickSequence(p['restore.stamp_ns'])
         self.shear: deque = deque()
         self.range: deque = deque()
         self.commands = StampedInbox()
@@ -103,8 +105,18 @@ class EstimatorNode(GraphNode):
         self.create_timer(0.01, self._process, clock=STEADY)
 
     def _on_clock(self, msg) -> None:
+        t_ns = ros.from_time(msg.clock)
+        problem = self.ticks.problem(t_ns)
+        if problem is not None:
+            # Sim time comes from the environment's ticks only: a foreign /clock is reported and
+            # changes nothing (rclpy's own use_sim_time clock is not used by this node).
+            self.publish_diagnostics([Diagnostic(self.ticks.last_ns or 0, Level.WARN, NODE_ESTIMATOR,
+                                                 f'rejected /clock: {problem}',
+                                                 {'topic': '/clock', 'reason': problem, 'stamp_ns': str(t_ns)})],
+                                     self.ticks.last_ns or 0)
+            return
         self.mark_started()
-        self.clocks.append((ros.from_time(msg.clock), wall_time()))
+        self.clocks.append((t_ns, wall_time()))
         self._process()
 
     def _push(self, queue: deque, msg) -> None:

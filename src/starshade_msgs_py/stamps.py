@@ -48,3 +48,25 @@ def time_ns(t: TimeLike) -> int:
 def header_ns(header: HeaderLike) -> int:
     """The stamp of a `std_msgs/Header`-shaped value in integer nanoseconds (exact)."""
     return time_ns(header.stamp)
+
+
+class TickSequence:
+    """The environment's ticks: whole seconds, each one second after the last. A /clock that is
+    not the next tick (a foreign clock on the domain, a replay) is not sim time of this run.
+    `after_ns` ≥ 0: a restarted node's last known tick (any later whole second may come first)."""
+
+    def __init__(self, after_ns: int = -1):
+        self.last_ns: int | None = None
+        self._after_ns = after_ns
+
+    def problem(self, t_ns: int) -> str | None:
+        """Why `t_ns` is not the next tick (None: it is, and it becomes the last one)."""
+        if t_ns % NS_PER_S:
+            return 'not a whole second'
+        if self.last_ns is None:
+            if t_ns <= self._after_ns:
+                return 'not after the restored tick'
+        elif t_ns != self.last_ns + NS_PER_S:
+            return 'not the next tick'
+        self.last_ns = t_ns
+        return None

@@ -6,10 +6,11 @@ import time
 
 import pytest
 from domains import free_domain
-from reliability_helpers import finish, run_pids, start_run
+from reliability_helpers import finish, run_pids, start_run, summary
 from ros_helpers import ros_node
 
 pytestmark = pytest.mark.slow
+DURATION_MID_RUN = 40
 
 
 def _refused(tmp_path, domain) -> str:
@@ -49,3 +50,43 @@ def test_a_foreign_subscriber_of_a_sensor_topic_makes_the_run_refuse_the_domain(
         line = _refused(tmp_path, domain)
     assert line in (f'error: ROS_DOMAIN_ID {domain} is in use: /sensors/shear is subscribed by {who}; '
                     'use another --domain-id' for who in ('listener', 'a participant without a node name'))
+
+
+def test_a_foreign_clock_joining_mid_run_changes_nothing(tmp_path):
+    # It joins after the domain check; nobody can tell its messages by sender (the pip rclpy's
+    # MessageInfo has no publisher GID), but only the environment's next tick is sim time: the run
+    # equals the in-process run of its seed, and every foreign /clock is rejected and counted.
+    import subprocess
+
+    from reliability_helpers import Bag, ClockProbe, script
+    from rosgraph_msgs.msg import Clock
+    patient = ('--set', 'starshade_env.lockstep.timeout_s=30', '--set', 'estimator.input_timeout_s=30')
+    domain = free_domain()
+    with ClockProbe(domain) as probe:
+        # paced at 1 tick per second, so the foreign clock is heard for most of the run
+        run = start_run(tmp_path / 'dds', domain, DURATION_MID_RUN, '--realtime', *patient)
+        probe.wait_tick(5, proc=run)
+        with ros_node('gazebo', domain) as (node, executor):
+            pub = node.create_publisher(Clock, '/clock', 10)
+            stamps = iter([0, 10**6, 3, 0] * 10_000)
+
+            def tick():
+                msg = Clock()
+                msg.clock.sec = next(stamps)
+                pub.publish(msg)
+            node.create_timer(0.1, tick)
+            while run.poll() is None:
+                executor.spin_once(timeout_sec=0.05)
+        code, _, err = finish(run)
+    assert code == 0, err[-2000:]
+    twin = subprocess.run([*script('run_formation.py'), '--in-process', '--no-progress', '--duration',
+                           str(DURATION_MID_RUN),
+                           '--seed', '3', '--out', str(tmp_path / 'inprocess'), *patient],
+                          capture_output=True, text=True, timeout=300)
+    assert twin.returncode == 0, twin.stderr[-2000:]
+    bag, ref = Bag(tmp_path / 'dds' / 'bag'), Bag(tmp_path / 'inprocess' / 'bag')
+    foreign = bag.counts['/clock'] - DURATION_MID_RUN
+    rejected = sum(n for key, n in summary(tmp_path / 'dds')['rejected_inputs'].items() if key.startswith('estimator: not'))
+    assert foreign > 0 and rejected == foreign, (foreign, rejected)
+    assert len(bag.estimates) == len(ref.estimates) == DURATION_MID_RUN
+    assert all(t == u and (e == f).all() for (t, e), (u, f) in zip(bag.estimates, ref.estimates))

@@ -62,3 +62,16 @@ def test_a_restored_estimator_given_the_pending_burn_matches_the_one_that_lived(
     # the one that lived applied k·Δv with k at its prior 1, exactly what the restored one does
     assert np.allclose(outcomes[True].velocity, e.velocity, atol=1e-9), (outcomes[True].velocity, e.velocity)
     assert np.linalg.norm(outcomes[False].velocity - e.velocity) > 0.9 * np.linalg.norm(DV)
+
+
+def test_only_the_environments_next_tick_is_sim_time():
+    from starshade_msgs_py.stamps import TickSequence
+    ticks = TickSequence()
+    assert ticks.problem(0) is None and ticks.problem(NS_PER_S) is None
+    # a simulator's clock on the domain: its own times, repeats, fractions, jumps
+    for foreign in (0, NS_PER_S, NS_PER_S + 1, 10**6 * NS_PER_S, 5 * NS_PER_S):
+        assert ticks.problem(foreign) is not None
+    assert ticks.last_ns == NS_PER_S and ticks.problem(2 * NS_PER_S) is None
+    restarted = TickSequence(after_ns=200 * NS_PER_S)
+    assert restarted.problem(150 * NS_PER_S) == 'not after the restored tick'
+    assert restarted.problem(207 * NS_PER_S) is None and restarted.problem(208 * NS_PER_S) is None

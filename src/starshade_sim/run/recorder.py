@@ -10,6 +10,7 @@ from rclpy.serialization import deserialize_message
 
 from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
+from starshade_msgs_py.stamps import TickSequence
 from starshade_msgs_py.topics import ALL_TOPICS, DIAGNOSTICS, NODE_ENV, NODE_RECORDER, SUBSCRIBERS
 from starshade_ros import messages as ros
 from starshade_ros.node import STEADY, GraphNode, message_class, run_node, wall_time
@@ -31,6 +32,7 @@ class RecorderNode(GraphNode):
         self.stats = RunStats(p['formation_distance_m'], p['targeting_radius_m'])
         self.counts = {t.name: 0 for t in ALL_TOPICS}
         self.t_ns = 0
+        self.ticks = TickSequence()
         self._pending_relative = None
         self._pending_accel = None
         self._complete_ticks: int | None = None
@@ -46,9 +48,13 @@ class RecorderNode(GraphNode):
             if self._closed:
                 return      # heartbeats go on after the run's last tick closed the bag
             if topic == '/clock':
-                self.mark_started()
-                self.t_ns = ros.from_time(deserialize_message(raw, cls).clock)
-                self.tick_handled(self.t_ns)
+                # The bag's time base is the environment's ticks; a foreign /clock is recorded
+                # as it came but moves nothing.
+                t_ns = ros.from_time(deserialize_message(raw, cls).clock)
+                if self.ticks.problem(t_ns) is None:
+                    self.mark_started()
+                    self.t_ns = t_ns
+                    self.tick_handled(self.t_ns)
             self.counts[topic] += 1
             if self.writer is not None:
                 self.writer.write(topic, self.t_ns, raw)
