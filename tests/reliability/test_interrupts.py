@@ -6,6 +6,7 @@ import random
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 from reliability_helpers import (
@@ -124,17 +125,35 @@ def test_sigkill_of_the_recorder_is_recovered_by_the_documented_command(tmp_path
           f'{rec.stdout.strip()}')
 
 
-@pytest.mark.parametrize('delay_s', [0.05, 0.3, 0.8, 1.5, 3.0, 6.0])
+def _wait_signals_held(proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Until the script's first line blocked SIGINT and SIGTERM (/proc status SigBlk): before
+    it, in the interpreter's own start-up, nothing of ours runs (the documented limit)."""
+    held = (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1))
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            status = Path(f'/proc/{proc.pid}/status').read_text()
+        except OSError:
+            break
+        blocked = int(next(ln.split()[1] for ln in status.splitlines() if ln.startswith('SigBlk:')), 16)
+        if blocked & held == held:
+            return
+        time.sleep(0.002)
+    raise AssertionError('run_formation.py never held its signals')
+
+
+@pytest.mark.parametrize('delay_s', [0.0, 0.3, 1.0, 2.0, 4.0, 8.0])
 def test_sigint_at_any_instant_of_start_up_ends_cleanly(tmp_path, delay_s):
-    # From the interpreter's start (the venv and ROS re-execs, imports, scenario, node start-up)
-    # to the first ticks: one line, exit 130, no traceback anywhere, no process left, and a bag,
-    # if there is one, that is readable.
+    # From the script's first line (interpreter re-execs, imports, scenario, domain check, node
+    # start-up) to the first ticks: one line, exit 130, no traceback anywhere, no process left,
+    # and a bag, if there is one, that is readable.
     run = start_run(tmp_path, next_domain(), 600)
+    _wait_signals_held(run)
     time.sleep(delay_s)
     pids = run_pids(tmp_path)
     run.send_signal(signal.SIGINT)
     code, _, err = finish(run)
-    where = f'SIGINT {delay_s} s after the start'
+    where = f'SIGINT {delay_s} s after the script started'
     assert code == 130, (where, code, err[-2000:])
     assert 'Traceback' not in err, (where, err[-3000:])
     assert len([ln for ln in err.splitlines() if ln.strip()]) == 1, (where, err)

@@ -271,10 +271,12 @@ class GraphRun:
                 if p.poll() is not None and not (n == NODE_RECORDER and p.returncode == 0)]
 
     def stop_all(self) -> None:
-        """SIGINT everyone (the recorder closes its bag), then SIGKILL what is still alive."""
+        """SIGTERM everyone (the recorder closes its bag), then SIGKILL what is still alive.
+        SIGTERM rather than SIGINT: a node still in the interpreter's start-up, before rclpy
+        handles the signal, ends silently by its default action instead of with a traceback."""
         for p in self.procs.values():
             if p.poll() is None:
-                p.send_signal(signal.SIGINT)
+                p.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + STOP_TIMEOUT_S
         for p in self.procs.values():
             try:

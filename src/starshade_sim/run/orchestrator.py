@@ -124,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
 
     stop = StopRequest()
     previous = {s: signal.signal(s, stop.request) for s in (signal.SIGINT, signal.SIGTERM)}
+    # scripts/run_formation.py holds these signals until here; one already pending arrives now
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         if args.in_process:
             try:
