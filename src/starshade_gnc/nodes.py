@@ -10,7 +10,15 @@ from starshade_msgs_py.plugins import load_plugin
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.stamps import TickSequence
 from starshade_msgs_py.topics import NODE_ALLOCATOR, NODE_CONTROLLER, NODE_ESTIMATOR
-from starshade_msgs_py.types import NS_PER_S, DeltaVCommand, Diagnostic, Level, StateEstimate
+from starshade_msgs_py.types import (
+    NS_PER_S,
+    DeltaVCommand,
+    Diagnostic,
+    Level,
+    RangeMeasurement,
+    ShearMeasurement,
+    StateEstimate,
+)
 from starshade_ros import messages as ros
 from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
 
@@ -22,6 +30,8 @@ from .config import (
     ControllerConfig,
     EstimatorConfig,
 )
+
+Sample = ShearMeasurement | RangeMeasurement
 
 
 class StampedInbox:
@@ -152,9 +162,10 @@ class EstimatorNode(GraphNode):
                     return True
         return False
 
-    def _split(self, samples: list, t_ns: int) -> tuple[list, list]:
+    def _split(self, samples: list[Sample], t_ns: int) -> tuple[list[Sample], list[Sample]]:
         """(samples the filter would take, in tag order, one per tag; the others)."""
-        good, bad = [], []
+        good: list[Sample] = []
+        bad: list[Sample] = []
         for m in sorted(samples, key=lambda m: m.stamp_ns):
             if self.core.screen(t_ns, m) is None and not (good and good[-1].stamp_ns == m.stamp_ns):
                 good.append(m)
