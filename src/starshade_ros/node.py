@@ -177,7 +177,12 @@ class GraphNode(Node):
         """Every publisher of ours sees at least as many matched subscriptions as the graph has
         subscribers of that topic (SUBSCRIBERS), so no tick-0 message can be lost."""
         for topic, publisher in self._topic_publishers.items():
-            if publisher.get_subscription_count() < len(SUBSCRIBERS.get(topic, ())):
+            expected = SUBSCRIBERS.get(topic, ())
+            if publisher.get_subscription_count() < len(expected):
+                return False
+            # A count alone is fooled by an extra subscriber (the orchestrator's monitor, a tool)
+            # matched before one of the graph's own: each of those must be there by name too.
+            if expected and not set(expected) <= {e.node_name for e in self.get_subscriptions_info_by_topic(topic)}:
                 return False
         return True
 
@@ -223,6 +228,10 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
+    except Exception:
+        if rclpy.ok():
+            raise
+        code = 0        # stopped (SIGINT/SIGTERM) while rclpy was still setting the node up
     finally:
         if node is not None:
             closer = getattr(node, 'close', None)
