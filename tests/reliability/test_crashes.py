@@ -52,13 +52,14 @@ def test_every_killed_node_is_restarted_and_the_run_ends_normally(crash_run):
     s = summary(out)
     assert s['completed'] and not s['interrupted'] and s['ticks'] == DURATION and s['requirement_met']
     assert sorted(s['restarts']) == sorted(KILLED)
-    # The restart is recorded when the orchestrator sees the death: after the kill, and before the
-    # next kill (the test waits for the new process); how many ticks later depends on the load.
-    later = [*list(kills.values())[1:], DURATION]
-    for (node, t), t_next in zip(kills.items(), later):
+    # The restart is recorded at the sim time the orchestrator's own view shows when it sees the
+    # death (its monitor may trail the graph by some ticks on a loaded machine): after the previous
+    # kill and before the next one (the test waits for the new process).
+    times = list(kills.values())
+    for (node, _t), t_prev, t_next in zip(kills.items(), [0.0, *times[:-1]], [*times[1:], DURATION]):
         (r,) = s['restarts'][node]
         assert r['exit_code'] == -signal.SIGKILL
-        assert t - 1 <= r['sim_time_s'] <= t_next, (node, r, t, t_next)
+        assert t_prev <= r['sim_time_s'] <= t_next, (node, r, t_prev, t_next)
         assert f'warning: node {node} died (code -9)' in err
     assert bag.counts['/clock'] == DURATION
     assert not run_pids(out)
