@@ -80,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='foxglove_bridge', description=__doc__.split('\n\n')[0])
     ap.add_argument('--port', type=int, default=DEFAULT_PORT)
     ap.add_argument('--domain-id', type=int, default=None)
+    ap.add_argument('--node-name', default='starshade_foxglove_bridge',
+                    help="the bridge's ROS node name (run_formation.py names it for its domain check)")
     args = ap.parse_args(argv)
     import rclpy  # noqa: PLC0415  (the server half above needs no ROS: replay_bag and tests use it)
     from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
@@ -91,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init()
     bridge = FoxgloveBridge(args.port)
     try:
-        node = rclpy.create_node('starshade_foxglove_bridge', enable_rosout=False, start_parameter_services=False)
+        node = rclpy.create_node(args.node_name, enable_rosout=False, start_parameter_services=False)
         # Best effort: a view may drop a sample, but the graph's publishers never wait for (or
         # resend to) the bridge, so it costs the lockstep as little as one more reader can.
         view = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)

@@ -112,8 +112,11 @@ class GraphRun:
     """Start the graph, follow it until the environment ends the run, stop everything."""
 
     def __init__(self, setup: RunSetup, out: Path, bag_path: Path | None, storage: str, realtime: bool,
-                 domain: int):
+                 domain: int, companions: frozenset[str] = frozenset()):
         self.setup, self.out, self.domain = setup, out, domain
+        # Node names of this run's own readers beside the graph (its Foxglove bridge): the
+        # domain check counts them as ours, not as outsiders.
+        self.companions = companions
         self.stats_path = out / 'recorder_stats.json'
         self.params = graph_params(setup, bag_path, storage, self.stats_path, realtime)
         self.params_file = out / 'params.yaml'
@@ -233,7 +236,8 @@ class GraphRun:
         for topic in ALL_TOPICS:
             for role, endpoints in (('published', node.get_publishers_info_by_topic(topic.name)),
                                     ('subscribed', node.get_subscriptions_info_by_topic(topic.name))):
-                others = sorted({e.node_name for e in endpoints if e.node_name != me})
+                others = sorted({e.node_name for e in endpoints
+                                 if e.node_name != me and e.node_name not in self.companions})
                 if others:
                     return (f'ROS_DOMAIN_ID {self.domain} is in use: {topic.name} is {role} by '
                             f'{", ".join(others)}')

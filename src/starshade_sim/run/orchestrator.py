@@ -137,8 +137,10 @@ def main(argv: list[str] | None = None) -> int:
                 end_reason = f'interrupted by {e} at sim time {stats.get("ticks", 0)} s'
         else:
             domain = args.domain_id if args.domain_id is not None else int(os.environ.get('ROS_DOMAIN_ID', '0'))
-            graph = GraphRun(setup, out, bag_path, args.storage, args.realtime, domain)
-            with _foxglove_bridge(args.foxglove, domain, out):
+            bridge_name = f'starshade_foxglove_bridge_{os.getpid()}'
+            graph = GraphRun(setup, out, bag_path, args.storage, args.realtime, domain,
+                             companions=frozenset({bridge_name}) if args.foxglove is not None else frozenset())
+            with _foxglove_bridge(args.foxglove, domain, out, bridge_name):
                 stats, completed, interrupted = graph.run(progress, stop)
             end_reason = graph.end_reason
     except DomainBusy as e:
@@ -213,14 +215,14 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
 
 
 @contextlib.contextmanager
-def _foxglove_bridge(port: int | None, domain: int, out: Path) -> Iterator[None]:
+def _foxglove_bridge(port: int | None, domain: int, out: Path, node_name: str) -> Iterator[None]:
     """The Foxglove bridge process beside the graph (starshade_sim.live.foxglove_bridge), if asked."""
     if port is None:
         yield
         return
     log = open(out / 'foxglove_bridge.log', 'w')  # noqa: SIM115  (closed below, after the process)
     bridge = subprocess.Popen([sys.executable, '-m', 'starshade_sim.live.foxglove_bridge', '--port', str(port),
-                               '--domain-id', str(domain)], stdout=log, stderr=subprocess.STDOUT)
+                               '--domain-id', str(domain), '--node-name', node_name], stdout=log, stderr=subprocess.STDOUT)
     try:
         yield
     finally:
