@@ -9,6 +9,7 @@ from __future__ import annotations
 import fcntl
 import os
 import random
+import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -70,3 +71,25 @@ def free_domain() -> int:
                 return domain
             _unlock(domain)
     raise RuntimeError(f'no free ROS domain (this process holds {len(_held)})')
+
+
+def wait_graph_started(proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Wait until the orchestrator `proc` started its first node: its check that nobody else uses
+    the domain's topics is then done, so a probe or an injector may join."""
+    deadline = time.monotonic() + timeout
+    while not _children(proc.pid):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise AssertionError(f'the run started no node (exit code {proc.poll()})')
+        time.sleep(0.02)
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for d in Path('/proc').iterdir():
+        if d.name.isdigit():
+            try:
+                if int((d / 'stat').read_text().rsplit(')', 1)[1].split()[1]) == pid:
+                    found.append(int(d.name))
+            except (OSError, IndexError, ValueError):
+                continue
+    return found

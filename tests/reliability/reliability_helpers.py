@@ -13,7 +13,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from domains import free_domain
+from domains import free_domain, wait_graph_started
 
 ROOT = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable
@@ -93,28 +93,6 @@ ENTRY = {'starshade_env': 'from starshade_env.node import main', 'shear_sensor':
          'range_sensor': 'import range_main', 'attitude_sensor': 'import attitude_main',
          'estimator': 'import estimator_main', 'deadband_controller': 'import controller_main',
          'thrust_allocator': 'import allocator_main', 'recorder': 'from starshade_sim.run.recorder import main'}
-
-
-def wait_graph_started(proc: subprocess.Popen, timeout: float = 120.0) -> None:
-    """Wait until the orchestrator `proc` started its first node: its check that nobody else uses
-    the domain's topics is then done, so a probe or an injector may join."""
-    deadline = time.monotonic() + timeout
-    while not _children(proc.pid):
-        if proc.poll() is not None or time.monotonic() > deadline:
-            raise AssertionError(f'the run started no node (exit code {proc.poll()})')
-        time.sleep(0.02)
-
-
-def _children(pid: int) -> list[int]:
-    found = []
-    for d in Path('/proc').iterdir():
-        if d.name.isdigit():
-            try:
-                if int((d / 'stat').read_text().rsplit(')', 1)[1].split()[1]) == pid:
-                    found.append(int(d.name))
-            except (OSError, IndexError, ValueError):
-                continue
-    return found
 
 
 def wait_pid(out: Path, node: str, timeout: float = 60.0, not_pid: int | None = None) -> int:

@@ -6,7 +6,8 @@ import sys
 import time
 from pathlib import Path
 
-from ros_helpers import domain_for, ros_node
+from domains import free_domain, wait_graph_started
+from ros_helpers import ros_node
 
 from starshade_msgs_py.diagnostics import HEARTBEAT_KEY, NodeHealth, is_heartbeat, rejection
 from starshade_msgs_py.topics import (
@@ -49,10 +50,15 @@ def test_live_graph_heartbeats_and_rosout(tmp_path):
     from rcl_interfaces.msg import Log
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    domain = domain_for(3)
+    domain = free_domain()
     # Thresholds far inside the initial dispersion: the controller burns within the first ticks.
     tight = ['--set', 'deadband_controller.inner_threshold_m=0.001', '--set', 'deadband_controller.outer_threshold_m=0.002',
              '--set', 'deadband_controller.targeting_radius_m=0.001']
+    # Nodes send heartbeats from construction on, through the start-up handshake; the run
+    # burns at ~55 s of sim time.
+    run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress',
+                            '--duration', '120', '--domain-id', str(domain), '--out', str(tmp_path / 'run'), *tight],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     with ros_node('heartbeat_test', domain) as (node, executor):
         beats, logs = {}, []
 
@@ -60,15 +66,13 @@ def test_live_graph_heartbeats_and_rosout(tmp_path):
             for s in msg.status:
                 if any(kv.key == HEARTBEAT_KEY for kv in s.values):
                     beats.setdefault(s.name, []).append(time.monotonic())
-        node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 1000)
         rosout_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(Log, '/rosout', logs.append, rosout_qos)
-        # Nodes send heartbeats from construction on, through the start-up handshake; the run
-        # burns at ~55 s of sim time.
-        run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress',
-                                '--duration', '120', '--domain-id', str(domain), '--out', str(tmp_path / 'run'), *tight],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        # /diagnostics is a topic of the contract: a reader of it joins once the run has checked
+        # that nobody else uses its domain's topics (before any node of the graph exists).
+        wait_graph_started(run)
+        node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 1000)
         try:
             deadline = time.monotonic() + 90
             while time.monotonic() < deadline and not (

@@ -8,7 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from ros_helpers import domain_for, ros_node
+from domains import free_domain, wait_graph_started
+from ros_helpers import ros_node
 from sim_helpers import read_diagnostics
 
 from starshade_gnc.config import CONTROLLER_PARAMS, ControllerConfig
@@ -44,7 +45,7 @@ def test_parameter_client_against_a_dds_run(tmp_path):
     from rclpy.parameter_client import AsyncParameterClient
     from rosgraph_msgs.msg import Clock
 
-    domain = domain_for(5)
+    domain = free_domain()
     # Not paced: the set lands at whatever tick the graph has reached; the in-process re-run
     # below schedules it at that same tick.
     run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress',
@@ -52,8 +53,9 @@ def test_parameter_client_against_a_dds_run(tmp_path):
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     with ros_node('param_test', domain) as (node, executor):
         sim = {'t': -1}
+        client = AsyncParameterClient(node, NODE_CONTROLLER)     # services only: not a contract topic
+        wait_graph_started(run)     # a /clock reader joins once the run has checked its domain
         node.create_subscription(Clock, '/clock', lambda m: sim.update(t=m.clock.sec), 10)
-        client = AsyncParameterClient(node, NODE_CONTROLLER)
 
         def call(future):
             deadline = time.monotonic() + 30
