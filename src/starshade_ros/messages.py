@@ -72,10 +72,6 @@ def to_time(t_ns: int) -> Time:
     return Time(sec=sec, nanosec=nsec)
 
 
-
-
-
-
 def _set_xyz(target: Any, v: Vec3) -> None:
     target.x, target.y, target.z = float(v[0]), float(v[1]), float(v[2])
 
@@ -110,13 +106,9 @@ def telescope_msg(s: TelescopeState) -> Odometry:
     return _odometry(s.stamp_ns, FRAME_ICRF, 'telescope', s.position, s.velocity)
 
 
-
-
 def relative_msg(s: RelativeState) -> Odometry:
     """The relative state as `nav_msgs/Odometry` in the formation frame."""
     return _odometry(s.stamp_ns, FRAME_FORMATION, 'starshade', s.position, s.velocity)
-
-
 
 
 def accel_msg(a: RelativeAcceleration) -> AccelStamped:
@@ -126,8 +118,6 @@ def accel_msg(a: RelativeAcceleration) -> AccelStamped:
     m.header.frame_id = FRAME_FORMATION
     _set_xyz(m.accel.linear, a.acceleration)
     return m
-
-
 
 
 def attitude_msg(a: Attitude) -> Imu:
@@ -145,62 +135,50 @@ def attitude_msg(a: Attitude) -> Imu:
     return m
 
 
-
-
 # ----------------------------------------------------------------------------- measurements
 
-def _no_sample_msg(tick_ns: int) -> PoseWithCovarianceStamped:
+def _pose_msg(stamp_ns: int) -> PoseWithCovarianceStamped:
+    """A measurement message in F stamped `stamp_ns`, identity orientation, zero pose and covariance."""
     m = PoseWithCovarianceStamped()
-    m.header.stamp = to_time(tick_ns)
+    m.header.stamp = to_time(stamp_ns)
     m.header.frame_id = FRAME_FORMATION
     m.pose.pose.orientation.w = 1.0
+    return m
+
+
+def _no_sample_msg(tick_ns: int) -> PoseWithCovarianceStamped:
+    m = _pose_msg(tick_ns)
     cov = [0.0] * 36
     cov[0] = NO_SAMPLE
     m.pose.covariance = cov
     return m
 
 
-
-
 def shear_msg(s: ShearMeasurement | None, tick_ns: int) -> PoseWithCovarianceStamped:
     """Shear in position.x/y with its 2x2 covariance; None becomes the no-sample marker."""
     if s is None:
         return _no_sample_msg(tick_ns)
-    m = PoseWithCovarianceStamped()
-    m.header.stamp = to_time(s.stamp_ns)
-    m.header.frame_id = FRAME_FORMATION
+    m = _pose_msg(s.stamp_ns)
     m.pose.pose.position.x, m.pose.pose.position.y = float(s.shear[0]), float(s.shear[1])
-    m.pose.pose.orientation.w = 1.0
     c = np.zeros((6, 6))
     c[:2, :2] = s.covariance
     m.pose.covariance = [float(x) for x in c.ravel()]
     return m
 
 
-
-
 def range_msg(r: RangeMeasurement | None, tick_ns: int) -> PoseWithCovarianceStamped:
     """Range in position.z with its variance at covariance[14]; None becomes the no-sample marker."""
     if r is None:
         return _no_sample_msg(tick_ns)
-    m = PoseWithCovarianceStamped()
-    m.header.stamp = to_time(r.stamp_ns)
-    m.header.frame_id = FRAME_FORMATION
+    m = _pose_msg(r.stamp_ns)
     m.pose.pose.position.z = float(r.range_m)
-    m.pose.pose.orientation.w = 1.0
     cov = [0.0] * 36
     cov[14] = float(r.variance)
     m.pose.covariance = cov
     return m
 
 
-
-
-
-
 # ----------------------------------------------------------------------------- GNC
-
-
 
 def estimate_msgs(e: StateEstimate) -> tuple[Odometry, AccelWithCovarianceStamped]:
     """An estimate as Odometry (position, velocity) + AccelWithCovarianceStamped, block covariances."""
@@ -221,8 +199,6 @@ def estimate_msgs(e: StateEstimate) -> tuple[Odometry, AccelWithCovarianceStampe
     return o, a
 
 
-
-
 def delta_v_msg(c: DeltaVCommand) -> Vector3Stamped:
     """A Δv command as `geometry_msgs/Vector3Stamped` in the formation frame."""
     m = Vector3Stamped()
@@ -230,9 +206,6 @@ def delta_v_msg(c: DeltaVCommand) -> Vector3Stamped:
     m.header.frame_id = FRAME_FORMATION
     _set_xyz(m.vector, c.delta_v)
     return m
-
-
-
 
 
 def thruster_msg(c: ThrusterCommand) -> Float64MultiArray:
@@ -244,8 +217,6 @@ def thruster_msg(c: ThrusterCommand) -> Float64MultiArray:
                     MultiArrayDimension(label='thruster', size=N_THRUSTERS, stride=N_THRUSTERS)]
     m.data = [float(x) for x in c.on_times]
     return m
-
-
 
 
 def diagnostics_msg(diags: list[Diagnostic], stamp_ns: int) -> DiagnosticArray:
