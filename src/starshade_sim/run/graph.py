@@ -223,15 +223,21 @@ class GraphRun:
         while time.monotonic() < deadline:     # let discovery see whoever is there
             self._spin(executor, 0.05)
             found = self._domain_users(node)
-            # an endpoint is discovered before its node's name: wait a little for the name
-            if found and UNKNOWN_NODE not in found:
+            # Only a formation run's node names end the wait early. Anything else waits the whole
+            # window: an endpoint is discovered before its node's name, and a foreign listener on
+            # /clock is often discovered before the formation run it listens to.
+            if found and found.startswith(self._formation_prefix):
                 break
         return found.replace(UNKNOWN_NODE, 'a participant without a node name') if found else None
+
+    @property
+    def _formation_prefix(self) -> str:
+        return f'ROS_DOMAIN_ID {self.domain} already has nodes of a formation run'
 
     def _domain_users(self, node) -> str | None:
         ours = sorted(set(ENTRY_POINTS) & set(node.get_node_names()))
         if ours:
-            return f'ROS_DOMAIN_ID {self.domain} already has nodes of a formation run ({", ".join(ours)})'
+            return f'{self._formation_prefix} ({", ".join(ours)})'
         me = node.get_name()
         for topic in ALL_TOPICS:
             for role, endpoints in (('published', node.get_publishers_info_by_topic(topic.name)),
