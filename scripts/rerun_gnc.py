@@ -5,7 +5,8 @@ compare with the recorded estimates and commands — to test a filter change aga
     python scripts/rerun_gnc.py RUN_DIR/bag [--out DIR] [--params FILE] [--from-start]
 
 Parameters default to RUN_DIR/params.yaml (the run's resolved parameters). Exit 0 when compared,
-1 when the bag is unreadable or has no estimates (one line on stderr).
+1 when the bag is unreadable or has no estimates, 2 when the --params file is unreadable or
+holds an invalid value (one line on stderr).
 """
 import sys
 

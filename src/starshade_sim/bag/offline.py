@@ -316,6 +316,14 @@ def main(argv: list[str] | None = None) -> int:
                     help='start from the parameters (initial estimate) at the first tick instead of restoring '
                          'the first recorded estimate')
     a = ap.parse_args(argv)
+    if a.params is not None:    # a bad parameter file is bad input (2), checked before the bag is read
+        try:
+            validate(ESTIMATOR_PARAMS, node_params(Path(a.params), NODE_ESTIMATOR, ESTIMATOR_PARAMS))
+            validate(CONTROLLER_PARAMS, node_params(Path(a.params), NODE_CONTROLLER, CONTROLLER_PARAMS))
+        except (ValueError, OSError, ParameterError, yaml.YAMLError) as exc:
+            one_line = ' '.join(str(exc).split())     # YAML errors span several lines
+            print(f'rerun_gnc: error: --params {a.params}: {one_line}', file=sys.stderr)
+            return 2
     try:
         rep = run(a.bag, a.out, params_file=a.params, from_start=a.from_start)
     except (BagError, ValueError, OSError, ParameterError, yaml.YAMLError) as exc:

@@ -105,3 +105,16 @@ def test_analyze_bag_writes_nothing_for_a_missing_bag(tmp_path, capsys):
     assert analysis.main([str(tmp_path / 'no_such_bag'), '--out', str(out)]) == 1
     _one_line(capsys.readouterr().err, 'no_such_bag')
     assert not out.exists()
+
+
+@pytest.mark.parametrize('content,needle', [
+    ('deadband_controller: {ros__parameters: {targeting_radius_m: -1.0}}', 'targeting_radius_m'),
+    ('deadband_controller: [unclosed', '--params'),
+], ids=['invalid-value', 'not-yaml'])
+def test_rerun_gnc_refuses_a_bad_params_file_before_reading_the_bag(tmp_path, capsys, content, needle):
+    from starshade_sim.bag import offline
+    params = tmp_path / 'params.yaml'
+    params.write_text(content)
+    # the bag does not exist: a bad parameter file must be reported first, as bad input
+    assert offline.main([str(tmp_path / 'no_bag'), '--params', str(params)]) == 2
+    _one_line(capsys.readouterr().err, needle)
