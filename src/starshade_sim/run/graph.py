@@ -50,6 +50,9 @@ DISCOVERY_WAIT_S = 3.0  # how long the domain check listens before deciding the 
 # stalled: the environment itself coasts after `lockstep.timeout_s`, so only a hung environment
 # (or DDS) gets here; the margin covers a loaded machine.
 STALL_MARGIN_S = 30.0
+# The environment's start timeout runs from its own start, which on a loaded machine can come long
+# after the launch (importing rclpy in 8 processes at once); if it never shows up in the graph:
+ENV_APPEARANCE_TIMEOUT_S = 120.0
 
 
 class Interrupted(Exception):
@@ -130,6 +133,7 @@ class GraphRun:
         self.sim_time_s = 0.0
         self.lateral_m = 0.0
         self._first_tick_wall: float | None = None
+        self._env_seen_wall: float | None = None     # when the environment node joined the graph
         self._last_tick_wall = 0.0
         self.end_reason: str | None = None     # one line: why the run did not complete
         self._odom = None
@@ -301,7 +305,10 @@ class GraphRun:
         new tick for long after its lockstep timeout), or None."""
         env = self.params[NODE_ENV]
         if self._first_tick_wall is None:
-            if now - started > env['lockstep.start_timeout_s'] + STALL_MARGIN_S:
+            if self._env_seen_wall is None:
+                if now - started > ENV_APPEARANCE_TIMEOUT_S:
+                    return f'the graph did not reach tick 0: no environment node in {now - started:.0f} s'
+            elif now - self._env_seen_wall > env['lockstep.start_timeout_s'] + STALL_MARGIN_S:
                 return f'the graph did not reach tick 0 in {now - started:.0f} s'
         elif now - self._last_tick_wall > 3 * env['lockstep.timeout_s'] + STALL_MARGIN_S:
             return f'stalled at sim time {self.sim_time_s:.0f} s (no tick for {now - self._last_tick_wall:.0f} s)'
@@ -352,6 +359,8 @@ class GraphRun:
                     self.end_reason = (f'node {fatal[0]} exited with code {self.procs[fatal[0]].returncode} '
                                        f'at sim time {self.sim_time_s:.0f} s; see {self.logs / (fatal[0] + ".log")}')
                     break
+                if self._env_seen_wall is None and NODE_ENV in monitor.get_node_names():
+                    self._env_seen_wall = time.perf_counter()
                 stalled = self._stalled(time.perf_counter(), wall0)
                 if stalled:
                     self.end_reason = stalled
