@@ -415,22 +415,26 @@ class Estimator:
                        np.array([[float(m.variance)]]), tag)
 
     def _implausible(self, s: _Sample) -> str | None:
-        """Why the sample itself cannot be used (None if it can)."""
+        """Why the sample itself cannot be used (None if it can). Checked on plain floats: numpy's
+        per-call overhead on a 2-vector and a 2×2 costs more than the whole filter update."""
         cfg = self.config
-        if not (np.isfinite(s.z).all() and np.isfinite(s.R).all()):
+        z, r = s.z.tolist(), s.R.ravel().tolist()
+        if not (all(map(math.isfinite, z)) and all(map(math.isfinite, r))):
             return 'non-finite'
-        r00 = float(s.R[0, 0])
-        if not (r00 > 0.0 and (s.R.shape[0] == 1 or (s.R[1, 1] > 0.0 and float(np.linalg.det(s.R)) > 0.0))):
+        r00 = r[0]
+        # positive definite: 1×1 positive, or 2×2 with positive diagonal and determinant (R is
+        # symmetric, so its closed-form determinant is exact to rounding)
+        if not (r00 > 0.0 and (len(r) == 1 or (r[3] > 0.0 and r00 * r[3] - r[1] * r[2] > 0.0))):
             return 'covariance not positive definite'
         if s.topic == SHEAR_TOPIC:
-            if float(np.diag(s.R).max()) > cfg.max_sigma_shear_m ** 2:
+            if max(r00, r[3]) > cfg.max_sigma_shear_m ** 2:
                 return 'covariance implausibly large'
-            if float(np.abs(s.z).max()) > cfg.max_shear_m:
+            if max(map(abs, z)) > cfg.max_shear_m:
                 return 'absurd value'
         else:
             if r00 > cfg.max_sigma_range_m ** 2:
                 return 'covariance implausibly large'
-            if not cfg.min_range_m <= float(s.z[0]) <= cfg.max_range_m:
+            if not cfg.min_range_m <= z[0] <= cfg.max_range_m:
                 return 'absurd value'
         return None
 
@@ -456,8 +460,9 @@ class Estimator:
         if S.shape[0] == 1:
             S_inv = 1.0 / S
         else:
-            det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
-            S_inv = np.array([[S[1, 1], -S[0, 1]], [-S[1, 0], S[0, 0]]]) / det
+            (s00, s01), (s10, s11) = S.tolist()
+            det = s00 * s11 - s01 * s10
+            S_inv = np.array([[s11 / det, -s01 / det], [-s10 / det, s00 / det]])
         return e, S_inv, float(e @ S_inv @ e)
 
     def _gated_innovation(self, t_ns: int, s: _Sample,

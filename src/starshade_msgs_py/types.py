@@ -127,7 +127,8 @@ class DeltaVCommand:
     @property
     def is_burn(self) -> bool:
         """Whether the command fires at all."""
-        return bool(np.any(self.delta_v != 0.0))
+        # the array method, not np.any: this runs several times a tick and the wrapper costs more
+        return bool((np.asarray(self.delta_v) != 0.0).any())
 
 
 @dataclass
@@ -140,7 +141,7 @@ class ThrusterCommand:
     @property
     def is_burn(self) -> bool:
         """Whether the command fires at all."""
-        return bool(np.any(self.on_times > 0.0))
+        return bool((np.asarray(self.on_times) > 0.0).any())
 
 
 class Level(IntEnum):

@@ -10,7 +10,9 @@ Two error models behind one interface (docs/design.md section 5):
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+import math
+from bisect import bisect_right
+from dataclasses import dataclass, field
 from importlib import resources
 from typing import Protocol
 
@@ -29,10 +31,31 @@ class ErrorCurve:
     """3σ lateral error versus radial offset |(x, y)|, m; held constant beyond the last point."""
     radius_m: np.ndarray
     sigma_3_m: np.ndarray
+    _radius: list[float] = field(init=False, repr=False, compare=False)
+    _sigma_3: list[float] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # plain lists for the per-sample lookup (frozen: set once, here)
+        object.__setattr__(self, '_radius', np.asarray(self.radius_m, float).tolist())
+        object.__setattr__(self, '_sigma_3', np.asarray(self.sigma_3_m, float).tolist())
 
     def sigma_3_at(self, radius_m: float) -> float:
-        """The 3σ shear error (m) at a lateral offset `radius_m` (m), interpolated in the table."""
-        return float(np.interp(radius_m, self.radius_m, self.sigma_3_m))
+        """The 3σ shear error (m) at a lateral offset `radius_m` (m), interpolated in the table.
+
+        The same arithmetic as `numpy.interp` (same bin, same slope and order of operations, so
+        the same bits), in plain floats: numpy's call overhead on one point exceeds the lookup.
+        """
+        xp, fp = self._radius, self._sigma_3
+        x = float(radius_m)
+        if math.isnan(x):
+            return x
+        j = bisect_right(xp, x) - 1
+        if j < 0:
+            return fp[0]
+        if j >= len(xp) - 1 or xp[j] == x:
+            return fp[j]
+        slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+        return slope * (x - xp[j]) + fp[j]
 
 
 def load_conservative_curve(best_sigma_3_m: float) -> ErrorCurve:
@@ -77,10 +100,13 @@ class ConservativeShearModel:
             its local maximum, that under-reports the error (by 12 % at 0 m). With
             `conservative.sigma_reported_at: truth` (a truth-model diagnostic) σ_r = σ.
         """
-        sigma = self.curve.sigma_3_at(float(np.hypot(*true_xy))) / 3.0
-        measured = true_xy + sigma * rng.standard_normal(2)
-        reported = sigma if self._report_at_truth else self.curve.sigma_3_at(float(np.hypot(*measured))) / 3.0
-        return measured, np.eye(2) * reported ** 2
+        x, y = np.asarray(true_xy, float).tolist()
+        sigma = self.curve.sigma_3_at(float(np.hypot(x, y))) / 3.0
+        ex, ey = rng.standard_normal(2).tolist()
+        mx, my = x + sigma * ex, y + sigma * ey
+        reported = sigma if self._report_at_truth else self.curve.sigma_3_at(float(np.hypot(mx, my))) / 3.0
+        r2 = reported ** 2
+        return np.array([mx, my]), np.array([[r2, 0.0], [0.0, r2]])
 
 
 class ShearSensor:

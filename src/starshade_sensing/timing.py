@@ -44,8 +44,10 @@ from .config import TimingConfig
 # Float comparisons of instants built from integer-ns ticks: 1 ns is below any modelled effect.
 _EPS_S = 1e-9
 
+_Vec = tuple[float, float, float]
 
-@dataclass(frozen=True)
+
+@dataclass(slots=True)     # not frozen: a frozen dataclass is several times slower to build, twice a tick
 class Sample:
     """One sensor sample: index, true instant t_n (s) and the time tag τ_n (integer ns)."""
     index: int
@@ -113,13 +115,14 @@ class TruthHistory:
 
     def __init__(self, span_s: float):
         self._span_s = span_s
-        self._ticks: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque()
+        # (t, position, velocity, acceleration), the vectors as plain float triples: the
+        # interpolation below runs on scalars, cheaper than numpy's per-call overhead on 3-vectors
+        self._ticks: deque[tuple[float, _Vec, _Vec, _Vec]] = deque()
 
     def add(self, relative: RelativeState, accel: RelativeAcceleration) -> float:
         """Store one tick; return its time in s. Ticks older than the span are forgotten."""
         t = relative.stamp_ns / NS_PER_S
-        self._ticks.append((t, np.asarray(relative.position, float), np.asarray(relative.velocity, float),
-                            np.asarray(accel.acceleration, float)))
+        self._ticks.append((t, _triple(relative.position), _triple(relative.velocity), _triple(accel.acceleration)))
         while self._ticks and self._ticks[0][0] < t - self._span_s:
             self._ticks.popleft()
         return t
@@ -139,12 +142,22 @@ class TruthHistory:
                 h = t1 - t0
                 u = (t - t0) / h
                 u2, u3 = u * u, u * u * u
-                return ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * h * v0
-                        + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * h * v1)
+                c0, c1 = 2 * u3 - 3 * u2 + 1, (u3 - 2 * u2 + u) * h
+                c2, c3 = -2 * u3 + 3 * u2, (u3 - u2) * h
+                return np.array([c0 * p0[0] + c1 * v0[0] + c2 * p1[0] + c3 * v1[0],
+                                 c0 * p0[1] + c1 * v0[1] + c2 * p1[1] + c3 * v1[1],
+                                 c0 * p0[2] + c1 * v0[2] + c2 * p1[2] + c3 * v1[2]])
         raise AssertionError('unreachable: t is inside the stored ticks')
 
 
-def _propagate(tick: tuple[float, np.ndarray, np.ndarray, np.ndarray], t: float) -> np.ndarray:
+
+def _triple(v: np.ndarray) -> _Vec:
+    x, y, z = np.asarray(v, float).tolist()
+    return x, y, z
+
+
+def _propagate(tick: tuple[float, _Vec, _Vec, _Vec], t: float) -> np.ndarray:
     t0, p, v, a = tick
     dt = t - t0
-    return p + v * dt + 0.5 * a * dt * dt
+    return np.array([p[0] + v[0] * dt + 0.5 * a[0] * dt * dt, p[1] + v[1] * dt + 0.5 * a[1] * dt * dt,
+                     p[2] + v[2] * dt + 0.5 * a[2] * dt * dt])
