@@ -69,8 +69,9 @@ class RelativeAccel:
         k_plate = P_1au·au²·A/m of the starshade (N·m²/kg). Returns (m/s²) in F."""
         rr = x * x + y * y + z * z
         ax = ay = az = 0.0
-        for i in range(0, self.n, ROW_BODY):
-            dx, dy, dz, inv_dd, gm_d3 = row[i:i + ROW_BODY]
+        # five at a time from one iterator: cheaper than slicing the row per body
+        bodies = iter(row[:self.n])
+        for dx, dy, dz, inv_dd, gm_d3 in zip(bodies, bodies, bodies, bodies, bodies):
             q = (2.0 * (dx * x + dy * y + dz * z) + rr) * inv_dd
             s = (1.0 + q) ** 1.5
             f = q * (3.0 + q * (3.0 + q)) / (1.0 + s)

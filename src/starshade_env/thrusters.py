@@ -70,6 +70,8 @@ class ThrusterModel:
         t = np.asarray(on_times, dtype=float)
         if t.shape != (N_THRUSTERS,):
             return f'expected {N_THRUSTERS} on-times, got shape {t.shape}'
+        if not t.any():
+            return None         # all zero (NaN counts as non-zero): the command of nearly every tick
         if not np.all(np.isfinite(t)):
             return 'non-finite on-time'
         if np.any(t < 0.0):

@@ -186,9 +186,9 @@ class DeadbandController:
         stamp = estimate.stamp_ns
         p, v, a = estimate.position, estimate.velocity, estimate.acceleration
         # Plain floats: the no-burn path runs every tick and numpy scalar overhead dominates here.
-        px, py, pz = float(p[0]), float(p[1]), float(p[2])
-        vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
-        ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+        px, py, pz = np.asarray(p, float).tolist()
+        vx, vy, vz = np.asarray(v, float).tolist()
+        ax, ay, az = np.asarray(a, float).tolist()
         zero = DeltaVCommand(stamp, np.zeros(3))
         if not all(map(math.isfinite, (px, py, pz, vx, vy, vz, ax, ay, az))):
             self.rejected_total += 1

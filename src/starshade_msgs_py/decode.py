@@ -30,6 +30,9 @@ from .types import (
 NO_SAMPLE = -1.0   # covariance[0] of a "no new sample this tick" sensor message (REP-145 style)
 TICK_LABEL = 'tick_ns='   # label prefix of a thruster command's dim[0]: the tick it belongs to
 
+# The 3×3 diagonal blocks (position, velocity, acceleration) of a 9×9 estimate covariance.
+_PUBLISHED_BLOCKS = np.kron(np.eye(3, dtype=bool), np.ones((3, 3), dtype=bool))
+
 # Messages are duck-typed: rclpy classes on the node side, rosbags classes on the bag side.
 Msg = Any
 
@@ -100,9 +103,7 @@ def published_estimate(e: StateEstimate) -> StateEstimate:
     blocks but not their cross-covariances. The in-process loop hands consumers this view, so
     both modes agree.
     """
-    c = np.zeros((9, 9))
-    for i in range(3):
-        c[3 * i:3 * i + 3, 3 * i:3 * i + 3] = e.covariance[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+    c = np.where(_PUBLISHED_BLOCKS, e.covariance, 0.0)
     return StateEstimate(e.stamp_ns, e.position.copy(), e.velocity.copy(), e.acceleration.copy(), c)
 
 

@@ -79,37 +79,41 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
         for k in range(setup.ticks):
             if stop is not None:
                 stop.check()
-            for node, updates in schedule.pop(k, {}).items():
-                reason = live[node].propose(updates)
-                if reason is not None:      # build_schedule checked the same sets in this order
-                    raise RuntimeError(f'scheduled set refused: {reason}')
+            due = schedule.pop(k, None)
+            if due:
+                for node, updates in due.items():
+                    reason = live[node].propose(updates)
+                    if reason is not None:      # build_schedule checked the same sets in this order
+                        raise RuntimeError(f'scheduled set refused: {reason}')
             truth = env.truth()
             t_ns = truth.stamp_ns
-            d_env = changes(NODE_ENV, t_ns)
-            d_sensors = changes(NODE_SHEAR, t_ns) + changes(NODE_RANGE, t_ns) + changes(NODE_ATTITUDE, t_ns)
+            # Only a node with a set due this tick has anything to put in force. Each node's
+            # changes depend on its own queue alone, so applying them all here, before any core
+            # steps, is what the node shells do at the start of their ticks.
+            new = {node: changes(node, t_ns) for node in due} if due else {}
+            d_env = new.get(NODE_ENV, [])
+            d_sensors = new.get(NODE_SHEAR, []) + new.get(NODE_RANGE, []) + new.get(NODE_ATTITUDE, [])
             shear = shear_sensor.observe(truth.relative, truth.relative_accel)
             range_ = range_sensor.observe(truth.relative, truth.relative_accel)
             attitude = attitude_sensor.observe(truth.attitude)
-            d_est = changes(NODE_ESTIMATOR, t_ns)
             est = estimator.step(t_ns, shear, range_, previous_command)
-            d_est += est.diagnostics
+            d_est = new.get(NODE_ESTIMATOR, []) + est.diagnostics
             estimate = published_estimate(est.estimate)
-            d_ctl = changes(NODE_CONTROLLER, t_ns)
             ctl = controller.step(estimate)     # its reason reaches the summary in its 'burn' diagnostic
-            d_ctl += ctl.diagnostics
+            d_ctl = new.get(NODE_CONTROLLER, []) + ctl.diagnostics
             command = ctl.command
             if observer is not None:
                 observer(truth, estimate, command, estimator)
-            d_alloc = changes(NODE_ALLOCATOR, t_ns)
             alloc = allocator.step(command, attitude)
-            d_alloc += alloc.diagnostics
+            d_alloc = new.get(NODE_ALLOCATOR, []) + alloc.diagnostics
             thrusters = alloc.thrusters
             d_env += env.step(thrusters)
             stats.add_truth(truth.relative, truth.relative_accel)
             stats.add_thruster_command(thrusters)
             diagnostics = (d_sensors, d_est, d_ctl, d_alloc, d_env)
             for diags in diagnostics:
-                stats.add_diagnostics(diags)
+                if diags:
+                    stats.add_diagnostics(diags)
             if recorder is not None:
                 recorder.tick(t_ns, truth, shear, range_, attitude, estimate, command, thrusters, diagnostics)
             previous_command = command

@@ -47,13 +47,14 @@ class RunStats:
 
     def add_truth(self, relative: RelativeState, accel: RelativeAcceleration) -> None:
         """Account one tick of truth."""
-        p = relative.position
+        x, y, z = np.asarray(relative.position, float).tolist()     # floats: this runs every tick
+        ax, ay, _ = np.asarray(accel.acceleration, float).tolist()
         self.ticks += 1
-        self.last_lateral_m = math.hypot(p[0], p[1])
+        self.last_lateral_m = math.hypot(x, y)
         self.last_t_s = ns_to_s(relative.stamp_ns)
         self.max_lateral_m = max(self.max_lateral_m, self.last_lateral_m)
-        self.max_abs_longitudinal_m = max(self.max_abs_longitudinal_m, abs(p[2] - self.distance_m))
-        self.lateral_accel_sum += math.hypot(accel.acceleration[0], accel.acceleration[1])
+        self.max_abs_longitudinal_m = max(self.max_abs_longitudinal_m, abs(z - self.distance_m))
+        self.lateral_accel_sum += math.hypot(ax, ay)
 
     def add_thruster_command(self, cmd: ThrusterCommand) -> None:
         """Account one thruster command."""
