@@ -94,6 +94,9 @@ class Environment:
         self._chunk = -1
         self._rows: np.ndarray = np.zeros((0, 0))     # the grid rows of the loaded chunk
         self._tel: np.ndarray = np.zeros((0, 6))      # the telescope states of the loaded chunk
+        # (chunk, row index, row as floats) of the last row converted: the row ending one step
+        # starts the next, and the truth and the step of a tick share their first row
+        self._last_row: tuple[int, int, list[float]] = (-1, -1, [])
 
         bodies0 = self._table.positions(0.0)
         tel0 = np.concatenate([r0, v0])
@@ -162,7 +165,12 @@ class Environment:
         if c != self._chunk:
             self._load_chunk(c)
         j = 2 * (k - c * CHUNK_S)
-        block: list[list[float]] = self._rows[j:j + n].tolist()
+        chunk, row, floats = self._last_row
+        if chunk == c and row == j:
+            block: list[list[float]] = [floats, *self._rows[j + 1:j + n].tolist()]
+        else:
+            block = self._rows[j:j + n].tolist()
+        self._last_row = (c, j + n - 1, block[-1])
         return block
 
     def _current_accel(self) -> tuple[float, float, float]:

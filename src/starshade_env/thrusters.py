@@ -70,7 +70,7 @@ class ThrusterModel:
         t = np.asarray(on_times, dtype=float)
         if t.shape != (N_THRUSTERS,):
             return f'expected {N_THRUSTERS} on-times, got shape {t.shape}'
-        if not t.any():
+        if not np.count_nonzero(t):
             return None         # all zero (NaN counts as non-zero): the command of nearly every tick
         if not np.all(np.isfinite(t)):
             return 'non-finite on-time'

@@ -120,7 +120,7 @@ class ThrustAllocator:
         stamp = command.stamp_ns
         zero = ThrusterCommand(stamp, np.zeros(N_THRUSTERS))
         dv = np.asarray(command.delta_v, dtype=float)
-        if not dv.any():
+        if not np.count_nonzero(dv):
             return AllocationStep(zero, [])     # all zero (NaN counts as non-zero): no burn, nearly every tick
         if not np.isfinite(dv).all():
             return AllocationStep(zero, [self._reject(stamp, COMMAND_TOPIC, 'non-finite')])

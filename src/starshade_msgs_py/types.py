@@ -127,8 +127,9 @@ class DeltaVCommand:
     @property
     def is_burn(self) -> bool:
         """Whether the command fires at all."""
-        # the array method, not np.any: this runs several times a tick and the wrapper costs more
-        return bool((np.asarray(self.delta_v) != 0.0).any())
+        # count_nonzero (NaN counts) rather than np.any: this runs several times a tick, and the
+        # reduction's Python wrapper costs more than the test
+        return bool(np.count_nonzero(self.delta_v))
 
 
 @dataclass
@@ -141,7 +142,7 @@ class ThrusterCommand:
     @property
     def is_burn(self) -> bool:
         """Whether the command fires at all."""
-        return bool((np.asarray(self.on_times) > 0.0).any())
+        return bool(np.count_nonzero(np.asarray(self.on_times) > 0.0))
 
 
 class Level(IntEnum):

@@ -44,7 +44,7 @@ from .config import TimingConfig
 # Float comparisons of instants built from integer-ns ticks: 1 ns is below any modelled effect.
 _EPS_S = 1e-9
 
-_Vec = tuple[float, float, float]
+_Vec = list[float]     # x, y, z
 
 
 @dataclass(slots=True)     # not frozen: a frozen dataclass is several times slower to build, twice a tick
@@ -115,14 +115,15 @@ class TruthHistory:
 
     def __init__(self, span_s: float):
         self._span_s = span_s
-        # (t, position, velocity, acceleration), the vectors as plain float triples: the
+        # (t, position, velocity, acceleration), the vectors as lists of 3 floats: the
         # interpolation below runs on scalars, cheaper than numpy's per-call overhead on 3-vectors
         self._ticks: deque[tuple[float, _Vec, _Vec, _Vec]] = deque()
 
     def add(self, relative: RelativeState, accel: RelativeAcceleration) -> float:
         """Store one tick; return its time in s. Ticks older than the span are forgotten."""
         t = relative.stamp_ns / NS_PER_S
-        self._ticks.append((t, _triple(relative.position), _triple(relative.velocity), _triple(accel.acceleration)))
+        self._ticks.append((t, np.asarray(relative.position, float).tolist(), np.asarray(relative.velocity, float).tolist(),
+                            np.asarray(accel.acceleration, float).tolist()))
         while self._ticks and self._ticks[0][0] < t - self._span_s:
             self._ticks.popleft()
         return t
@@ -149,11 +150,6 @@ class TruthHistory:
                                  c0 * p0[2] + c1 * v0[2] + c2 * p1[2] + c3 * v1[2]])
         raise AssertionError('unreachable: t is inside the stored ticks')
 
-
-
-def _triple(v: np.ndarray) -> _Vec:
-    x, y, z = np.asarray(v, float).tolist()
-    return x, y, z
 
 
 def _propagate(tick: tuple[float, _Vec, _Vec, _Vec], t: float) -> np.ndarray:
