@@ -136,9 +136,8 @@ def transition(dt: float, jerk_psd: float, vel_psd: float, n: int = _N9) -> tupl
     j, w = jerk_psd, vel_psd
     c = np.array([1.0, dt, 0.5 * dt2, j * dt, j * dt2, j * dt3, j * dt2 * dt2, j * dt2 * dt3,
                   w * dt, w * dt2, w * dt3])
-    fq = c @ _STACKS[n]
-    n2 = n * n
-    return fq[:n2].reshape(n, n), fq[n2:].reshape(n, n)
+    F, Q = (c @ _STACKS[n]).reshape(2, n, n)
+    return F, Q
 
 
 class _Sample(NamedTuple):
@@ -221,7 +220,8 @@ class Estimator:
             # Once per tick rather than per update: the update keeps P symmetric to rounding.
             self.P = 0.5 * (self.P + self.P.T)
         x, P = self._output(t_ns)
-        if not math.isfinite(float(x.sum()) + float(P.sum())):
+        # np.add.reduce is what ndarray.sum calls, without its Python wrapper
+        if not math.isfinite(float(np.add.reduce(x)) + float(np.add.reduce(P, axis=None))):
             # Cannot happen with validated inputs; if it ever did, this tick's updates are undone
             # (the state arrays are never modified in place, so the saved references are intact).
             self.x, self.P, self.t_ns, self._pending = saved
