@@ -10,7 +10,7 @@ from jplephem import Ephemeris
 from scipy.integrate import solve_ivp
 
 from starshade_env.config import default_config
-from starshade_env.environment import Environment
+from starshade_env.environment import CHUNK_S, Environment
 from starshade_env.ephemeris import GM, SUN, direct_states
 from starshade_env.srp import cannonball_acceleration, flat_plate_force
 
@@ -203,3 +203,18 @@ def test_relative_propagation_matches_absolute_propagation_over_more_than_one_ho
     moved = np.linalg.norm(env.truth().relative.position - tr.relative.position)
     assert moved > 300.0                           # the comparison is not trivial
     assert np.linalg.norm(env.truth().relative.position - rel_abs) < 1e-3
+
+
+def test_grid_rows_converted_once_give_the_state_of_rows_converted_afresh():
+    # A step's last grid row is reused as the next tick's first (not across a table chunk: the
+    # next chunk's first row is its own): the state must be the one of rows converted afresh at
+    # every use, bit for bit, here across the first chunk boundary.
+    reusing, afresh = (Environment(default_config(), np.random.default_rng(0)) for _ in range(2))
+    for _ in range(CHUNK_S + 2):
+        for env in (reusing, afresh):
+            env.truth()
+            env.step(None)
+        afresh._last_row = (-1, -1, [])       # forget the converted row
+    a, b = reusing.truth().relative, afresh.truth().relative
+    assert reusing.t_ns == (CHUNK_S + 2) * 10**9
+    assert np.array_equal(a.position, b.position) and np.array_equal(a.velocity, b.velocity)

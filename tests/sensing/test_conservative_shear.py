@@ -40,6 +40,15 @@ def test_shipped_curve_scaled_to_best_0p30():
     assert curve.sigma_3_at(5.0) == curve.sigma_3_m[-1]
 
 
+def test_curve_lookup_is_numpy_interp_bit_for_bit():
+    # the per-sample lookup runs on plain floats; numpy.interp is the reference it must equal
+    curve = load_conservative_curve(0.30)
+    r = curve.radius_m
+    x = np.concatenate([np.linspace(-0.5, r[-1] + 1.0, 20001), r, np.nextafter(r, np.inf), np.nextafter(r, -np.inf)])
+    assert np.array_equal([curve.sigma_3_at(v) for v in x], np.interp(x, r, curve.sigma_3_m))
+    assert np.isnan(curve.sigma_3_at(np.nan))
+
+
 @pytest.mark.parametrize('radius', [0.0, 0.8, 1.6])
 def test_error_statistics_follow_the_curve(radius):
     curve = load_conservative_curve(0.30)
