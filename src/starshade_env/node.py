@@ -3,6 +3,7 @@ waits for the allocator's tick-k `/gnc/thruster_cmd` (or a wall-clock timeout, t
 reports), steps the truth model by 1 s, and goes on to tick k+1."""
 from __future__ import annotations
 
+import os
 from collections import defaultdict, deque
 from dataclasses import dataclass
 from typing import Any
@@ -64,6 +65,8 @@ class EnvironmentNode(GraphNode):
             self.schedule[int(tick)].setdefault(node, {})[key] = value
         self._set_clients: dict[str, object] = {}
         self._held: tuple[int, list[_ScheduledSet]] | None = None     # a tick waiting for its sets
+        self.hold_path = p['lockstep.hold_path']
+        self._held_for: tuple[int, str, float] | None = None    # (tick, node, since): held by the orchestrator
         self._poll = self.create_timer(0.01, self._tick_timer, clock=STEADY)
 
     # ----------------------------------------------------------------- inputs
@@ -94,6 +97,9 @@ class EnvironmentNode(GraphNode):
                                         f'(waiting for {missing})')
                 self.exit_code = 1
                 self._finish(now)
+            return
+        if self._held_for is not None:
+            self._release_hold(now)
             return
         if self._held is not None:
             k, pending = self._held
@@ -154,7 +160,34 @@ class EnvironmentNode(GraphNode):
                 self.get_logger().error(f'scheduled set of {s.node} at tick {k} refused: {result.reason}')
         return True
 
+    def _hold_requested(self, k: int) -> bool:
+        """Whether the orchestrator holds tick k (its hold file exists): it is restarting a node
+        that must hear every tick. That node's next ready report (its old self reports no more
+        once started) releases the hold; one stat call per tick costs ~1 µs."""
+        if not self.hold_path or not os.path.exists(self.hold_path):
+            return False
+        with open(self.hold_path) as f:
+            node = f.read().strip()
+        self.ready.discard(node)
+        self._held_for = (k, node, wall_time())
+        self.get_logger().warning(f'lockstep held before tick {k}: waiting for {node} to be ready')
+        return True
+
+    def _release_hold(self, now: float) -> None:
+        assert self._held_for is not None, 'called only while held'
+        k, node, since = self._held_for
+        if node not in self.ready or not self.links_matched():
+            return
+        self._held_for = None
+        os.unlink(self.hold_path)
+        t = self.core.t_ns
+        self.publish_diagnostics([Diagnostic(t, Level.WARN, NODE_ENV, DiagMessage.LOCKSTEP_HELD,
+                                             {'node': node, 'held_s': f'{now - since:.3f}', 'tick': str(k)})], t)
+        self._publish_tick(k)
+
     def _publish_tick(self, k: int) -> None:
+        if self._held_for is None and self._hold_requested(k):
+            return
         if self._held is None and self._hold_for_sets(k):
             return
         self._held = None

@@ -22,6 +22,7 @@ class DiagMessage(StrEnum):
     RUN_COMPLETE = 'run complete'       # the environment ran its last tick
     REJECTED = 'rejected'               # prefix: an input refused (`rejected <topic>: <reason>`)
     PARAMETER_SET = 'parameter set'     # a live parameter changed in flight (values: key, old, new, tick)
+    LOCKSTEP_HELD = 'lockstep held'     # the environment waited for a restarted node (values: node, held_s, tick)
 
 
 def rejection(topic: str, reason: str) -> str:

@@ -42,6 +42,10 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
                   'live parameter sets to make before publishing a tick, as JSON [[tick, node, key, value], ...] '
                   '(run_formation.py --set-at): the tick is held until every node acknowledged its set'),
         ParamSpec('realtime', False, 'pace ticks to the wall clock at 1 Hz (for watching with topic echo)'),
+        ParamSpec('lockstep.hold_path', '',
+                  'file whose presence holds the lockstep before the next tick (the orchestrator restarting '
+                  'a node that must not miss a tick: the file names it); the tick goes out once that node '
+                  'reported ready again, and the environment removes the file; empty = never held'),
         ParamSpec('wait_for_nodes', [NODE_SHEAR, NODE_RANGE, NODE_ATTITUDE, NODE_ESTIMATOR, NODE_CONTROLLER,
                                      NODE_ALLOCATOR, NODE_RECORDER],
                   'nodes whose ready report starts tick 0'),
@@ -79,6 +83,8 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
         ParamSpec('targeting_radius_m', 0.7, 'deadband targeting radius R for the ideal drift 4√(R/a) (m)',
                   minimum=1e-3),
         ParamSpec('stats_path', '', 'JSON file for the run statistics the orchestrator summarises'),
+        ParamSpec('resume', False, 'restarted after a crash: continue the bag in a new split file and the '
+                  'statistics from the files already written'),
         _READY,
     ),
 }

@@ -1,6 +1,6 @@
 """SIGINT / SIGTERM of the orchestrator at a random moment, and SIGKILL of the recorder: no orphan
-node process, a closed readable bag (or, after SIGKILL, a bag the documented recovery command
-rewrites with everything but the last chunk)."""
+node process, a closed readable bag (after SIGKILL of the recorder, continued by its restarted
+successor in a split file, with the ticks no file holds listed in the summary)."""
 import os
 import random
 import signal
@@ -9,14 +9,13 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 from reliability_helpers import (
-    TIMEOUT_S,
     Bag,
     ClockProbe,
     finish,
     next_domain,
     run_pids,
-    script,
     start_run,
     summary,
     wait_pid,
@@ -99,30 +98,46 @@ def test_signal_during_start_up_leaves_a_readable_bag(startup_interrupt):
     assert (out / 'bag' / 'metadata.yaml').is_file()
 
 
-def test_sigkill_of_the_recorder_is_recovered_by_the_documented_command(tmp_path):
+def test_a_killed_recorder_is_restarted_and_the_bag_continues_in_a_split_file(tmp_path):
     domain = next_domain()
+    duration = 600
     with ClockProbe(domain) as probe:
-        run = start_run(tmp_path, domain, 1500)
+        run = start_run(tmp_path, domain, duration)
         probe.wait_tick(350, proc=run)       # past the first 1 MiB chunk (~216 ticks)
         os.kill(wait_pid(tmp_path, 'recorder'), signal.SIGKILL)
         killed_at = probe.tick_s
         code, _, err = finish(run)
-    assert code == 1 and 'error: run not completed: node recorder exited with code -9' in err
+    assert code == 0, err[-3000:]
+    assert 'warning: node recorder died (code -9)' in err
     assert not run_pids(tmp_path)
-    assert not (tmp_path / 'bag' / 'metadata.yaml').exists()        # SIGKILL: no footer, no metadata
-    rec = subprocess.run([*script('recover_bag.py'), str(tmp_path / 'bag'), str(tmp_path / 'recovered')],
-                         capture_output=True, text=True, timeout=TIMEOUT_S)
-    assert rec.returncode == 0, rec.stderr
-    assert (tmp_path / 'recovered' / 'metadata.yaml').is_file()
-    n = _prefix_bag(Bag(tmp_path / 'recovered'))
-    lost = killed_at - n
-    # all but the last chunk: rosbags closes an mcap chunk once it exceeds 1 MiB (uncompressed)
-    bytes_per_tick = sum(f.stat().st_size for f in (tmp_path / 'recovered').glob('*.mcap')) / n
+    s = summary(tmp_path)
+    assert s['completed'] and [r['exit_code'] for r in s['restarts']['recorder']] == [-signal.SIGKILL]
+    # one bag of two files in rosbag2's split layout, read as one bag
+    info = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['relative_file_paths'] == ['bag_0.mcap', 'bag_1.mcap']
+    bag = Bag(tmp_path / 'bag')
+    assert sum(bag.counts.values()) == info['message_count'] == sum(f['message_count'] for f in info['files'])
+    # the gap the summary lists is exactly the ticks without truth in the bag: the dead
+    # recorder's unflushed chunk and the ticks run until the orchestrator held the lockstep
+    truth = set(bag.stamps['/truth/relative']) & set(bag.stamps['/truth/relative_accel'])
+    missing = [k for k in range(duration) if k * 10**9 not in truth]
+    (gap,) = s['recording_gaps']
+    assert missing == list(range(round(gap['from_s']), round(gap['to_s']) + 1)) and gap['ticks'] == len(missing)
+    assert s['ticks'] + s['unrecorded_ticks'] == duration and s['unrecorded_ticks'] == len(missing)
+    assert not s['requirement_met'] and s['requirement_met_in_ticks_recorded'] is True
+    # nothing is lost after the hold: the new recorder hears the tick the environment held
+    (held,) = [d for d in bag.diags if d[2] == 'lockstep held']
+    assert held[3]['node'] == 'recorder' and int(held[3]['tick']) == gap['to_s'] + 1
+    after = [k * 10**9 for k in range(int(held[3]['tick']), duration)]
+    for topic in ('/truth/relative', '/truth/relative_accel', '/gnc/estimate', '/gnc/accel_estimate',
+                  '/gnc/delta_v_cmd'):
+        assert sorted(t for t in bag.stamps[topic] if t >= after[0]) == after, topic
+    bytes_per_tick = sum(f.stat().st_size for f in (tmp_path / 'bag').glob('*.mcap')) / len(truth)
     chunk_ticks = 2**20 / bytes_per_tick
-    assert n >= chunk_ticks and 0 <= lost <= chunk_ticks + 5, (killed_at, n, chunk_ticks)
-    print(f'recorder killed at tick {killed_at:.0f}: recovered ticks 0..{n - 1}, lost {lost:.0f} ticks '
-          f'(one chunk = {chunk_ticks:.0f} ticks); '
-          f'{rec.stdout.strip()}')
+    assert killed_at - chunk_ticks - 5 <= gap['from_s'] <= killed_at, (killed_at, gap, chunk_ticks)
+    print(f"recorder killed at tick {killed_at:.0f}: ticks {gap['from_s']:.0f}..{gap['to_s']:.0f} not recorded "
+          f"({gap['ticks']}; one chunk = {chunk_ticks:.0f} ticks), lockstep held {held[3]['held_s']} s "
+          f"before tick {held[3]['tick']}")
 
 
 def _wait_signals_held(proc: subprocess.Popen, timeout: float = 60.0) -> None:

@@ -105,7 +105,7 @@ class BagReader:
                 n += 1
                 yield RawMessage(conn.topic, conn.msgtype, t_ns, raw)
         elif self._mcap_files:
-            yield from _iter_mcap(self._mcap_files, wanted)
+            yield from iter_mcap(self._mcap_files, wanted)
         else:
             yield from _iter_db3(self._db3_files, wanted)
 
@@ -139,7 +139,8 @@ def open_bag(path: str | Path) -> BagReader:
     if path.is_dir() and not (path / 'metadata.yaml').exists() and (path / 'bag').is_dir():
         path = path / 'bag'             # a run directory (RUN_DIR/bag, RUN_DIR/summary.json)
     if path.is_dir():
-        mcaps = sorted(path.glob('*.mcap'))
+        # */*.mcap: the open split file of a split bag whose last writer was killed
+        mcaps = sorted(path.glob('*.mcap')) + sorted(path.glob('*/*.mcap'))
         db3s = sorted(path.glob('*.db3'))
         if (path / 'metadata.yaml').is_file():
             try:
@@ -184,7 +185,7 @@ def _open_fallback(path: Path, mcaps: list[Path], db3s: list[Path], why: str) ->
     stop; the warning tells the user what was recovered."""
     stats: dict = {}
     if mcaps:
-        kind, scan = 'recovered mcap', _iter_mcap(mcaps, None, stats)
+        kind, scan = 'recovered mcap', iter_mcap(mcaps, None, stats)
     else:
         kind, scan = 'recovered sqlite3', _iter_db3(db3s, None, stats)
     topics: dict[str, str] = {}
@@ -207,9 +208,24 @@ def _open_fallback(path: Path, mcaps: list[Path], db3s: list[Path], why: str) ->
                      _mcap_files=list(mcaps), _db3_files=list(db3s))
 
 
-def _iter_mcap(files: list[Path], wanted: set[str] | None, stats: dict | None = None) -> Iterator[RawMessage]:
-    """Messages of mcap files read front to back; a truncated tail ends the file quietly (the
-    reason goes into stats['stop'])."""
+def iter_mcap(files: list[Path], wanted: set[str] | None, stats: dict | None = None) -> Iterator[RawMessage]:
+    """Messages of mcap files read front to back, closed or not.
+
+    Parameters
+    ----------
+    files : list of Path
+        mcap files, read in this order.
+    wanted : set of str or None
+        Topics to yield (all when None).
+    stats : dict, optional
+        Receives under 'stop' why a file ended early: a truncated tail (a killed writer) ends
+        the file quietly.
+
+    Yields
+    ------
+    RawMessage
+        In file order.
+    """
     for f in files:
         with open(f, 'rb') as stream:
             reader = NonSeekingReader(stream, record_size_limit=1 << 31)

@@ -7,15 +7,25 @@ profile every node of the graph publishes with) and its type hash (RIHS01) — i
 for mcap, in each channel's metadata (`offered_qos_profiles`, `topic_type_hash`) — and the
 metadata says `ros_distro: jazzy`. `ros2 bag play` and `replay_bag.py` then republish with the
 graph's reliable, depth-1000 profile instead of falling back to the default.
+
+A bag whose writer was killed continues in split files, as rosbag2's SequentialWriter splits a
+bag: `continue_bag` seals what the dead writer left (its readable messages rewritten into the
+closed file `<bag>_<n>.mcap`), and `BagWriter(path, split_index=n + 1)` writes the next one; the
+last writer to close lists every file in metadata.yaml (`relative_file_paths`, and `files` with
+each file's `starting_time`, `duration` and `message_count`). While a split writer is open its
+file lives in `<bag>/<bag>_<n>/`; it moves up beside the others when closed.
 """
 from __future__ import annotations
 
 import contextlib
+import shutil
 import sqlite3
 from io import BytesIO
 from pathlib import Path
 from typing import Any
 
+import yaml
+from mcap.reader import make_reader
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
@@ -23,6 +33,7 @@ from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.typesys import Stores, get_typestore
 
 from starshade_msgs_py.topics import ALL_TOPICS, QOS_DEPTH
+from starshade_sim.bag.reader import iter_mcap
 
 STORAGE = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 ROS_DISTRO = 'jazzy'
@@ -83,12 +94,24 @@ class _JazzyWriter(Writer):
 
 class BagWriter:
     """Open on construction, `write(topic, t_ns, cdr_bytes)`, `close()` (idempotent). Use it in a
-    `with` block or close it in a `finally`: an unclosed mcap has no footer or metadata.yaml."""
+    `with` block or close it in a `finally`: an unclosed mcap has no footer or metadata.yaml.
 
-    def __init__(self, path: str | Path, storage: str = 'mcap'):
+    `split_index` n (mcap only) writes split file n of the existing bag at `path`, whose files
+    0..n−1 are closed (`continue_bag`); closing it writes the metadata.yaml of the whole bag.
+    None (default): a new bag of one file."""
+
+    def __init__(self, path: str | Path, storage: str = 'mcap', split_index: int | None = None):
         self.path = Path(path)
+        self.split_index = split_index
         self.counts: dict[str, int] = {}
-        self._writer = _JazzyWriter(self.path, version=9, storage_plugin=STORAGE[storage])
+        if split_index is not None and storage != 'mcap':
+            raise ValueError(f'split bags are written as mcap, not {storage}')
+        if split_index is not None:
+            # The closed files' metadata.yaml would hide the open one from every reader; without
+            # it they read all files as a killed writer's (reader.open_bag) until this one closes.
+            (self.path / 'metadata.yaml').unlink(missing_ok=True)
+        self._writer = _JazzyWriter(self.path if split_index is None else split_staging(self.path, split_index),
+                                    version=9, storage_plugin=STORAGE[storage])
         if storage == 'mcap':
             # zstd inside each mcap chunk (the format's own compression, read by every mcap
             # reader): the covariance-heavy messages shrink ~5x, and a chunk stays independently
@@ -100,6 +123,7 @@ class BagWriter:
                                                                  offered_qos_profiles=[GRAPH_QOS])
                              for t in ALL_TOPICS}
         self._open = True
+
     def write(self, topic: str, t_ns: int, raw: bytes) -> None:
         """Write one serialised message of `topic` at log time `t_ns`."""
         self._writer.write(self._connections[topic], int(t_ns), bytes(raw))
@@ -110,9 +134,126 @@ class BagWriter:
         if self._open:
             self._open = False
             self._writer.close()
+            if self.split_index is not None:
+                _finish_split(self.path, self.split_index)
 
     def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# ----------------------------------------------------------------------------- split bags
+
+def split_name(bag: Path, index: int) -> str:
+    """rosbag2's name of storage file `index` of bag directory `bag`: `<bag>_<index>.mcap`."""
+    return f'{bag.name}_{index}.mcap'
+
+
+def split_staging(bag: Path, index: int) -> Path:
+    """The directory in which split file `index` is written until it is closed."""
+    return bag / f'{bag.name}_{index}'
+
+
+def sealed_splits(bag: Path) -> list[Path]:
+    """The closed split files of `bag`, in order (`<bag>_0.mcap`, `<bag>_1.mcap`, …)."""
+    files = []
+    while (bag / split_name(bag, len(files))).is_file():
+        files.append(bag / split_name(bag, len(files)))
+    return files
+
+
+def continue_bag(bag: str | Path) -> int:
+    """Seal the storage file a killed writer left in `bag` and return the index of the next
+    split file (0 when there is no bag yet: the new writer starts a plain one).
+
+    The dead writer's file (`<bag>.mcap` of an unsplit bag, or the open split file in its staging
+    directory) is read up to its last complete chunk and rewritten, log times kept, as the next
+    closed `<bag>_<n>.mcap`; a file without a readable message becomes an empty split file.
+
+    Parameters
+    ----------
+    bag : str or Path
+        The bag directory.
+
+    Returns
+    -------
+    int
+        The split index for the next `BagWriter(bag, split_index=...)`; 0 also means that `bag`
+        does not exist (the writer died before creating it): write a plain bag.
+    """
+    bag = Path(bag)
+    if not bag.is_dir():
+        return 0
+    sealed = sealed_splits(bag)
+    n = len(sealed)
+    staging = split_staging(bag, n)
+    dead = bag / f'{bag.name}.mcap' if n == 0 else staging / f'{staging.name}.mcap'
+    if not dead.is_file():
+        if n == 0 and not any(bag.iterdir()):
+            bag.rmdir()         # killed before its storage file existed
+            return 0
+        if not n:
+            raise ValueError(f'{bag}: neither an open storage file nor split files to continue')
+        return n
+    aside = bag / f'.{dead.name}.killed'
+    dead.replace(aside)
+    if staging.is_dir():
+        shutil.rmtree(staging)
+    messages = sorted(iter_mcap([aside], None), key=lambda m: m.log_ns)
+    with BagWriter(bag, 'mcap', split_index=n) as writer:
+        for m in messages:
+            writer.write(m.topic, m.log_ns, m.data)
+    aside.unlink()
+    return n + 1
+
+
+def _file_info(path: Path) -> tuple[dict[str, Any], dict[str, int]]:
+    """rosbag2's `files` entry of one closed mcap file, and its message count per topic."""
+    with open(path, 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None, f'{path} is a closed mcap file'
+    stats = summary.statistics
+    by_topic: dict[str, int] = {}
+    for channel_id, count in stats.channel_message_counts.items():
+        topic = summary.channels[channel_id].topic
+        by_topic[topic] = by_topic.get(topic, 0) + count
+    start = stats.message_start_time if stats.message_count else _NO_MESSAGE
+    duration = stats.message_end_time - stats.message_start_time if stats.message_count else 0
+    return ({'path': path.name, 'starting_time': {'nanoseconds_since_epoch': start},
+             'duration': {'nanoseconds': duration}, 'message_count': stats.message_count}, by_topic)
+
+
+# rosbag2's starting time of a file without a message (SequentialWriter starts each file at the
+# largest time point and lowers it with every message).
+_NO_MESSAGE = 2**63 - 1
+
+
+def _finish_split(bag: Path, index: int) -> None:
+    """Move the closed split file `index` beside the others and write the metadata.yaml of the
+    whole bag: the per-file entries and the totals rosbag2's SequentialWriter keeps."""
+    staging = split_staging(bag, index)
+    (staging / f'{staging.name}.mcap').replace(bag / split_name(bag, index))
+    meta = yaml.safe_load((staging / 'metadata.yaml').read_text())
+    shutil.rmtree(staging)
+    files, totals = [], {}
+    for f in sealed_splits(bag):
+        entry, by_topic = _file_info(f)
+        files.append(entry)
+        for topic, count in by_topic.items():
+            totals[topic] = totals.get(topic, 0) + count
+    info = meta['rosbag2_bagfile_information']
+    starts = [f['starting_time']['nanoseconds_since_epoch'] for f in files if f['message_count']]
+    ends = [f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
+            for f in files if f['message_count']]
+    info['relative_file_paths'] = [f['path'] for f in files]
+    info['files'] = files
+    info['message_count'] = sum(f['message_count'] for f in files)
+    info['starting_time'] = {'nanoseconds_since_epoch': min(starts) if starts else _NO_MESSAGE}
+    info['duration'] = {'nanoseconds': max(ends) - min(starts) if starts else 0}
+    for t in info['topics_with_message_count']:
+        t['message_count'] = totals.get(t['topic_metadata']['name'], 0)
+    tmp = bag / 'metadata.yaml.tmp'
+    tmp.write_text(yaml.safe_dump(meta, default_flow_style=False))
+    tmp.replace(bag / 'metadata.yaml')

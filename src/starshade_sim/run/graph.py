@@ -1,6 +1,8 @@
 """A DDS run: every node of the graph as its own process (started with this interpreter), plus a
 small monitor node in the orchestrator's process that follows the run (progress, the last
-published estimate for restarts). Crashed nodes other than the environment are restarted."""
+published estimate for restarts). Crashed nodes other than the environment are restarted; for a
+restarted recorder the environment holds the lockstep until it is ready (`lockstep.hold_path`),
+and the bag goes on in a new split file."""
 from __future__ import annotations
 
 import contextlib
@@ -53,6 +55,7 @@ STALL_MARGIN_S = 30.0
 # The environment's start timeout runs from its own start, which on a loaded machine can come long
 # after the launch (importing rclpy in 8 processes at once); if it never shows up in the graph:
 ENV_APPEARANCE_TIMEOUT_S = 120.0
+HOLD_FILE = 'lockstep.hold'     # in the run directory: its presence holds the environment's next tick
 
 
 class Interrupted(Exception):
@@ -101,10 +104,11 @@ def graph_params(setup: RunSetup, bag_path: Path | None, storage: str, stats_pat
                  realtime: bool = False) -> dict[str, dict[str, Any]]:
     """Every node's parameters for a DDS run, the recorder's included."""
     params = {**setup.node_params}
-    params[NODE_ENV] = {**params[NODE_ENV], 'realtime': bool(realtime)}
+    params[NODE_ENV] = {**params[NODE_ENV], 'realtime': bool(realtime),
+                        'lockstep.hold_path': str(stats_path.with_name(HOLD_FILE))}
     params[NODE_RECORDER] = {
         'seed': setup.seed, 'use_sim_time': True, 'bag_path': str(bag_path) if bag_path else '',
-        'storage': storage, 'stats_path': str(stats_path),
+        'storage': storage, 'stats_path': str(stats_path), 'resume': False,
         'formation_distance_m': params[NODE_ENV]['formation.distance_m'],
         'targeting_radius_m': params[NODE_CONTROLLER]['targeting_radius_m'],
     }
@@ -266,18 +270,30 @@ class GraphRun:
 
     def _restart(self, node: str) -> None:
         """A crashed node comes back with its parameters (the estimator also with its last
-        published estimate); the ticks it misses time out in the environment's lockstep."""
+        published estimate); the ticks it misses time out in the environment's lockstep. For the
+        recorder the lockstep is held first, before the next tick, until the new recorder is
+        ready: it continues the bag in a new split file and lists the ticks no file holds."""
         code = self.procs[node].returncode
         self.restarts[node].append({'sim_time_s': self.sim_time_s, 'exit_code': code})
         node_params = {node: dict(self.params[node])}
         estimate = self._last_estimate() if node == NODE_ESTIMATOR else None
         if estimate is not None:
             node_params[node].update(restore_params(estimate, self._unapplied_burn(estimate)))
+        if node == NODE_RECORDER:
+            (self.out / HOLD_FILE).write_text(NODE_RECORDER)
+            node_params[node]['resume'] = True
+            # the hold (a restart and the bag's seal) is no stall
+            self._last_tick_wall = time.perf_counter()
         restart_file = self.out / f'params.restart-{node}-{len(self.restarts[node])}.yaml'
         write_params_file(restart_file, node_params)
         print(f'\nwarning: node {node} died (code {code}) at sim time {self.sim_time_s:.0f} s; restarting it',
               file=sys.stderr)
         self._start(node, restart_file)
+
+    def _recorder_restartable(self) -> bool:
+        # A killed sqlite3 writer leaves nothing to continue from (its open transaction rolls
+        # back); mcap keeps every chunk written.
+        return self.params[NODE_RECORDER]['storage'] == 'mcap'
 
     def _dead(self) -> list[str]:
         # The recorder ends by itself (code 0) once it has every tick of a finished run.
@@ -354,7 +370,8 @@ class GraphRun:
                         self.end_reason = self._env_failure(env_code)
                     break
                 dead = self._dead()
-                fatal = [n for n in dead if n == NODE_RECORDER or len(self.restarts[n]) >= MAX_RESTARTS]
+                fatal = [n for n in dead if len(self.restarts[n]) >= MAX_RESTARTS
+                         or (n == NODE_RECORDER and not self._recorder_restartable())]
                 if fatal:
                     self.end_reason = (f'node {fatal[0]} exited with code {self.procs[fatal[0]].returncode} '
                                        f'at sim time {self.sim_time_s:.0f} s; see {self.logs / (fatal[0] + ".log")}')
@@ -379,6 +396,7 @@ class GraphRun:
             wall = time.perf_counter() - wall0
             cpu = {n: _cpu_s(p.pid) for n, p in self.procs.items()}
             self.stop_all()
+            (self.out / HOLD_FILE).unlink(missing_ok=True)      # a run that ended while held
             executor.shutdown()
             monitor.destroy_node()
             rclpy.try_shutdown()
@@ -389,11 +407,21 @@ class GraphRun:
             stats.update(wall_s=loop, startup_s=startup, realtime_factor=stats['ticks'] / loop if loop > 0 else 0.0,
                          mode='dds', domain_id=self.domain, peak_rss_total_mb=self.peak_rss_mb,
                          cpu_s_by_node=cpu, restarts={n: r for n, r in self.restarts.items() if r})
-        if completed and stats.get('ticks') != self.setup.ticks:
+        if completed and recorded_or_listed(stats) != self.setup.ticks:
             completed = False
             self.end_reason = (f'the recorder saw {stats.get("ticks", 0)} of {self.setup.ticks} ticks'
                                if stats else 'the recorder wrote no statistics')
         return stats, completed, interrupted
+
+
+def unrecorded_ticks(stats: dict[str, Any]) -> int:
+    """Ticks that ran but reached no bag file (a killed recorder's `recording_gaps`)."""
+    return sum(g['ticks'] for g in stats.get('recording_gaps', ()))
+
+
+def recorded_or_listed(stats: dict[str, Any]) -> int:
+    """Ticks the statistics hold plus the ticks listed as not recorded: every tick that ran."""
+    return stats.get('ticks', 0) + unrecorded_ticks(stats)
 
 
 def restore_params(estimate, burn=None) -> dict[str, Any]:

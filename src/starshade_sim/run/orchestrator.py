@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from starshade_msgs_py.params import ParameterError
 from starshade_sim.bag.writer import BagWriter
-from starshade_sim.run.graph import DomainBusy, GraphRun, Interrupted, StopRequest
+from starshade_sim.run.graph import DomainBusy, GraphRun, Interrupted, StopRequest, recorded_or_listed, unrecorded_ticks
 from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.scenario import Scenario, ScenarioError, load_scenario, write_params_file
 from starshade_sim.run.setup import RunSetup, prepare_run
@@ -184,10 +184,18 @@ def run_summary(setup: RunSetup, stats: dict[str, Any], completed: bool, interru
         The summary. A run that did not complete has `completed: false` and
         `requirement_met: false`, and its statistics, kept, are labelled `partial: true` with the
         ticks they cover and the verdict of those ticks alone in `requirement_met_in_ticks_run`.
+        A run whose recorder was restarted lists the ticks no bag file holds in
+        `recording_gaps` (`from_s`, `to_s`, `ticks`); if there are any, `requirement_met` is
+        false and the verdict of the recorded ticks is `requirement_met_in_ticks_recorded`.
     """
-    completed = completed and stats.get('ticks') == setup.ticks
+    completed = completed and recorded_or_listed(stats) == setup.ticks
     out = {**setup.run_info(), **stats, 'completed': completed, 'interrupted': interrupted,
            'scenario': scenario.source, 'bag': str(bag_path) if bag_path is not None else None}
+    unrecorded = unrecorded_ticks(stats)
+    if unrecorded:
+        # Statistics of the recorded ticks only: nothing vouches for the others.
+        out.update(unrecorded_ticks=unrecorded, requirement_met=False, lateral_requirement_met=False,
+                   longitudinal_requirement_met=False, requirement_met_in_ticks_recorded=stats.get('requirement_met'))
     if not completed:
         out.update(partial=True, end_reason=end_reason or f'{stats.get("ticks", 0)} of {setup.ticks} ticks ran',
                    requirement_met=False, lateral_requirement_met=False, longitudinal_requirement_met=False,
@@ -211,6 +219,9 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
     print(f"  burns {s['burns']} ({s['correction_burns']} correction), mean drift {_seconds(s['mean_drift_s'])} "
           f"(ideal 4*sqrt(R/a) = {_seconds(s['ideal_drift_s'])}), dv {s['delta_v_total_mps'] * 1e3:.1f} mm/s, "
           f"propellant {s['propellant_used_kg'] * 1e3:.1f} g")
+    for gap in s.get('recording_gaps', ()):
+        print(f"  NOT RECORDED: ticks {gap['from_s']:.0f}..{gap['to_s']:.0f} s ({gap['ticks']} ticks; "
+              f"the recorder was restarted)")
     print(f'  output: {out}/summary.json' + (f', {out}/bag' if s.get('bag') else ''))
 
 

@@ -1,6 +1,12 @@
 """Recorder node: subscribes raw (CDR bytes, no deserialisation cost) to every topic of the graph
 and writes them to a rosbag2 bag with rosbags; feeds the run statistics from the same messages.
 Closes the bag on 'run complete' (once every per-tick topic has all its ticks), SIGINT or SIGTERM.
+
+Restarted after a crash (`resume`), it seals what its predecessor left (`continue_bag`), rebuilds
+the statistics from the files already written, continues the bag in a new split file and reports
+the ticks that reached no file as `recording_gaps` (the orchestrator holds the lockstep until this
+recorder is ready, so what is lost is the dead one's unflushed chunk and the ticks run before the
+hold).
 """
 from __future__ import annotations
 
@@ -10,11 +16,12 @@ from rclpy.serialization import deserialize_message
 
 from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
-from starshade_msgs_py.stamps import TickSequence
+from starshade_msgs_py.stamps import TickSequence, ns_to_s
 from starshade_msgs_py.topics import ALL_TOPICS, DIAGNOSTICS, NODE_ENV, NODE_RECORDER, SUBSCRIBERS
 from starshade_ros import messages as ros
 from starshade_ros.node import STEADY, GraphNode, message_class, run_node, wall_time
-from starshade_sim.bag.writer import BagWriter
+from starshade_sim.bag.reader import iter_mcap
+from starshade_sim.bag.writer import BagWriter, continue_bag, sealed_splits
 from starshade_sim.run.summary import RunStats, write_summary
 
 PER_TICK = tuple(t.name for t in ALL_TOPICS if t.name != DIAGNOSTICS.name)
@@ -28,19 +35,27 @@ class RecorderNode(GraphNode):
     def __init__(self):
         super().__init__(NODE_RECORDER, NODE_SHELL_PARAMS[NODE_RECORDER])
         p = self.params
-        self.writer = BagWriter(p['bag_path'], p['storage']) if p['bag_path'] else None
         self.stats = RunStats(p['formation_distance_m'], p['targeting_radius_m'])
         self.counts = {t.name: 0 for t in ALL_TOPICS}
         self.t_ns = 0
-        self.ticks = TickSequence()
         self._pending_relative = None
         self._pending_accel = None
         self._complete_ticks: int | None = None
         self._complete_since = 0.0
         self.finished = False
         self._closed = False
+        self.classes = {t.name: message_class(t.type) for t in ALL_TOPICS}
+        self.recording_gaps: list[dict] = []
+        self._resumed_after_ns: int | None = None     # last tick the files already written hold
+        split = None
+        if p['resume'] and p['bag_path'] and p['storage'] == 'mcap':
+            split = continue_bag(p['bag_path'])
+            self._resume_from(sealed_splits(Path(p['bag_path'])))
+            split = split or None       # the predecessor died before creating the bag: a plain one
+        self.writer = BagWriter(p['bag_path'], p['storage'], split) if p['bag_path'] else None
+        self.ticks = TickSequence(-1 if self._resumed_after_ns is None else self._resumed_after_ns)
         for topic in ALL_TOPICS:
-            self.sub(topic.name, self._callback(topic.name, message_class(topic.type)), raw=True)
+            self.sub(topic.name, self._callback(topic.name, self.classes[topic.name]), raw=True)
         self.create_timer(0.05, self._check_complete, clock=STEADY)
 
     def _callback(self, topic: str, cls):
@@ -52,6 +67,8 @@ class RecorderNode(GraphNode):
                 # as it came but moves nothing.
                 t_ns = ros.from_time(deserialize_message(raw, cls).clock)
                 if self.ticks.problem(t_ns) is None:
+                    if not self._started and self._resumed_after_ns is not None:
+                        self._note_gap(t_ns)
                     self.mark_started()
                     self.t_ns = t_ns
                     self.tick_handled(self.t_ns)
@@ -60,6 +77,27 @@ class RecorderNode(GraphNode):
                 self.writer.write(topic, self.t_ns, raw)
             self._feed(topic, raw, cls)
         return on_message
+
+    def _resume_from(self, files: list[Path]) -> None:
+        """The statistics, counts and time of the bag files a dead predecessor wrote, as if this
+        recorder had received their messages."""
+        for m in iter_mcap(files, None):
+            if m.topic == '/clock':
+                self.t_ns = max(self.t_ns, m.log_ns)
+            self.counts[m.topic] += 1
+            self._feed(m.topic, m.data, self.classes[m.topic])
+        self._resumed_after_ns = self.t_ns if self.counts['/clock'] else -1
+
+    def _note_gap(self, first_ns: int) -> None:
+        """Record the ticks between the last one the statistics hold (a complete truth pair)
+        and `first_ns`, the first this recorder hears: no bag file has them."""
+        last_s = self.stats.last_t_s if self.stats.ticks else -1.0
+        first_s = ns_to_s(first_ns)
+        missing = round(first_s - last_s) - 1
+        if missing > 0:
+            self.recording_gaps.append({'from_s': last_s + 1.0, 'to_s': first_s - 1.0, 'ticks': missing})
+        self.get_logger().warning(f'resumed recording at tick {first_s:.0f} s after {last_s:.0f} s: '
+                                  f'{max(missing, 0)} ticks not recorded')
 
     def _feed(self, topic: str, raw: bytes, cls) -> None:
         if topic == '/truth/relative':
@@ -88,7 +126,8 @@ class RecorderNode(GraphNode):
     def _check_complete(self) -> None:
         if self._complete_ticks is None:
             return
-        have_all = all(self.counts[t] >= self._complete_ticks for t in PER_TICK)
+        unrecorded = sum(g['ticks'] for g in self.recording_gaps)
+        have_all = all(self.counts[t] >= self._complete_ticks - unrecorded for t in PER_TICK)
         if have_all or wall_time() - self._complete_since > _DRAIN_TIMEOUT_S:
             self.close()
             self.finished = True
@@ -103,6 +142,7 @@ class RecorderNode(GraphNode):
         if self.params['stats_path']:
             out = self.stats.summary()
             out['bag_messages'] = dict(self.counts)
+            out['recording_gaps'] = list(self.recording_gaps)
             write_summary(Path(self.params['stats_path']), out)
 
 
