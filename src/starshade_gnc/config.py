@@ -40,6 +40,10 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('sensor_delay_compensation.delay_s', 1.0,
               'calibrated shear/range delay from the true sample instant to the tag (s), used only '
               'with sensor_delay_compensation.enabled', minimum=0.0, maximum=30.0),
+    ParamSpec('state_period_s', 60.0,
+              'publish the full filter state (every state, the Δv scale included, and the whole '
+              'covariance) on /diagnostics as a `state` event every this many seconds of sim time, '
+              'for a restarted estimator to resume from (s); 0 = never', minimum=0.0, maximum=86400.0),
     ParamSpec('initial.position_m', [0.0, 0.0, 38.8e6],
               'initial position estimate in F (m): truth + the drawn initial error', length=3,
               minimum=-1e10, maximum=1e10),
@@ -164,6 +168,7 @@ class EstimatorConfig:
     late_tolerance_s: float
     future_tolerance_s: float
     max_age_s: float
+    state_period_s: float = 60.0     # s of sim time between `state` events; 0 = none
 
     @classmethod
     def from_params(cls, p: dict[str, Any]) -> EstimatorConfig:
@@ -208,6 +213,7 @@ class EstimatorConfig:
             late_tolerance_s=p['gate.late_tolerance_s'],
             future_tolerance_s=p['gate.future_tolerance_s'],
             max_age_s=p['gate.max_age_s'],
+            state_period_s=p['state_period_s'],
         )
 
 

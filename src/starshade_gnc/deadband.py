@@ -27,7 +27,9 @@ well, re-targets the circle normally.
 """
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import numpy as np
@@ -167,7 +169,9 @@ class DeadbandController:
     long or too short by the same amount. `calibration.delay_s` after a burn's thrust start the
     realised lateral Δv is measured from the estimate, v(t) − a·(t − t_b) − v_before, and the
     running scale `dv_scale` (realised / sent) updated; commands are sent as planned / dv_scale.
-    A burn before the measurement is due cancels it."""
+    A burn before the measurement is due cancels it. With calibration on, every change of that
+    state (a burn, a measurement) is published as a `state` event, from which `restore` resumes
+    a restarted controller."""
 
     def __init__(self, config: ControllerConfig):
         self.config = config
@@ -198,8 +202,10 @@ class DeadbandController:
                  'rejected_total': str(self.rejected_total)})])
         t_s = ns_to_s(stamp)
         cal = self._calibrating
+        measured: list[Diagnostic] = []
         if cal is not None and t_s >= cal[0] + cfg.calibration_delay_s:
             self._calibrate(t_s, vx, vy, ax, ay)
+            measured.append(self.state_diagnostic(stamp))
         # State at thrust time (constant acceleration over the command delay).
         d = cfg.command_delay_s
         px += vx * d + 0.5 * ax * d * d
@@ -214,9 +220,9 @@ class DeadbandController:
         elif outward and r > cfg.inner_threshold_m and px * ax + py * ay > 0.0:
             reason = BurnReason.INNER
         else:
-            return ControlStep(zero, BurnReason.NONE, [])
+            return ControlStep(zero, BurnReason.NONE, measured)
         if not cfg.enabled or t_s - self._last_burn_s < cfg.min_burn_interval_s:
-            return ControlStep(zero, BurnReason.NONE, [])
+            return ControlStep(zero, BurnReason.NONE, measured)
 
         v_before = np.array([vx, vy])
         v0, drift_s = self.plan_lateral(np.array([px, py]), np.array([ax, ay]))
@@ -226,6 +232,7 @@ class DeadbandController:
         self._last_burn_s = t_s
         self._calibrating = (t_s + d, v_before, dv_lat) if cfg.calibration_enabled else None
         cmd = DeltaVCommand(stamp, np.array([dv_lat[0], dv_lat[1], dv_z]))
+        state = [self.state_diagnostic(stamp)] if cfg.calibration_enabled else []
         diag = Diagnostic(stamp, Level.OK, NAME, DiagMessage.BURN, {
             'reason': 'inner' if reason == BurnReason.INNER else 'outer',
             'lateral_dv_mps': f'{lat:.9g}',
@@ -234,7 +241,44 @@ class DeadbandController:
             'planned_drift_s': f'{drift_s:.6g}',
             'dv_scale': f'{self.dv_scale:.6g}',
         })
-        return ControlStep(cmd, reason, [diag])
+        return ControlStep(cmd, reason, [*measured, diag, *state])
+
+    def state_diagnostic(self, stamp_ns: int) -> Diagnostic:
+        """The controller's `state` event: the time of its last burn, its Δv scale and the
+        calibration it has pending (JSON [thrust start s, v_before x, y, sent Δv x, y] or null),
+        full float precision."""
+        cal = self._calibrating
+        pending = None if cal is None else [cal[0], *map(float, cal[1]), *map(float, cal[2])]
+        return Diagnostic(stamp_ns, Level.OK, NAME, DiagMessage.STATE, {
+            'last_burn_s': json.dumps(self._last_burn_s if math.isfinite(self._last_burn_s) else None),
+            'dv_scale': json.dumps(self.dv_scale), 'calibrating': json.dumps(pending)})
+
+    def restore(self, state: Mapping[str, str]) -> None:
+        """Resume after a restart from what the graph last published: the values of the last
+        `state` event, or of the last `burn` diagnostic alone (`last_burn_s`: its time; the seeds'
+        controller has no other state).
+
+        Parameters
+        ----------
+        state : mapping of str to str
+            `last_burn_s` (JSON number or null), and optionally `dv_scale` (JSON number) and
+            `calibrating` (JSON list of 5 numbers or null), as `state_diagnostic` writes them.
+
+        Raises
+        ------
+        ValueError
+            If a value is not finite or the pending calibration is not 5 numbers.
+        """
+        last = json.loads(state.get('last_burn_s', 'null'))
+        scale = float(json.loads(state.get('dv_scale', '1.0')))
+        pending = json.loads(state.get('calibrating', 'null'))
+        values = [scale] + ([] if last is None else [float(last)]) + ([] if pending is None else list(pending))
+        if not all(math.isfinite(float(v)) for v in values) or (pending is not None and len(pending) != 5):
+            raise ValueError(f'not a controller state: {dict(state)}')
+        self._last_burn_s = -math.inf if last is None else float(last)
+        self.dv_scale = scale
+        self._calibrating = None if pending is None else (
+            float(pending[0]), np.array(pending[1:3], dtype=float), np.array(pending[3:5], dtype=float))
 
     def _calibrate(self, t_s: float, vx: float, vy: float, ax: float, ay: float) -> None:
         """Measure the realised/sent ratio of the pending burn along its direction and update

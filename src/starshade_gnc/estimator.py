@@ -51,12 +51,14 @@ of each sample used in the last step is in `last_nis` (for consistency checks).
 """
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import numpy as np
 
-from starshade_msgs_py.diagnostics import rejection
+from starshade_msgs_py.diagnostics import DiagMessage, rejection
 from starshade_msgs_py.interfaces import EstimatorStep
 from starshade_msgs_py.topics import NODE_ESTIMATOR
 from starshade_msgs_py.types import (
@@ -180,6 +182,7 @@ class Estimator:
         self._future_ns = int(config.future_tolerance_s * NS_PER_S)
         self._tag_shift_ns = (int(round(config.sensor_delay_s * NS_PER_S))
                               if config.compensate_sensor_delay else 0)
+        self._state_period_ns = int(round(config.state_period_s * NS_PER_S))
 
     # ------------------------------------------------------------------------- public API
 
@@ -229,6 +232,8 @@ class Estimator:
             x, P = self._output(t_ns)
         if self._windows:
             self._windows = [w for w in self._windows if w[1] >= t_ns - self._max_age_ns]
+        if self._state_period_ns and t_ns % self._state_period_ns == 0:
+            diags.append(state_diagnostic(t_ns, x, P))
         return EstimatorStep(StateEstimate(t_ns, x[0:3].copy(), x[3:6].copy(), x[6:9].copy(), P[:9, :9].copy()), diags)
 
     @property
@@ -239,35 +244,79 @@ class Estimator:
             return 1.0, 0.0
         return float(self.x[_K]), math.sqrt(float(self.P[_K, _K]))
 
-    def restore(self, estimate: StateEstimate) -> None:
+    def restore(self, estimate: StateEstimate, state: Mapping[str, str] | None = None) -> None:
         """Restart from a published estimate (after a node crash).
 
-        Its state and covariance at its stamp become the filter state; the Δv scale, if estimated
-        (it is not published), restarts at its prior. Pending burns, burn windows and per-sensor
-        tag history are forgotten (the burn of the tick before the crash is given again by the
-        caller if it has not acted yet).
+        Its state and covariance at its stamp become the filter state. `state`, the values of
+        this filter's last `state` event (`state_diagnostic`, at its stamp t_c ≤ the estimate's),
+        adds what the estimate does not publish: the Δv scale, if estimated, and the covariance
+        between the blocks. At the estimate's own stamp it is the filter state exactly; older, its
+        Δv scale and variance are taken as they were at t_c (a per-run bias, learnt at the burns),
+        and the cross-covariances are rebuilt from its correlations with the estimate's standard
+        deviations, the blocks the estimate publishes kept as published; if that is not positive
+        definite (the blocks' correlations moved since t_c), the whole covariance is the state's
+        correlations scaled to the estimate's standard deviations. Without it the Δv scale
+        restarts at its prior and the covariance is the published blocks. Pending burns, burn windows and
+        per-sensor tag history are forgotten (the burn of the tick before the crash is given again
+        by the caller if it has not acted yet).
 
         Parameters
         ----------
         estimate : StateEstimate
             A published estimate; its 9×9 covariance may hold only the diagonal blocks.
+        state : mapping of str to str, optional
+            The values of the filter's last `state` event.
 
         Raises
         ------
         ValueError
-            If the estimate is not finite.
+            If the estimate or the state is not finite, or the state is not of this filter.
         """
         x = np.concatenate([estimate.position, estimate.velocity, estimate.acceleration]).astype(float)
         P = np.asarray(estimate.covariance, dtype=float).reshape(9, 9)
         if not (np.isfinite(x).all() and np.isfinite(P).all()):
             raise ValueError('cannot restore from a non-finite estimate')
         self.x, self.P = self._augment(x, 0.5 * (P + P.T))
+        if state is not None:
+            self._restore_state(int(estimate.stamp_ns), state)
         self.t_ns = int(estimate.stamp_ns)
         self._pending.clear()
         self._windows.clear()
         self._last_burn_stamp = None
         self._last_tag = {k: None for k in self._last_tag}
         self._consecutive_gate = {k: 0 for k in self._consecutive_gate}
+
+    def _restore_state(self, stamp_ns: int, state: Mapping[str, str]) -> None:
+        """Fold the last `state` event into the state and covariance `restore` just set."""
+        t_c = int(state['stamp_ns'])
+        x_c = np.array(json.loads(state['x']), dtype=float)
+        P_c = np.array(json.loads(state['covariance']), dtype=float)
+        n = self.n_states
+        if x_c.shape != (n,) or P_c.shape != (n * n,) or t_c > stamp_ns:
+            raise ValueError(f'a state of {x_c.size} values at {t_c} ns does not fit a {n}-state filter at {stamp_ns} ns')
+        P_c = P_c.reshape(n, n)
+        if not (np.isfinite(x_c).all() and np.isfinite(P_c).all()):
+            raise ValueError('cannot restore from a non-finite state')
+        if t_c == stamp_ns:
+            self.x, self.P = x_c, 0.5 * (P_c + P_c.T)
+            return
+        x, P = self.x.copy(), self.P.copy()
+        x[_N9:] = x_c[_N9:]
+        P[_N9:, _N9:] = P_c[_N9:, _N9:]
+        sd_c = np.sqrt(np.diag(P_c))
+        sd = np.sqrt(np.diag(P))
+        full = np.outer(sd, sd) * P_c / np.outer(sd_c, sd_c)
+        blocks = np.zeros((n, n), dtype=bool)
+        for lo, hi in ((0, 3), (3, 6), (6, 9), (9, n)):
+            blocks[lo:hi, lo:hi] = True
+        scaled = 0.5 * (full + full.T)           # D C_c D: positive definite as the state's P is
+        full[blocks] = P[blocks]
+        full = 0.5 * (full + full.T)
+        try:
+            np.linalg.cholesky(full)
+        except np.linalg.LinAlgError:
+            full = scaled       # the published blocks' own correlations do not fit the older ones
+        self.x, self.P = x, full
 
     # ------------------------------------------------------------------------- state and time
 
@@ -517,3 +566,12 @@ class Estimator:
         diags.append(Diagnostic(t_ns, Level.WARN, NAME, rejection(topic, reason),
                                 {'topic': topic, 'reason': reason, 'rejected_total': str(self.rejected[topic])}))
         return False
+
+
+def state_diagnostic(t_ns: int, x: np.ndarray, P: np.ndarray) -> Diagnostic:
+    """The filter's `state` event: every state and the whole covariance at tick `t_ns` (the
+    estimate's prediction, the Δv scale included), JSON with full float precision, which
+    `Estimator.restore` takes back as it was."""
+    return Diagnostic(t_ns, Level.OK, NAME, DiagMessage.STATE, {
+        'stamp_ns': str(int(t_ns)), 'x': json.dumps([float(v) for v in x]),
+        'covariance': json.dumps([float(v) for v in np.asarray(P).ravel()])})

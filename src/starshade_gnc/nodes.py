@@ -6,6 +6,7 @@ from collections import deque
 
 import numpy as np
 
+from starshade_msgs_py import jsonio
 from starshade_msgs_py.plugins import load_plugin
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.stamps import TickSequence
@@ -92,10 +93,13 @@ class EstimatorNode(GraphNode):
         # (Estimator.restore: the caller gives it again).
         self.restored_burn: DeltaVCommand | None = None
         if p['restore.stamp_ns'] >= 0:      # restarted after a crash: resume from the last estimate
-            self.core.restore(StateEstimate(p['restore.stamp_ns'], np.array(p['restore.position_m']),
-                                            np.array(p['restore.velocity_mps']),
-                                            np.array(p['restore.acceleration_mps2']),
-                                            np.array(p['restore.covariance']).reshape(9, 9)))
+            estimate = StateEstimate(p['restore.stamp_ns'], np.array(p['restore.position_m']),
+                                     np.array(p['restore.velocity_mps']), np.array(p['restore.acceleration_mps2']),
+                                     np.array(p['restore.covariance']).reshape(9, 9))
+            if p['restore.state']:
+                self.core.restore(estimate, jsonio.loads(p['restore.state']))
+            else:
+                self.core.restore(estimate)
             if p['restore.burn_stamp_ns'] >= 0:
                 self.restored_burn = DeltaVCommand(p['restore.burn_stamp_ns'], np.array(p['restore.burn_delta_v_mps']))
         self.pub('/gnc/estimate')
@@ -228,6 +232,10 @@ class ControllerNode(GraphNode):
         super().__init__(NODE_CONTROLLER, (*CONTROLLER_PARAMS, *NODE_SHELL_PARAMS[NODE_CONTROLLER]),
                          ControllerConfig.from_params)
         self.core = load_plugin(NODE_CONTROLLER, self.params['plugin'])(ControllerConfig.from_params(self.params))
+        if self.params['restore.state']:    # restarted after a crash (a plugin may keep no state)
+            restore = getattr(self.core, 'restore', None)
+            if restore is not None:
+                restore(jsonio.loads(self.params['restore.state']))
         self.pub('/gnc/delta_v_cmd')
         self.odom = StampedInbox()
         self.accel = StampedInbox()

@@ -22,6 +22,7 @@ class DiagMessage(StrEnum):
     RUN_COMPLETE = 'run complete'       # the environment ran its last tick
     REJECTED = 'rejected'               # prefix: an input refused (`rejected <topic>: <reason>`)
     PARAMETER_SET = 'parameter set'     # a live parameter changed in flight (values: key, old, new, tick)
+    STATE = 'state'                     # a core's state beyond what it publishes, for a restart (values: see its core)
     LOCKSTEP_HELD = 'lockstep held'     # the environment waited for a restarted node (values: node, held_s, tick)
 
 

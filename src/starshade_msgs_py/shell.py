@@ -70,10 +70,20 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
                   'with restore: stamp (ns) of a burn command the restored estimate does not include yet; -1 = none',
                   minimum=-1),
         ParamSpec('restore.burn_delta_v_mps', [0.0, 0.0, 0.0], 'that burn command\'s Δv, F (m/s)', length=3),
+        ParamSpec('restore.state', '',
+                  'with restore: the values of the filter\'s last `state` event (JSON object): the Δv scale '
+                  'and the covariance between the blocks; empty = none'),
         _plugin('starshade_gnc.estimator:Estimator', 'EstimatorCore'),
         _READY,
     ),
-    NODE_CONTROLLER: (_plugin('starshade_gnc.deadband:DeadbandController', 'ControllerCore'), _READY),
+    NODE_CONTROLLER: (
+        ParamSpec('restore.state', '',
+                  'restarted after a crash: the controller state the graph last published (JSON object: '
+                  'last_burn_s from its last burn, dv_scale and calibrating from its last `state` event); '
+                  'empty = a fresh controller'),
+        _plugin('starshade_gnc.deadband:DeadbandController', 'ControllerCore'),
+        _READY,
+    ),
     NODE_ALLOCATOR: (_plugin('starshade_gnc.allocator:ThrustAllocator', 'AllocatorCore'), _READY),
     NODE_RECORDER: (
         ParamSpec('bag_path', '', 'directory of the rosbag2 bag to write; empty = do not write a bag'),

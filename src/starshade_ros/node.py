@@ -34,7 +34,7 @@ STEADY = Clock(clock_type=ClockType.STEADY_TIME)
 READY_REPORT_PERIOD_S = 0.5
 HEARTBEAT_PERIOD_S = 1.0     # diagnostic_updater's default rate
 # Event statuses that are routine bookkeeping: logged at DEBUG, not INFO.
-_ROUTINE = (DiagMessage.READY, DiagMessage.ALLOCATION)
+_ROUTINE = (DiagMessage.READY, DiagMessage.ALLOCATION, DiagMessage.STATE)
 
 
 def message_class(type_name: str) -> Any:

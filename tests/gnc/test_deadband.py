@@ -1,6 +1,7 @@
 """Disk deadband controller: the nondimensional targeting problem against the reference
 solutions of docs/design.md section 6, containment of every planned trajectory, convergence of repeated drifts to the
 vertical trajectory on ideal dynamics, the double-threshold logic and longitudinal rate damping."""
+import json
 import math
 
 import numpy as np
@@ -242,6 +243,53 @@ def test_calibration_learns_the_delta_v_scale():
     assert ctl.dv_scale == pytest.approx(1.04, abs=0.002)
     assert np.all(np.abs(drifts[-5:] - ideal) / ideal < 0.01), drifts
     assert all(b[1] == BurnReason.INNER for b in burns[-10:])
+
+
+def _calibrating_run(kill_at: int | None, restore: bool, hours: float = 3.0):
+    """`simulate_ideal`'s loop (4 % long burns, calibration on) whose controller is replaced at
+    tick `kill_at` by a new one, restored (or not) from what it published: the values of its last
+    `state` event and the time of its last `burn` diagnostic. Returns the burns (tick, dv_scale
+    published with each) and the final scale."""
+    a = 15.2e-6 * np.array([0.6, 0.8])
+    p, v = np.array([0.3, -0.2]), np.array([2e-3, -1e-3])
+    ctl = controller(**{'calibration.enabled': True})
+    pending, burns, state, last_burn = None, [], {}, None
+    for k in range(int(hours * 3600)):
+        if k == kill_at:
+            ctl = controller(**{'calibration.enabled': True})
+            if restore:
+                ctl.restore({**state, 'last_burn_s': json.dumps(last_burn)})
+        if pending is not None:
+            v, pending = v + 1.04 * pending, None
+        cmd, _, diags = ctl.step(estimate(p, v, a, t_s=float(k)))
+        for d in diags:
+            if d.message == 'state':
+                state = dict(d.values)
+            elif d.message == 'burn':
+                last_burn = k
+                burns.append((k, d.values['dv_scale']))
+        if cmd.is_burn:
+            pending = cmd.delta_v[:2]
+        p, v = p + v + 0.5 * a, v + a
+    return burns, ctl.dv_scale
+
+
+def test_a_restored_controller_calibrates_as_the_one_that_lived():
+    lived, scale = _calibrating_run(None, False)
+    (b1, _), (b2, _) = lived[:2]
+    # killed with a calibration pending (between a burn and its measurement 300 s later), and
+    # with none pending: the restored controller decides exactly as the one that lived
+    for kill_at in (b2 + 100, b2 + 400):
+        assert _calibrating_run(kill_at, True) == (lived, scale), kill_at
+    # a fresh one forgets the scale (and the measurement it had pending)
+    assert _calibrating_run(b2 + 100, False)[0] != lived
+
+
+def test_restore_refuses_what_is_not_a_controller_state():
+    with pytest.raises(ValueError, match='not a controller state'):
+        controller().restore({'last_burn_s': 'null', 'dv_scale': '1.0', 'calibrating': '[1.0, 2.0]'})
+    with pytest.raises(ValueError, match='not a controller state'):
+        controller().restore({'last_burn_s': 'null', 'dv_scale': 'NaN'})
 
 
 def test_repeated_drifts_converge_to_vertical():

@@ -10,6 +10,7 @@ from scipy import stats
 
 from starshade_gnc.config import ESTIMATOR_PARAMS, EstimatorConfig
 from starshade_gnc.estimator import Estimator
+from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.params import ParameterError, validate
 from starshade_msgs_py.types import NS_PER_S, DeltaVCommand, Level, RangeMeasurement, ShearMeasurement, StateEstimate
 
@@ -310,7 +311,7 @@ def test_sensor_delay_compensation_subtracts_the_calibrated_delay():
         burn = DeltaVCommand((k - 1) * NS_PER_S, np.array([2e-3, 0.0, 0.0])) if k == 100 else None
         e1, d1 = seeds_filter.step(k * NS_PER_S, shear, rng_m, burn)
         e2, d2 = compensating.step(k * NS_PER_S, late_shear, late_range, burn)
-        assert d1 == d2 == []
+        assert d1 == d2 and all(d.message == DiagMessage.STATE for d in d1)   # its state events alone
         assert np.array_equal(e1.position, e2.position) and np.array_equal(e1.covariance, e2.covariance)
 
 
@@ -426,7 +427,7 @@ def test_restore_continues_seamlessly():
                                                              np.eye(2) * 0.01),
                               RangeMeasurement((k - 1) * NS_PER_S, float(x[2] + rng.normal(0, RANGE_SIGMA)),
                                                RANGE_SIGMA ** 2), None)
-        assert diags == []
+        assert [d.message for d in diags] in ([], [DiagMessage.STATE])
     assert np.linalg.norm(r.position[:2] - truth.state(300.0)[:2]) < 0.1
     assert nees(r, truth.state(300.0)) < stats.chi2.ppf(0.999, 9)
     with pytest.raises(ValueError):
@@ -447,3 +448,82 @@ def test_cross_field_checks():
     with pytest.raises(ParameterError) as e:
         config(**{'gate.min_range_m': 3e8})
     assert e.value.key == 'gate.min_range_m'
+
+
+def _scale_run(seed: int = 11):
+    """A Δv-scale filter over 300 ticks of measurements with burns at 60 and 150 s realised 3 %
+    long (a mass error), the inputs of every tick, and its published estimate, `state` event
+    values and full (x, P) by tick."""
+    rng = np.random.default_rng(seed)
+    truth = Truth(rng)
+    dv = np.array([0.05, -0.02, 0.0])
+    truth.burns = [(61.0, 1.03 * dv), (151.0, -1.03 * dv)]
+    est = initial_estimate(truth, rng, {'estimate_delta_v_scale': True})
+    inputs, published, states, full = {}, {}, {}, {}
+    for k in range(1, 301):
+        x = truth.state(k - 1.0)
+        burn = DeltaVCommand((k - 1) * NS_PER_S, dv if k == 61 else -dv) if k in (61, 151) else None
+        inputs[k] = (ShearMeasurement((k - 1) * NS_PER_S, x[:2] + rng.normal(0, SHEAR_SIGMA, 2), np.eye(2) * SHEAR_SIGMA ** 2),
+                     RangeMeasurement((k - 1) * NS_PER_S, float(x[2] + rng.normal(0, RANGE_SIGMA)), RANGE_SIGMA ** 2), burn)
+        published[k], diags = est.step(k * NS_PER_S, *inputs[k])
+        for d in diags:
+            if d.message == DiagMessage.STATE:
+                states[k] = d.values
+        full[k] = est._output(k * NS_PER_S)      # the lived filter's whole state, to compare
+    return est, inputs, published, states, full
+
+
+def _blocks(e: StateEstimate) -> StateEstimate:
+    """What /gnc/estimate + /gnc/accel_estimate carry: the covariance's diagonal blocks."""
+    blocks = np.zeros((9, 9))
+    for i in range(3):
+        blocks[3 * i:3 * i + 3, 3 * i:3 * i + 3] = e.covariance[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+    return StateEstimate(e.stamp_ns, e.position, e.velocity, e.acceleration, blocks)
+
+
+def test_restore_from_a_state_event_of_the_same_tick_is_the_filter_that_lived():
+    lived, inputs, published, states, _ = _scale_run()
+    assert sorted(states) == [60, 120, 180, 240, 300]
+    fresh = Estimator(lived.config)
+    fresh.restore(_blocks(published[240]), states[240])
+    for k in range(241, 301):
+        e, _ = fresh.step(k * NS_PER_S, *inputs[k])
+        ref = published[k]
+        assert np.array_equal(e.position, ref.position) and np.array_equal(e.velocity, ref.velocity)
+        # The lived filter's own state sits at its last tag, the event's at the tick: the same
+        # covariance to rounding (a correlation-scaled difference of ~2e-16 measured).
+        scale = np.sqrt(np.outer(np.diag(ref.covariance), np.diag(ref.covariance)))
+        assert np.max(np.abs(e.covariance - ref.covariance) / scale) < 1e-12
+    assert fresh.dv_scale == lived.dv_scale
+
+
+@pytest.mark.parametrize('tick, state_tick', [(200, 180), (260, 240)])
+def test_restore_from_an_older_state_event_keeps_the_scale_and_the_correlations(tick, state_tick):
+    lived, inputs, published, states, full = _scale_run()
+    x_lived, P_lived = full[tick]
+    sd_lived = np.sqrt(np.diag(P_lived))
+    restored, blocks_only = Estimator(lived.config), Estimator(lived.config)
+    restored.restore(_blocks(published[tick]), states[state_tick])
+    blocks_only.restore(_blocks(published[tick]))
+    np.linalg.cholesky(restored.P)
+    # The scale as it was at the state event: a per-run bias, it moved by less than its 1σ since
+    # (measured 0.6σ 50 s after a burn, 0.05σ later); without the state event a restart falls
+    # back to the prior, k = 1, more than 3σ away.
+    assert abs(restored.x[9] - x_lived[9]) < sd_lived[9] < abs(blocks_only.x[9] - x_lived[9]) / 3
+    assert np.allclose(np.sqrt(np.diag(restored.P))[:9], sd_lived[:9], rtol=1e-12)    # as published
+
+    def corr_error(P):
+        sd = np.sqrt(np.diag(P))
+        return np.max(np.abs(P / np.outer(sd, sd) - P_lived / np.outer(sd_lived, sd_lived)))
+    # The cross-covariances from the state event's correlations: an error of at most half the
+    # published blocks' alone (which miss e.g. the position-velocity correlation of ≈ 0.8–0.9).
+    assert corr_error(restored.P) < 0.5 * corr_error(blocks_only.P)
+
+
+def test_a_state_event_of_another_filter_is_refused():
+    lived, _, published, states, _ = _scale_run()
+    nine = Estimator(config())
+    with pytest.raises(ValueError, match='does not fit'):
+        nine.restore(_blocks(published[200]), states[180])
+    with pytest.raises(ValueError, match='does not fit'):
+        Estimator(lived.config).restore(_blocks(published[150]), states[180])     # a state newer than the estimate

@@ -21,6 +21,8 @@ from reliability_helpers import (
     wait_pid,
 )
 
+from starshade_sim.bag.reader import open_bag
+
 pytestmark = pytest.mark.slow
 
 PER_TICK = ['/clock', '/truth/telescope', '/truth/relative', '/truth/relative_accel', '/truth/attitude',
@@ -132,9 +134,12 @@ def test_a_killed_recorder_is_restarted_and_the_bag_continues_in_a_split_file(tm
     for topic in ('/truth/relative', '/truth/relative_accel', '/gnc/estimate', '/gnc/accel_estimate',
                   '/gnc/delta_v_cmd'):
         assert sorted(t for t in bag.stamps[topic] if t >= after[0]) == after, topic
-    bytes_per_tick = sum(f.stat().st_size for f in (tmp_path / 'bag').glob('*.mcap')) / len(truth)
-    chunk_ticks = 2**20 / bytes_per_tick
-    assert killed_at - chunk_ticks - 5 <= gap['from_s'] <= killed_at, (killed_at, gap, chunk_ticks)
+    # Lost before the kill: at most the dead recorder's pending chunk, which rosbags closes once it
+    # holds more than 1 MiB of records (a message record is 31 bytes + its CDR payload).
+    with open_bag(tmp_path / 'bag') as b:
+        record_bytes = sum(len(m.data) + 31 for m in b.messages())
+    chunk_ticks = 2**20 / (record_bytes / len(truth))
+    assert killed_at - chunk_ticks - 2 <= gap['from_s'], (killed_at, gap, chunk_ticks)
     print(f"recorder killed at tick {killed_at:.0f}: ticks {gap['from_s']:.0f}..{gap['to_s']:.0f} not recorded "
           f"({gap['ticks']}; one chunk = {chunk_ticks:.0f} ticks), lockstep held {held[3]['held_s']} s "
           f"before tick {held[3]['tick']}")

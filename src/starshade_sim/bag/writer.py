@@ -158,7 +158,7 @@ def split_staging(bag: Path, index: int) -> Path:
 
 def sealed_splits(bag: Path) -> list[Path]:
     """The closed split files of `bag`, in order (`<bag>_0.mcap`, `<bag>_1.mcap`, …)."""
-    files = []
+    files: list[Path] = []
     while (bag / split_name(bag, len(files))).is_file():
         files.append(bag / split_name(bag, len(files)))
     return files
@@ -237,7 +237,8 @@ def _finish_split(bag: Path, index: int) -> None:
     (staging / f'{staging.name}.mcap').replace(bag / split_name(bag, index))
     meta = yaml.safe_load((staging / 'metadata.yaml').read_text())
     shutil.rmtree(staging)
-    files, totals = [], {}
+    files: list[dict[str, Any]] = []
+    totals: dict[str, int] = {}
     for f in sealed_splits(bag):
         entry, by_topic = _file_info(f)
         files.append(entry)

@@ -17,6 +17,7 @@ from typing import Any
 
 from starshade_msgs_py import jsonio
 from starshade_msgs_py.decode import delta_v_from_msg, estimate_from_msgs
+from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.stamps import NS_PER_S, header_ns, ns_to_s
 from starshade_msgs_py.topics import (
     ALL_TOPICS,
@@ -143,6 +144,8 @@ class GraphRun:
         self._odom = None
         self._accel = None
         self._commands: dict[int, Any] = {}     # the last few /gnc/delta_v_cmd messages by stamp (ns)
+        self._states: dict[str, dict[str, str]] = {}    # node -> values of its last `state` event
+        self._last_burn_s: float | None = None          # the controller's last burn decision (sim s)
         self._callbacks = 0
 
     # ----------------------------------------------------------------- monitor node
@@ -150,6 +153,7 @@ class GraphRun:
         # rclpy is imported here, not at the top, so that importing this module (the orchestrator
         # and the campaign code do, for an in-process run too) does not need ROS.
         import rclpy  # noqa: PLC0415
+        from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
         from geometry_msgs.msg import AccelWithCovarianceStamped, Vector3Stamped  # noqa: PLC0415
         from nav_msgs.msg import Odometry  # noqa: PLC0415
         from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
@@ -186,6 +190,15 @@ class GraphRun:
             self._commands[header_ns(msg.header)] = msg
             while len(self._commands) > 4:
                 del self._commands[min(self._commands)]
+        def on_diagnostics(msg):
+            # Low rate (events and 1 Hz heartbeats): the state a restarted core resumes from.
+            self._callbacks += 1
+            for status in msg.status:
+                if status.message == DiagMessage.STATE:
+                    self._states[status.name] = {kv.key: kv.value for kv in status.values}
+                elif status.name == NODE_CONTROLLER and status.message == DiagMessage.BURN:
+                    self._last_burn_s = ns_to_s(header_ns(msg.header))
+        node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, RELIABLE)
         node.create_subscription(Odometry, '/truth/relative', on_truth, RELIABLE)
         node.create_subscription(Odometry, '/gnc/estimate', on_odom, RELIABLE)
         node.create_subscription(AccelWithCovarianceStamped, '/gnc/accel_estimate', on_accel, RELIABLE)
@@ -278,7 +291,12 @@ class GraphRun:
         node_params = {node: dict(self.params[node])}
         estimate = self._last_estimate() if node == NODE_ESTIMATOR else None
         if estimate is not None:
-            node_params[node].update(restore_params(estimate, self._unapplied_burn(estimate)))
+            state = self._states.get(NODE_ESTIMATOR)
+            if state is not None and int(state['stamp_ns']) > estimate.stamp_ns:
+                state = None        # the monitor heard the state event of a tick whose estimate it has not yet
+            node_params[node].update(restore_params(estimate, self._unapplied_burn(estimate), state))
+        if node == NODE_CONTROLLER:
+            node_params[node]['restore.state'] = jsonio.dumps(self._controller_state())
         if node == NODE_RECORDER:
             (self.out / HOLD_FILE).write_text(NODE_RECORDER)
             node_params[node]['resume'] = True
@@ -294,6 +312,14 @@ class GraphRun:
         # A killed sqlite3 writer leaves nothing to continue from (its open transaction rolls
         # back); mcap keeps every chunk written.
         return self.params[NODE_RECORDER]['storage'] == 'mcap'
+
+    def _controller_state(self) -> dict[str, str]:
+        """What the graph last published of the controller's state: its last `state` event
+        (calibration on) and the time of its last burn."""
+        state = dict(self._states.get(NODE_CONTROLLER, {}))
+        if self._last_burn_s is not None:       # a burn is published with (or after) its state event
+            state['last_burn_s'] = jsonio.dumps(self._last_burn_s)
+        return state
 
     def _dead(self) -> list[str]:
         # The recorder ends by itself (code 0) once it has every tick of a finished run.
@@ -424,15 +450,18 @@ def recorded_or_listed(stats: dict[str, Any]) -> int:
     return stats.get('ticks', 0) + unrecorded_ticks(stats)
 
 
-def restore_params(estimate, burn=None) -> dict[str, Any]:
+def restore_params(estimate, burn=None, state: dict[str, str] | None = None) -> dict[str, Any]:
     """Estimator parameters that resume the filter from a published estimate and, if given, the
-    burn command it does not include yet (a `DeltaVCommand`)."""
+    burn command it does not include yet (a `DeltaVCommand`) and the values of the filter's last
+    `state` event (what the estimate does not publish)."""
     out = {'restore.stamp_ns': int(estimate.stamp_ns), 'restore.position_m': estimate.position.tolist(),
            'restore.velocity_mps': estimate.velocity.tolist(),
            'restore.acceleration_mps2': estimate.acceleration.tolist(),
            'restore.covariance': estimate.covariance.ravel().tolist()}
     if burn is not None:
         out.update({'restore.burn_stamp_ns': int(burn.stamp_ns), 'restore.burn_delta_v_mps': burn.delta_v.tolist()})
+    if state is not None:
+        out['restore.state'] = jsonio.dumps(state)
     return out
 
 
