@@ -102,3 +102,6 @@ def test_the_restarted_estimator_resumes_its_delta_v_scale_and_covariance(runs):
         assert np.all(np.abs(sd / sd_ref - 1.0) <= 0.2), (t, sd / sd_ref)
         corr, corr_ref = P / np.outer(sd, sd), P_ref / np.outer(sd_ref, sd_ref)
         assert np.max(np.abs(corr - corr_ref)) <= 0.2, (t, np.max(np.abs(corr - corr_ref)))
+        print(f'estimator killed at {kills["estimator"]} s; at {t / 1e9:.0f} s: k {x[9]:.5f} vs {x_ref[9]:.5f} '
+              f'(σk {sigma_k:.5f}), σ ratios {np.min(sd / sd_ref):.3f}..{np.max(sd / sd_ref):.3f}, '
+              f'max correlation difference {np.max(np.abs(corr - corr_ref)):.3f}')
