@@ -197,11 +197,12 @@ class EnvironmentNode(GraphNode):
         self.tick_handled(t)
         changes = self.apply_live(t)
         self.timeout_s = self.params['lockstep.timeout_s']
-        self.pub('/clock').publish(ros.clock_msg(t))
-        self.pub('/truth/telescope').publish(ros.telescope_msg(truth.telescope))
-        self.pub('/truth/relative').publish(ros.relative_msg(truth.relative))
-        self.pub('/truth/relative_accel').publish(ros.accel_msg(truth.relative_accel))
-        self.pub('/truth/attitude').publish(ros.attitude_msg(truth.attitude))
+        epoch = self.epoch_ns
+        self.pub('/clock').publish(ros.clock_msg(t, epoch))
+        self.pub('/truth/telescope').publish(ros.telescope_msg(truth.telescope, epoch))
+        self.pub('/truth/relative').publish(ros.relative_msg(truth.relative, epoch))
+        self.pub('/truth/relative_accel').publish(ros.accel_msg(truth.relative_accel, epoch))
+        self.pub('/truth/attitude').publish(ros.attitude_msg(truth.attitude, epoch))
         self.publish_diagnostics(changes, t)
         self.t_published = wall_time()
         self._awaiting_command = True
@@ -210,7 +211,7 @@ class EnvironmentNode(GraphNode):
     def _try_advance(self) -> None:
         while self._awaiting_command and self.commands:
             t = self.core.t_ns
-            command = ros.thruster_from_msg(self.commands.popleft(), t)
+            command = ros.thruster_from_msg(self.commands.popleft(), t, self.epoch_ns)
             # A malformed command (a rogue publisher's, or a faulty allocator's) does not stand
             # for the tick's command: report it and keep waiting; the timeout covers silence.
             rejection = self.core.check_command(command)

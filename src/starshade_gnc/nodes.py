@@ -36,17 +36,19 @@ Sample = ShearMeasurement | RangeMeasurement
 
 
 class StampedInbox:
-    """Messages of one topic kept by header stamp, so that a message stamped far in the future
-    (a rogue or faulty publisher) never blocks the tick being waited for. Holds at most `limit`
-    stamps, dropping the farthest-future ones first."""
+    """Messages of one topic kept by header stamp (sim time: `epoch_ns` is the ROS time of the
+    scenario epoch), so that a message stamped far in the future (a rogue or faulty publisher)
+    never blocks the tick being waited for. Holds at most `limit` stamps, dropping the
+    farthest-future ones first."""
 
-    def __init__(self, limit: int = 64):
+    def __init__(self, epoch_ns: int, limit: int = 64):
         self._by_stamp: dict[int, object] = {}
+        self._epoch_ns = epoch_ns
         self._limit = limit
 
     def put(self, msg) -> None:
         """Queue a message for its tick."""
-        self._by_stamp[_header_ns(msg)] = msg
+        self._by_stamp[ros.stamp_ns(msg, self._epoch_ns)] = msg
         while len(self._by_stamp) > self._limit:
             del self._by_stamp[max(self._by_stamp)]
 
@@ -67,10 +69,6 @@ def _take_pair(a: StampedInbox, b: StampedInbox):
     if not common:
         return None
     return a.take(common[0]), b.take(common[0])
-
-
-def _header_ns(msg) -> int:
-    return ros.from_time(msg.header.stamp)
 
 
 class EstimatorNode(GraphNode):
@@ -108,7 +106,7 @@ class EstimatorNode(GraphNode):
         self.ticks = TickSequence(p['restore.stamp_ns'])
         self.shear: deque = deque()
         self.range: deque = deque()
-        self.commands = StampedInbox()
+        self.commands = StampedInbox(self.epoch_ns)
         self.sub('/clock', self._on_clock)
         self.sub('/sensors/shear', lambda m: self._push(self.shear, m))
         self.sub('/sensors/range', lambda m: self._push(self.range, m))
@@ -119,7 +117,7 @@ class EstimatorNode(GraphNode):
         self.create_timer(0.01, self._process, clock=STEADY)
 
     def _on_clock(self, msg) -> None:
-        t_ns = ros.from_time(msg.clock)
+        t_ns = ros.from_time(msg.clock, self.epoch_ns)
         problem = self.ticks.problem(t_ns)
         if problem is not None:
             # Sim time comes from the environment's ticks only: a foreign /clock is reported and
@@ -150,7 +148,7 @@ class EstimatorNode(GraphNode):
                                         f'rejected {topic}: frame {msg.header.frame_id!r} is not "formation"',
                                         {'topic': topic, 'reason': 'wrong frame'}))
                 continue
-            m = convert(msg)
+            m = convert(msg, self.epoch_ns)
             if m is not None:
                 out.append(m)
         return out
@@ -161,7 +159,8 @@ class EstimatorNode(GraphNode):
             if ros.is_no_sample(msg):
                 return True
             if ros.measurement_frame_ok(msg):
-                sample = ros.shear_from_msg(msg) if queue is self.shear else ros.range_from_msg(msg)
+                convert = ros.shear_from_msg if queue is self.shear else ros.range_from_msg
+                sample = convert(msg, self.epoch_ns)
                 if self.core.screen(t_ns, sample) is None:
                     return True
         return False
@@ -188,7 +187,7 @@ class EstimatorNode(GraphNode):
             if not complete and not timed_out:
                 return
             msg = self.commands.take(previous_tick)
-            command = ros.delta_v_from_msg(msg) if msg is not None else self.restored_burn
+            command = ros.delta_v_from_msg(msg, self.epoch_ns) if msg is not None else self.restored_burn
             self.restored_burn = None
             self.clocks.popleft()
             diags: list[Diagnostic] = self.apply_live(t_ns)
@@ -220,7 +219,7 @@ class EstimatorNode(GraphNode):
                 diags += self.core.step(t_ns, bad, None, None).diagnostics
             for bad in bad_ranges:
                 diags += self.core.step(t_ns, None, bad, None).diagnostics
-            odom, accel = ros.estimate_msgs(estimate)
+            odom, accel = ros.estimate_msgs(estimate, self.epoch_ns)
             self.pub('/gnc/estimate').publish(odom)
             self.pub('/gnc/accel_estimate').publish(accel)
             self.publish_diagnostics(diags, t_ns)
@@ -237,8 +236,8 @@ class ControllerNode(GraphNode):
             if restore is not None:
                 restore(jsonio.loads(self.params['restore.state']))
         self.pub('/gnc/delta_v_cmd')
-        self.odom = StampedInbox()
-        self.accel = StampedInbox()
+        self.odom = StampedInbox(self.epoch_ns)
+        self.accel = StampedInbox(self.epoch_ns)
         self.sub('/gnc/estimate', lambda m: self._push(self.odom, m))
         self.sub('/gnc/accel_estimate', lambda m: self._push(self.accel, m))
 
@@ -246,11 +245,11 @@ class ControllerNode(GraphNode):
         self.mark_started()
         inbox.put(msg)
         while (pair := _take_pair(self.odom, self.accel)) is not None:
-            estimate = ros.estimate_from_msgs(*pair)
+            estimate = ros.estimate_from_msgs(pair[0], pair[1], self.epoch_ns)
             changes = self.apply_live(estimate.stamp_ns)
             step = self.core.step(estimate)     # the reason travels in its 'burn' diagnostic
             self.tick_handled(estimate.stamp_ns)
-            self.pub('/gnc/delta_v_cmd').publish(ros.delta_v_msg(step.command))
+            self.pub('/gnc/delta_v_cmd').publish(ros.delta_v_msg(step.command, self.epoch_ns))
             self.publish_diagnostics(changes + step.diagnostics, estimate.stamp_ns)
 
 
@@ -261,8 +260,8 @@ class AllocatorNode(GraphNode):
                          AllocatorConfig.from_params)
         self.core = load_plugin(NODE_ALLOCATOR, self.params['plugin'])(AllocatorConfig.from_params(self.params))
         self.pub('/gnc/thruster_cmd')
-        self.commands = StampedInbox()
-        self.attitudes = StampedInbox()
+        self.commands = StampedInbox(self.epoch_ns)
+        self.attitudes = StampedInbox(self.epoch_ns)
         self.sub('/gnc/delta_v_cmd', lambda m: self._push(self.commands, m))
         self.sub('/sensors/attitude', lambda m: self._push(self.attitudes, m))
 
@@ -270,11 +269,11 @@ class AllocatorNode(GraphNode):
         self.mark_started()
         inbox.put(msg)
         while (pair := _take_pair(self.commands, self.attitudes)) is not None:
-            command = ros.delta_v_from_msg(pair[0])
+            command = ros.delta_v_from_msg(pair[0], self.epoch_ns)
             changes = self.apply_live(command.stamp_ns)
-            step = self.core.step(command, ros.attitude_from_msg(pair[1]))
+            step = self.core.step(command, ros.attitude_from_msg(pair[1], self.epoch_ns))
             self.tick_handled(command.stamp_ns)
-            self.pub('/gnc/thruster_cmd').publish(ros.thruster_msg(step.thrusters))
+            self.pub('/gnc/thruster_cmd').publish(ros.thruster_msg(step.thrusters, self.epoch_ns))
             self.publish_diagnostics(changes + step.diagnostics, command.stamp_ns)
 
 

@@ -4,6 +4,8 @@ Every decoder reads attributes only, so it takes an rclpy message and one deseri
 rosbags (the bag tools' side, which must not need rclpy) alike. The layouts are those the
 builders of `starshade_ros.messages` write (docs/architecture.md, "Message contract"); every
 conversion is exact for the fields it carries (float64 stays float64, times are integer ns).
+Messages carry ROS time; every decoder takes `epoch_ns`, the ROS time of the scenario epoch, and
+returns sim time (`stamps.to_sim_ns`): a stamp of the epoch plus 12 s decodes as 12 s.
 """
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .stamps import header_ns, time_ns
+from .stamps import header_ns, time_ns, to_sim_ns
 from .topics import FRAME_FORMATION
 from .types import (
     Attitude,
@@ -42,30 +44,35 @@ def xyz(v: Msg) -> np.ndarray:
     return np.array([v.x, v.y, v.z], dtype=float)
 
 
-def from_time(t: Msg) -> int:
-    """`builtin_interfaces/Time` in integer ns (the name the node shells use)."""
-    return time_ns(t)
+def from_time(t: Msg, epoch_ns: int) -> int:
+    """A `builtin_interfaces/Time` (ROS time, e.g. a /clock) as sim time in integer ns."""
+    return to_sim_ns(time_ns(t), epoch_ns)
 
 
-def telescope_from_msg(m: Msg) -> TelescopeState:
+def stamp_ns(m: Msg, epoch_ns: int) -> int:
+    """The header stamp of a stamped message as sim time in integer ns."""
+    return to_sim_ns(header_ns(m.header), epoch_ns)
+
+
+def telescope_from_msg(m: Msg, epoch_ns: int) -> TelescopeState:
     """`nav_msgs/Odometry` (frame icrf) → TelescopeState."""
-    return TelescopeState(header_ns(m.header), xyz(m.pose.pose.position), xyz(m.twist.twist.linear))
+    return TelescopeState(stamp_ns(m, epoch_ns), xyz(m.pose.pose.position), xyz(m.twist.twist.linear))
 
 
-def relative_from_msg(m: Msg) -> RelativeState:
+def relative_from_msg(m: Msg, epoch_ns: int) -> RelativeState:
     """`nav_msgs/Odometry` (frame formation) → RelativeState."""
-    return RelativeState(header_ns(m.header), xyz(m.pose.pose.position), xyz(m.twist.twist.linear))
+    return RelativeState(stamp_ns(m, epoch_ns), xyz(m.pose.pose.position), xyz(m.twist.twist.linear))
 
 
-def accel_from_msg(m: Msg) -> RelativeAcceleration:
+def accel_from_msg(m: Msg, epoch_ns: int) -> RelativeAcceleration:
     """`geometry_msgs/AccelStamped` → RelativeAcceleration."""
-    return RelativeAcceleration(header_ns(m.header), xyz(m.accel.linear))
+    return RelativeAcceleration(stamp_ns(m, epoch_ns), xyz(m.accel.linear))
 
 
-def attitude_from_msg(m: Msg) -> Attitude:
+def attitude_from_msg(m: Msg, epoch_ns: int) -> Attitude:
     """`sensor_msgs/Imu` → Attitude (orientation B→F, body rates, their covariances)."""
     o = m.orientation
-    return Attitude(header_ns(m.header), np.array([o.x, o.y, o.z, o.w], dtype=float),
+    return Attitude(stamp_ns(m, epoch_ns), np.array([o.x, o.y, o.z, o.w], dtype=float),
                     xyz(m.angular_velocity), np.array(m.orientation_covariance, dtype=float).reshape(3, 3),
                     np.array(m.angular_velocity_covariance, dtype=float).reshape(3, 3))
 
@@ -80,20 +87,20 @@ def measurement_frame_ok(m: Msg) -> bool:
     return bool(m.header.frame_id == FRAME_FORMATION)
 
 
-def shear_from_msg(m: Msg) -> ShearMeasurement | None:
+def shear_from_msg(m: Msg, epoch_ns: int) -> ShearMeasurement | None:
     """Shear in position.x/y with its 2x2 covariance; None for the no-sample marker."""
     if is_no_sample(m):
         return None
     c = np.array(m.pose.covariance, dtype=float).reshape(6, 6)
     p = m.pose.pose.position
-    return ShearMeasurement(header_ns(m.header), np.array([p.x, p.y], dtype=float), c[:2, :2].copy())
+    return ShearMeasurement(stamp_ns(m, epoch_ns), np.array([p.x, p.y], dtype=float), c[:2, :2].copy())
 
 
-def range_from_msg(m: Msg) -> RangeMeasurement | None:
+def range_from_msg(m: Msg, epoch_ns: int) -> RangeMeasurement | None:
     """Range in position.z with its variance at covariance[14]; None for the no-sample marker."""
     if is_no_sample(m):
         return None
-    return RangeMeasurement(header_ns(m.header), float(m.pose.pose.position.z), float(m.pose.covariance[14]))
+    return RangeMeasurement(stamp_ns(m, epoch_ns), float(m.pose.pose.position.z), float(m.pose.covariance[14]))
 
 
 def published_estimate(e: StateEstimate) -> StateEstimate:
@@ -107,7 +114,7 @@ def published_estimate(e: StateEstimate) -> StateEstimate:
     return StateEstimate(e.stamp_ns, e.position.copy(), e.velocity.copy(), e.acceleration.copy(), c)
 
 
-def estimate_from_msgs(o: Msg, a: Msg | None) -> StateEstimate:
+def estimate_from_msgs(o: Msg, a: Msg | None, epoch_ns: int) -> StateEstimate:
     """`nav_msgs/Odometry` + `AccelWithCovarianceStamped` → StateEstimate.
 
     The 9x9 covariance is block-diagonal: the 3x3 top-left blocks of the messages' 6x6 row-major
@@ -120,30 +127,31 @@ def estimate_from_msgs(o: Msg, a: Msg | None) -> StateEstimate:
     if a is not None:
         c[6:9, 6:9] = np.array(a.accel.covariance, dtype=float).reshape(6, 6)[:3, :3]
     acceleration = xyz(a.accel.accel.linear) if a is not None else np.zeros(3)
-    return StateEstimate(header_ns(o.header), xyz(o.pose.pose.position), xyz(o.twist.twist.linear),
+    return StateEstimate(stamp_ns(o, epoch_ns), xyz(o.pose.pose.position), xyz(o.twist.twist.linear),
                          acceleration, c)
 
 
-def delta_v_from_msg(m: Msg) -> DeltaVCommand:
+def delta_v_from_msg(m: Msg, epoch_ns: int) -> DeltaVCommand:
     """`geometry_msgs/Vector3Stamped` → DeltaVCommand."""
-    return DeltaVCommand(header_ns(m.header), xyz(m.vector))
+    return DeltaVCommand(stamp_ns(m, epoch_ns), xyz(m.vector))
 
 
-def thruster_tick_label(stamp_ns: int) -> str:
-    """The dim[0] label of a thruster command: `tick_ns=<20 digits>`."""
-    return f'{TICK_LABEL}{int(stamp_ns):020d}'
+def thruster_tick_label(ros_ns: int) -> str:
+    """The dim[0] label of a thruster command stamped `ros_ns` (ROS time, like every stamp on
+    the wire): `tick_ns=<20 digits>`."""
+    return f'{TICK_LABEL}{int(ros_ns):020d}'
 
 
-def thruster_from_msg(m: Msg, tick_ns: int) -> ThrusterCommand:
-    """The command with the tick its layout names.
+def thruster_from_msg(m: Msg, tick_ns: int, epoch_ns: int) -> ThrusterCommand:
+    """The command with the tick its layout names, in sim time.
 
-    A message without one (another publisher's) is taken for `tick_ns`, the tick the receiver is
-    at. The array is returned as sent (any length); validating it is the consumer's job.
+    A message without one (another publisher's) is taken for `tick_ns` (sim time), the tick the
+    receiver is at. The array is returned as sent (any length); validating it is the consumer's job.
     """
     stamp = int(tick_ns)
     dims = m.layout.dim
     if dims and dims[0].label.startswith(TICK_LABEL) and dims[0].label[len(TICK_LABEL):].isdigit():
-        stamp = int(dims[0].label[len(TICK_LABEL):])
+        stamp = to_sim_ns(int(dims[0].label[len(TICK_LABEL):]), epoch_ns)
     return ThrusterCommand(stamp, np.array(m.data, dtype=float))
 
 
@@ -152,8 +160,8 @@ def diagnostic_level(raw: Any) -> Level:
     return Level(raw[0] if isinstance(raw, (bytes, bytearray)) else int(raw))
 
 
-def diagnostics_from_msg(m: Msg) -> list[Diagnostic]:
+def diagnostics_from_msg(m: Msg, epoch_ns: int) -> list[Diagnostic]:
     """`diagnostic_msgs/DiagnosticArray` → one Diagnostic per status."""
-    stamp = header_ns(m.header)
+    stamp = stamp_ns(m, epoch_ns)
     return [Diagnostic(stamp, diagnostic_level(s.level), s.name, s.message, {kv.key: kv.value for kv in s.values})
             for s in m.status]

@@ -111,6 +111,9 @@ class ParamSpec:
 COMMON_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('use_sim_time', True, 'follow /clock (always true in this graph)'),
     ParamSpec('seed', 0, 'run seed: every per-event random stream is derived from it', minimum=0),
+    ParamSpec('epoch_ros_ns', 0, 'ROS time (ns since 1970-01-01 UTC) of sim time 0, the scenario epoch: every stamp '
+                                 'published is this plus sim time (set by the orchestrator from epoch_tdb_jd)',
+              minimum=0),
 )
 
 

@@ -69,6 +69,9 @@ class GraphNode(Node):
     def __init__(self, name: str, specs: Sequence[ParamSpec], make_config: Callable[[dict[str, Any]], Any] | None = None):
         super().__init__(name, automatically_declare_parameters_from_overrides=False)
         self.params = self._declare(specs)
+        # ROS time of sim time 0: what every message builder and decoder of this node adds or
+        # removes (starshade_msgs_py.stamps); node logic itself runs on sim time.
+        self.epoch_ns: int = self.params['epoch_ros_ns']
         # Live parameters (see starshade_msgs_py.live): checked on set, put in force by
         # `apply_live` at the node's next tick; `make_config` is its core's Config.from_params.
         self.live = LiveParameters(name, specs, self.params, make_config)
@@ -96,6 +99,8 @@ class GraphNode(Node):
             values[spec.name] = self.declare_parameter(spec.name, default, _descriptor(spec)).value
         values['seed'] = self.declare_parameter('seed', 0, ParameterDescriptor(
             description='run seed', read_only=True)).value
+        values['epoch_ros_ns'] = self.declare_parameter('epoch_ros_ns', 0, ParameterDescriptor(
+            description='ROS time (ns since 1970-01-01 UTC) of sim time 0, the scenario epoch', read_only=True)).value
         values['use_sim_time'] = self.get_parameter('use_sim_time').value
         return validate(specs, values, where=self.get_name())
 
@@ -144,7 +149,7 @@ class GraphNode(Node):
         through the node's logger, and publish a heartbeat at once if the node's level changed."""
         if not diags:
             return
-        self.diagnostics_pub.publish(ros.diagnostics_msg(diags, stamp_ns))
+        self.diagnostics_pub.publish(ros.diagnostics_msg(diags, stamp_ns, self.epoch_ns))
         for d in diags:
             self._log_event(d)
         if self.health.events(diags):
@@ -170,7 +175,7 @@ class GraphNode(Node):
     def publish_heartbeat(self) -> None:
         """Publish the node's status summary on /diagnostics (see `NodeHealth`)."""
         status = self.health.heartbeat()
-        self.diagnostics_pub.publish(ros.diagnostics_msg([status], status.stamp_ns))
+        self.diagnostics_pub.publish(ros.diagnostics_msg([status], status.stamp_ns, self.epoch_ns))
 
     # --------------------------------------------------------------------- start-up handshake
     def links_matched(self) -> bool:

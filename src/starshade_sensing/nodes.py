@@ -35,8 +35,8 @@ class _TruthPairNode(GraphNode):
         self.mark_started()
         queue.append(msg)
         while self._relative and self._accel:
-            relative = ros.relative_from_msg(self._relative.popleft())
-            accel = ros.accel_from_msg(self._accel.popleft())
+            relative = ros.relative_from_msg(self._relative.popleft(), self.epoch_ns)
+            accel = ros.accel_from_msg(self._accel.popleft(), self.epoch_ns)
             self.publish_diagnostics(self.apply_live(relative.stamp_ns), relative.stamp_ns)
             msg_out = self.measure(relative, accel)
             self.tick_handled(relative.stamp_ns)
@@ -57,7 +57,7 @@ class ShearSensorNode(_TruthPairNode):
 
     def measure(self, relative, accel):
         """The sensor message of this tick from the paired truth."""
-        return ros.shear_msg(self.core.observe(relative, accel), relative.stamp_ns)
+        return ros.shear_msg(self.core.observe(relative, accel), relative.stamp_ns, self.epoch_ns)
 
 
 class RangeSensorNode(_TruthPairNode):
@@ -70,7 +70,7 @@ class RangeSensorNode(_TruthPairNode):
 
     def measure(self, relative, accel):
         """The sensor message of this tick from the paired truth."""
-        return ros.range_msg(self.core.observe(relative, accel), relative.stamp_ns)
+        return ros.range_msg(self.core.observe(relative, accel), relative.stamp_ns, self.epoch_ns)
 
 
 class AttitudeSensorNode(GraphNode):
@@ -85,11 +85,11 @@ class AttitudeSensorNode(GraphNode):
 
     def _on_attitude(self, msg) -> None:
         self.mark_started()
-        attitude = ros.attitude_from_msg(msg)
+        attitude = ros.attitude_from_msg(msg, self.epoch_ns)
         self.publish_diagnostics(self.apply_live(attitude.stamp_ns), attitude.stamp_ns)
         measured = self.core.observe(attitude)
         self.tick_handled(measured.stamp_ns)
-        self.pub('/sensors/attitude').publish(ros.attitude_msg(measured))
+        self.pub('/sensors/attitude').publish(ros.attitude_msg(measured, self.epoch_ns))
 
 
 def shear_main(args=None) -> int:

@@ -69,6 +69,9 @@ class SynthRun:
     distance_m: float = DISTANCE_M
     radius_m: float = 0.7
     no_sample_ticks: tuple[int, ...] = ()
+    # ROS time of sim time 0: the stamps and log times written are epoch_ns + t_ns, as a run's are;
+    # 0 writes sim-time stamps and no epoch, as bags from before the epoch was recorded.
+    epoch_ns: int = 0
 
 
 def simulate(n_ticks: int, *, controller: bool = True, accel: float = 15e-6, z_offset: float = 1000.0,
@@ -220,7 +223,7 @@ def messages(run: SynthRun):
     rejected_total = 0
     no_sample = set(run.no_sample_ticks)
     for k in range(n):
-        t = int(run.t_ns[k])
+        t = int(run.t_ns[k]) + run.epoch_ns
         yield '/clock', t, T['rosgraph_msgs/msg/Clock'](clock=_time(t))
         yield '/truth/telescope', t, _odom(t, 'icrf', (1.5e11, 1e9, 0.0), (0.0, 3e4, 0.0))
         yield '/truth/relative', t, _odom(t, 'formation', run.pos[k], run.vel[k])
@@ -286,6 +289,8 @@ def write_bag(run: SynthRun, path: Path, *, storage: str = 'mcap', summary: bool
     path = Path(path)
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as w:
+        if run.epoch_ns:
+            w.set_custom_data('starshade.epoch_ros_ns', str(run.epoch_ns))
         conns = {topic: w.add_connection(topic, msgtype, typestore=TS) for topic, msgtype in TOPIC_TYPES.items()}
         for topic, t_ns, msg in messages(run):
             w.write(conns[topic], t_ns, TS.serialize_cdr(msg, TOPIC_TYPES[topic]))

@@ -138,9 +138,9 @@ def test_estimator_rejects_bad_burn_command(dv, reason):
 
 
 def test_wrong_frame_fails_the_node_frame_check():
-    good = faults.default_measurement('/sensors/shear', 5 * S)
+    good = faults.default_measurement('/sensors/shear', 5 * S, 0)
     assert ros.measurement_frame_ok(good)
-    assert not ros.measurement_frame_ok(faults.measurement_fault('wrong_frame', '/sensors/shear', 5 * S, good))
+    assert not ros.measurement_frame_ok(faults.measurement_fault('wrong_frame', '/sensors/shear', 5 * S, 0, good))
 
 
 # ----------------------------------------------------------------------------- allocator
@@ -222,5 +222,5 @@ def test_environment_rejects_command_of_another_tick():
 def test_rogue_thruster_messages_are_rejected_by_the_environment_check(kind):
     """The rogue messages the graph tests inject are exactly the ones the core rejects."""
     env = Environment(default_config(), np.random.default_rng(0))
-    diags = env.step(ros.thruster_from_msg(faults.thruster_fault(kind), env.t_ns))
+    diags = env.step(ros.thruster_from_msg(faults.thruster_fault(kind), env.t_ns, 0))
     assert len(diags) == 1 and diags[0].message.startswith('rejected /gnc/thruster_cmd')

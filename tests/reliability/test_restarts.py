@@ -14,15 +14,18 @@ from starshade_msgs_py.types import NS_PER_S, DeltaVCommand
 from starshade_sim.run.graph import GraphRun, restore_params
 
 DV = np.array([2e-3, -1e-3, 0.0])      # a typical deadband burn (m/s)
+EPOCH_NS = 1_798_761_530_816_000_000    # the default scenario's epoch in ROS time (not a whole second)
 
 
 def _command_msg(stamp_ns: int, dv) -> SimpleNamespace:
-    stamp = SimpleNamespace(sec=stamp_ns // NS_PER_S, nanosec=stamp_ns % NS_PER_S)
+    ros_ns = EPOCH_NS + stamp_ns       # on the wire: ROS time
+    stamp = SimpleNamespace(sec=ros_ns // NS_PER_S, nanosec=ros_ns % NS_PER_S)
     return SimpleNamespace(header=SimpleNamespace(stamp=stamp), vector=SimpleNamespace(x=dv[0], y=dv[1], z=dv[2]))
 
 
 def _monitor_with(commands: dict[int, np.ndarray]) -> GraphRun:
     g = GraphRun.__new__(GraphRun)          # only the monitor's command memory is exercised
+    g.epoch_ns = EPOCH_NS
     g._commands = {t: _command_msg(t, dv) for t, dv in commands.items()}
     return g
 

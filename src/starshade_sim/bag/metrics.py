@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from starshade_msgs_py.diagnostics import is_heartbeat
-from starshade_msgs_py.stamps import header_ns
+from starshade_msgs_py.stamps import header_ns, to_sim_ns
 from starshade_msgs_py.topics import TOPIC_BY_NAME
 from starshade_sim.bag.reader import BagReader, decode_columns, open_bag
 
@@ -93,7 +93,7 @@ def load(bag: BagReader | str | Path) -> RunData:
             except Exception:      # damaged payload (see decode_columns)
                 undecodable['/diagnostics'] = undecodable.get('/diagnostics', 0) + 1
                 continue
-            t = header_ns(msg.header)
+            t = to_sim_ns(header_ns(msg.header), bag.epoch_ns)
             for s in msg.status:
                 values = {kv.key: kv.value for kv in s.values}
                 if is_heartbeat(values):
@@ -102,14 +102,14 @@ def load(bag: BagReader | str | Path) -> RunData:
             continue
         payloads[m.topic].append(m.data)
         if m.topic == '/gnc/thruster_cmd':
-            # Float64MultiArray has no header: the bag log time (the recorder's sim time of the
+            # Float64MultiArray has no header: the bag log time (the recorder's time of the
             # latest /clock) is its only stamp.
-            thr_log.append(m.log_ns)
+            thr_log.append(to_sim_ns(m.log_ns, bag.epoch_ns))
 
     def cols(topic):
         if not payloads[topic]:
             return None
-        c, bad = decode_columns(TOPIC_TYPES[topic], payloads[topic])
+        c, bad = decode_columns(TOPIC_TYPES[topic], payloads[topic], epoch_ns=bag.epoch_ns)
         if bad:
             undecodable[topic] = bad
         return c or None

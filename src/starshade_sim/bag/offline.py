@@ -45,12 +45,13 @@ from starshade_msgs_py.decode import (
     published_estimate,
     range_from_msg,
     shear_from_msg,
+    stamp_ns,
 )
 from starshade_msgs_py.diagnostics import DiagMessage, is_heartbeat, is_rejection
 from starshade_msgs_py.live import LiveParameters
 from starshade_msgs_py.params import COMMON_PARAMS, ParameterError, flatten, validate
 from starshade_msgs_py.stamps import NS_PER_S as NS
-from starshade_msgs_py.stamps import header_ns
+from starshade_msgs_py.stamps import to_sim_ns
 from starshade_msgs_py.topics import NODE_CONTROLLER, NODE_ESTIMATOR
 from starshade_msgs_py.types import DeltaVCommand, RangeMeasurement, ShearMeasurement, StateEstimate
 from starshade_sim.bag.reader import BagError, open_bag
@@ -107,6 +108,7 @@ def load_recorded(bag_path) -> Recorded:
     changes: dict[str, dict[int, dict[str, Any]]] = {}
     skipped = undecodable = 0
     with open_bag(bag_path) as bag:
+        epoch = bag.epoch_ns        # everything below in sim time, as the nodes see it
         read = {t: 0 for t in TOPICS}
         for m in bag.messages(TOPICS):
             read[m.topic] = read.get(m.topic, 0) + 1
@@ -120,22 +122,22 @@ def load_recorded(bag_path) -> Recorded:
                     skipped += 1
                     continue
                 if m.topic == '/sensors/shear':
-                    if (s := shear_from_msg(msg)) is not None:
-                        shear.setdefault(m.log_ns, []).append(s)
-                elif (r := range_from_msg(msg)) is not None:
-                    rng.setdefault(m.log_ns, []).append(r)
+                    if (s := shear_from_msg(msg, epoch)) is not None:
+                        shear.setdefault(to_sim_ns(m.log_ns, epoch), []).append(s)
+                elif (r := range_from_msg(msg, epoch)) is not None:
+                    rng.setdefault(to_sim_ns(m.log_ns, epoch), []).append(r)
             elif m.topic == '/gnc/delta_v_cmd':
-                c = delta_v_from_msg(msg)
+                c = delta_v_from_msg(msg, epoch)
                 cmds[c.stamp_ns] = c
             elif m.topic == '/gnc/estimate':
-                odoms[header_ns(msg.header)] = msg
+                odoms[stamp_ns(msg, epoch)] = msg
             elif m.topic == '/diagnostics':
-                for status in diagnostics_from_msg(msg):
+                for status in diagnostics_from_msg(msg, epoch):
                     if status.message == DiagMessage.PARAMETER_SET and not is_heartbeat(status.values):
                         by_tick = changes.setdefault(status.name, {}).setdefault(status.stamp_ns, {})
                         by_tick[status.values['key']] = ast.literal_eval(status.values['new'])
             else:
-                accels[header_ns(msg.header)] = msg
+                accels[stamp_ns(msg, epoch)] = msg
         bag.check_counts(read)
         if undecodable:
             bag.add_warning(f'{undecodable} undecodable (damaged) messages left out')
@@ -143,7 +145,7 @@ def load_recorded(bag_path) -> Recorded:
     if not odoms:
         raise ValueError('the bag has no /gnc/estimate messages: nothing to compare with')
     ticks = sorted(odoms)
-    estimates = {t: estimate_from_msgs(odoms[t], accels.get(t)) for t in ticks}
+    estimates = {t: estimate_from_msgs(odoms[t], accels.get(t), epoch) for t in ticks}
     # Recovered bags come in file order: keep each tick's samples in time-tag order.
     for d in (shear, rng):
         for v in d.values():

@@ -9,6 +9,14 @@ Supported inputs (all without a ROS install, with rosbags and the `mcap` package
 - a `.db3` file or an sqlite3 bag directory without metadata.yaml — read straight from its
   `topics`/`messages` tables.
 
+Stamps and log times in a bag are ROS time; `BagReader.epoch_ns` is the ROS time of the run's
+scenario epoch, which every consumer subtracts to work in sim time (the decoders of
+`starshade_msgs_py.decode` and `decode_columns` take it): from metadata.yaml's custom data
+(`stamps.EPOCH_KEY`), else the rosbag2 metadata record inside an mcap file that was closed, else
+the `epoch_ros_ns` in the `params.yaml` of the run directory holding the bag (a killed recorder's
+bag has neither of the others), else 0 — a bag from before the epoch was recorded, whose stamps
+are sim time.
+
 Whenever a fallback was used the reader carries a one-line `warning`. Anything unreadable
 raises `BagError` with a one-line message: front ends print it and exit 1, never a traceback.
 
@@ -28,13 +36,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader, make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from starshade_msgs_py.stamps import NS_PER_S, header_ns
+from starshade_msgs_py.stamps import EPOCH_KEY, NS_PER_S, header_ns, to_sim_ns
 
 # The project only uses standard Jazzy message types; one shared typestore is enough.
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -68,6 +77,7 @@ class BagReader:
     _any: Any = None                            # rosbags AnyReader for intact bags
     # per topic, the first offered QoS profile recorded (rosbags Qos); none for recovered bags
     qos: dict[str, Any] = field(default_factory=dict)
+    epoch_ns: int = 0                           # ROS time of sim time 0 (see the module docstring)
     _mcap_files: list[Path] = field(default_factory=list)
     _db3_files: list[Path] = field(default_factory=list)
 
@@ -177,7 +187,10 @@ def _open_rosbag2(path: Path) -> BagReader:
         profiles = getattr(c.ext, 'offered_qos_profiles', None)
         if profiles:
             qos[c.topic] = profiles[0]
-    return BagReader(path, 'rosbag2', topics, counts, None, reader, qos=qos)
+    info = yaml.safe_load((path / 'metadata.yaml').read_text()).get('rosbag2_bagfile_information') or {}
+    custom = info.get('custom_data') or {}
+    return BagReader(path, 'rosbag2', topics, counts, None, reader, qos=qos,
+                     epoch_ns=_epoch(custom) if EPOCH_KEY in custom else _run_epoch(path))
 
 
 def _open_fallback(path: Path, mcaps: list[Path], db3s: list[Path], why: str) -> BagReader:
@@ -204,8 +217,49 @@ def _open_fallback(path: Path, mcaps: list[Path], db3s: list[Path], why: str) ->
     tail = f'; stopped at {stop}' if stop else ''
     warning = (f'{why}: recovered {total} messages on {len(topics)} topic{"s" if len(topics) > 1 else ""} from '
                f'{", ".join(p.name for p in (mcaps or db3s))}{tail}')
-    return BagReader(path, kind, topics, counts, warning,
+    embedded = _mcap_custom_data(mcaps[0]) if mcaps else {}
+    epoch_ns = _epoch(embedded) if EPOCH_KEY in embedded else _run_epoch(path)
+    return BagReader(path, kind, topics, counts, warning, epoch_ns=epoch_ns,
                      _mcap_files=list(mcaps), _db3_files=list(db3s))
+
+
+def _epoch(custom: dict[str, str]) -> int:
+    """The epoch recorded in a bag's custom data (a decimal string of ns)."""
+    try:
+        return int(custom[EPOCH_KEY])
+    except ValueError:
+        raise BagError(f'custom_data {EPOCH_KEY}: not an integer ({custom[EPOCH_KEY]!r})') from None
+
+
+def _mcap_custom_data(path: Path) -> dict[str, str]:
+    """The custom data of the rosbag2 metadata record of a closed mcap file ({} when it has none:
+    a killed writer never wrote it)."""
+    try:
+        with open(path, 'rb') as stream:
+            for record in make_reader(stream).iter_metadata():
+                if record.name == 'rosbag2' and 'serialized_metadata' in record.metadata:
+                    info = yaml.safe_load(record.metadata['serialized_metadata'])
+                    return dict((info or {}).get('custom_data') or {})
+    except Exception:  # no summary, footer or metadata index (a truncated file): nothing recorded
+        return {}
+    return {}
+
+
+def _run_epoch(bag: Path) -> int:
+    """The `epoch_ros_ns` of the run whose directory holds `bag` (its params.yaml), else 0."""
+    run_dir = bag.parent.parent if bag.is_file() else bag.parent
+    params = run_dir / 'params.yaml'
+    if not params.is_file():
+        return 0
+    try:
+        nodes = yaml.safe_load(params.read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return 0
+    for node in nodes.values():
+        value = ((node or {}).get('ros__parameters') or {}).get('epoch_ros_ns') if isinstance(node, dict) else None
+        if isinstance(value, int):
+            return value
+    return 0
 
 
 def iter_mcap(files: list[Path], wanted: set[str] | None, stats: dict | None = None) -> Iterator[RawMessage]:
@@ -298,6 +352,7 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, str | None]:
     with open_bag(src) as bag:
         unknown = sorted({t for t in bag.topics.values() if t not in TYPESTORE.types})
         with Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            writer.set_custom_data(EPOCH_KEY, str(bag.epoch_ns))     # the log times stay ROS time
             conns = {topic: writer.add_connection(topic, msgtype, typestore=TYPESTORE)
                      for topic, msgtype in sorted(bag.topics.items()) if msgtype not in unknown}
             # mcap readers want log times non-decreasing per channel for indexed reads: sort.
@@ -392,7 +447,7 @@ def _layout(msgtype: str, body: bytes) -> tuple[dict, list[int]] | None:
     return (fields, checks) if end == len(body) else None
 
 
-def _fast_columns(msgtype: str, payloads: list[bytes]) -> dict[str, np.ndarray] | None:
+def _fast_columns(msgtype: str, payloads: list[bytes], epoch_ns: int) -> dict[str, np.ndarray] | None:
     """`decode_columns` by byte offsets, or None if the fast path does not apply."""
     if not payloads:
         return None
@@ -414,13 +469,13 @@ def _fast_columns(msgtype: str, payloads: list[bytes]) -> dict[str, np.ndarray] 
     if msgtype != 'std_msgs/msg/Float64MultiArray':
         sec = body[:, 0:4].copy().view('<i4')[:, 0].astype(np.int64)
         nsec = body[:, 4:8].copy().view('<u4')[:, 0].astype(np.int64)
-        out['stamp_ns'] = sec * NS_PER_S + nsec
+        out['stamp_ns'] = sec * NS_PER_S + nsec - np.int64(epoch_ns)
     for name, (off, n) in fields.items():
         out[name] = body[:, off:off + 8 * n].copy().view('<f8').reshape(len(payloads), n)
     return out
 
 
-def _slow_columns(msgtype: str, payloads: list[bytes]) -> tuple[dict[str, np.ndarray], int]:
+def _slow_columns(msgtype: str, payloads: list[bytes], epoch_ns: int) -> tuple[dict[str, np.ndarray], int]:
     """`decode_columns` by full deserialisation (any layout)."""
     msgs: list[Any] = []
     for p in payloads:
@@ -441,7 +496,7 @@ def _slow_columns(msgtype: str, payloads: list[bytes]) -> tuple[dict[str, np.nda
             data[i, :len(m.data)] = m.data
         return {'data': data}, bad
     for m in msgs:
-        row = {'stamp_ns': header_ns(m.header)}
+        row = {'stamp_ns': to_sim_ns(header_ns(m.header), epoch_ns)}
         if msgtype == 'nav_msgs/msg/Odometry':
             row.update(pos=xyz(m.pose.pose.position), pos_cov=m.pose.covariance,
                        vel=xyz(m.twist.twist.linear), vel_cov=m.twist.covariance)
@@ -463,18 +518,19 @@ COLUMN_TYPES = ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/AccelStamped',
                 'std_msgs/msg/Float64MultiArray')
 
 
-def decode_columns(msgtype: str, payloads: list[bytes], *, fast: bool = True) -> tuple[dict[str, np.ndarray], int]:
+def decode_columns(msgtype: str, payloads: list[bytes], *, epoch_ns: int,
+                   fast: bool = True) -> tuple[dict[str, np.ndarray], int]:
     """The fields analysis needs of many messages of one of COLUMN_TYPES, as arrays:
-    'stamp_ns' (N,) int64 for stamped types; Odometry 'pos', 'vel' (N, 3), 'pos_cov', 'vel_cov'
+    'stamp_ns' (N,) int64 sim time (the stamps less `epoch_ns`, `BagReader.epoch_ns`) for stamped types; Odometry 'pos', 'vel' (N, 3), 'pos_cov', 'vel_cov'
     (N, 36); AccelStamped 'lin'; AccelWithCovarianceStamped 'lin', 'cov'; Vector3Stamped 'vec';
     Float64MultiArray 'data' (N, width). Byte offsets when every payload has the same layout,
     full deserialisation otherwise (same result). Also returns the number of payloads that
     could not be decoded (damaged storage) and were left out."""
     if fast:
-        cols = _fast_columns(msgtype, payloads)
+        cols = _fast_columns(msgtype, payloads, epoch_ns)
         if cols is not None:
             return cols, 0
-    return _slow_columns(msgtype, payloads)
+    return _slow_columns(msgtype, payloads, epoch_ns)
 
 
 if __name__ == "__main__":     # python -m starshade_sim.bag.reader (the docker image has no scripts/ venv)

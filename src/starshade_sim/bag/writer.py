@@ -14,6 +14,10 @@ closed file `<bag>_<n>.mcap`), and `BagWriter(path, split_index=n + 1)` writes t
 last writer to close lists every file in metadata.yaml (`relative_file_paths`, and `files` with
 each file's `starting_time`, `duration` and `message_count`). While a split writer is open its
 file lives in `<bag>/<bag>_<n>/`; it moves up beside the others when closed.
+
+Stamps and log times are ROS time (the scenario's UTC date); the bag records the ROS time of its
+scenario epoch in metadata.yaml's `custom_data` (rosbag2's string map, read from metadata version
+6 on) under `stamps.EPOCH_KEY`, so the bag tools can work in sim time (`BagReader.epoch_ns`).
 """
 from __future__ import annotations
 
@@ -32,6 +36,7 @@ from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, wri
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.typesys import Stores, get_typestore
 
+from starshade_msgs_py.stamps import EPOCH_KEY
 from starshade_msgs_py.topics import ALL_TOPICS, QOS_DEPTH
 from starshade_sim.bag.reader import iter_mcap
 
@@ -93,14 +98,15 @@ class _JazzyWriter(Writer):
 
 
 class BagWriter:
-    """Open on construction, `write(topic, t_ns, cdr_bytes)`, `close()` (idempotent). Use it in a
+    """Open on construction, `write(topic, log_ns, cdr_bytes)`, `close()` (idempotent). Use it in a
     `with` block or close it in a `finally`: an unclosed mcap has no footer or metadata.yaml.
+    `epoch_ns`: the ROS time of the run's scenario epoch, recorded in the bag's custom data.
 
     `split_index` n (mcap only) writes split file n of the existing bag at `path`, whose files
     0..n−1 are closed (`continue_bag`); closing it writes the metadata.yaml of the whole bag.
     None (default): a new bag of one file."""
 
-    def __init__(self, path: str | Path, storage: str = 'mcap', split_index: int | None = None):
+    def __init__(self, path: str | Path, storage: str = 'mcap', *, epoch_ns: int, split_index: int | None = None):
         self.path = Path(path)
         self.split_index = split_index
         self.counts: dict[str, int] = {}
@@ -112,6 +118,7 @@ class BagWriter:
             (self.path / 'metadata.yaml').unlink(missing_ok=True)
         self._writer = _JazzyWriter(self.path if split_index is None else split_staging(self.path, split_index),
                                     version=9, storage_plugin=STORAGE[storage])
+        self._writer.set_custom_data(EPOCH_KEY, str(int(epoch_ns)))
         if storage == 'mcap':
             # zstd inside each mcap chunk (the format's own compression, read by every mcap
             # reader): the covariance-heavy messages shrink ~5x, and a chunk stays independently
@@ -124,9 +131,9 @@ class BagWriter:
                              for t in ALL_TOPICS}
         self._open = True
 
-    def write(self, topic: str, t_ns: int, raw: bytes) -> None:
-        """Write one serialised message of `topic` at log time `t_ns`."""
-        self._writer.write(self._connections[topic], int(t_ns), bytes(raw))
+    def write(self, topic: str, log_ns: int, raw: bytes) -> None:
+        """Write one serialised message of `topic` at log time `log_ns` (ROS time)."""
+        self._writer.write(self._connections[topic], int(log_ns), bytes(raw))
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def close(self) -> None:
@@ -164,7 +171,7 @@ def sealed_splits(bag: Path) -> list[Path]:
     return files
 
 
-def continue_bag(bag: str | Path) -> int:
+def continue_bag(bag: str | Path, epoch_ns: int) -> int:
     """Seal the storage file a killed writer left in `bag` and return the index of the next
     split file (0 when there is no bag yet: the new writer starts a plain one).
 
@@ -176,6 +183,8 @@ def continue_bag(bag: str | Path) -> int:
     ----------
     bag : str or Path
         The bag directory.
+    epoch_ns : int
+        The run's epoch (ROS time of sim time 0), recorded in the sealed file's bag metadata.
 
     Returns
     -------
@@ -202,7 +211,7 @@ def continue_bag(bag: str | Path) -> int:
     if staging.is_dir():
         shutil.rmtree(staging)
     messages = sorted(iter_mcap([aside], None), key=lambda m: m.log_ns)
-    with BagWriter(bag, 'mcap', split_index=n) as writer:
+    with BagWriter(bag, 'mcap', epoch_ns=epoch_ns, split_index=n) as writer:
         for m in messages:
             writer.write(m.topic, m.log_ns, m.data)
     aside.unlink()

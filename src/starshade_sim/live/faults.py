@@ -3,9 +3,11 @@
 Measurement faults (`/sensors/shear`, `/sensors/range`) start from a real message of the topic
 (`template`, e.g. the last one seen) so that only the injected defect differs; command faults
 (`/gnc/delta_v_cmd`, `/gnc/thruster_cmd`) are built from scratch. `tick_ns` is the sim time the
-rogue message claims to belong to (the latest `/clock`).
+rogue message claims to belong to (the latest `/clock`), `epoch_ns` the ROS time of the run's
+scenario epoch (the stamps on the wire are ROS time, as the graph's are).
 
-`RoguePublisher` is a small rclpy node in a private context on one ROS domain: it follows
+`RoguePublisher` is a small rclpy node in a private context on one ROS domain: it asks the
+environment node for its `epoch_ros_ns` parameter (as `ros2 param get` would), follows
 `/clock`, keeps the last real message of the target topic, and publishes one rogue message per
 `every` ticks from `start_tick` on, cycling through the requested kinds.
 """
@@ -21,13 +23,14 @@ from typing import Any
 import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
+from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from starshade_msgs_py.stamps import NS_PER_S, header_ns, s_to_ns, time_ns
-from starshade_msgs_py.topics import FRAME_FORMATION
-from starshade_ros.messages import to_time
+from starshade_msgs_py.stamps import NS_PER_S, s_to_ns
+from starshade_msgs_py.topics import FRAME_FORMATION, NODE_ENV
+from starshade_ros.messages import from_time, stamp_ns, to_time
 from starshade_ros.node import RELIABLE
 
 MEASUREMENT_TOPICS = ('/sensors/shear', '/sensors/range')
@@ -56,15 +59,15 @@ class FaultError(ValueError):
     pass
 
 
-def _time(t_ns: int) -> Time:
+def _time(t_ns: int, epoch_ns: int) -> Time:
     """A stamp clipped at sim time 0 (a 'past' tag cannot precede the run)."""
-    return to_time(max(int(t_ns), 0))
+    return to_time(max(int(t_ns), 0), epoch_ns)
 
 
-def default_measurement(topic: str, tick_ns: int):
+def default_measurement(topic: str, tick_ns: int, epoch_ns: int):
     """A plausible sample of `topic` at `tick_ns` (used when no real message has been seen)."""
     m = PoseWithCovarianceStamped()
-    m.header.stamp = _time(tick_ns)
+    m.header.stamp = _time(tick_ns, epoch_ns)
     m.header.frame_id = FRAME_FORMATION
     m.pose.pose.orientation.w = 1.0
     cov = [0.0] * 36
@@ -77,7 +80,7 @@ def default_measurement(topic: str, tick_ns: int):
     return m
 
 
-def measurement_fault(kind: str, topic: str, tick_ns: int, template=None):
+def measurement_fault(kind: str, topic: str, tick_ns: int, epoch_ns: int, template=None):
     """A rogue PoseWithCovarianceStamped for `topic`. `duplicate` needs `template` (a real sample):
     it is republished unchanged; every other kind is the template re-stamped at `tick_ns` with
     one defect."""
@@ -89,8 +92,8 @@ def measurement_fault(kind: str, topic: str, tick_ns: int, template=None):
         if template is None:
             raise FaultError('duplicate needs a real message of the topic to repeat')
         return copy.deepcopy(template)
-    m = copy.deepcopy(template) if template is not None else default_measurement(topic, tick_ns)
-    m.header.stamp = _time(tick_ns)
+    m = copy.deepcopy(template) if template is not None else default_measurement(topic, tick_ns, epoch_ns)
+    m.header.stamp = _time(tick_ns, epoch_ns)
     shear = topic == '/sensors/shear'
     value = {'nan': math.nan, 'inf': math.inf, 'neg_inf': -math.inf, 'huge': HUGE}.get(kind)
     if value is not None:
@@ -102,19 +105,19 @@ def measurement_fault(kind: str, topic: str, tick_ns: int, template=None):
     elif kind == 'wrong_frame':
         m.header.frame_id = WRONG_FRAME
     elif kind == 'future':
-        m.header.stamp = _time(tick_ns + s_to_ns(FAR_FUTURE_S))
+        m.header.stamp = _time(tick_ns + s_to_ns(FAR_FUTURE_S), epoch_ns)
     elif kind == 'past':
-        m.header.stamp = _time(tick_ns - s_to_ns(FAR_PAST_S))
+        m.header.stamp = _time(tick_ns - s_to_ns(FAR_PAST_S), epoch_ns)
     return m
 
 
-def delta_v_fault(kind: str, tick_ns: int):
+def delta_v_fault(kind: str, tick_ns: int, epoch_ns: int):
     """A rogue Vector3Stamped Δv command stamped `tick_ns` ('future': 1e6 s later, finite small Δv)."""
     if kind not in DELTA_V_KINDS:
         raise FaultError(f'--kind {kind}: not a fault of {DELTA_V_TOPIC} ({", ".join(DELTA_V_KINDS)})')
     m = Vector3Stamped()
     m.header.frame_id = FRAME_FORMATION
-    m.header.stamp = _time(tick_ns + (s_to_ns(FAR_FUTURE_S) if kind == 'future' else 0))
+    m.header.stamp = _time(tick_ns + (s_to_ns(FAR_FUTURE_S) if kind == 'future' else 0), epoch_ns)
     v = {'nan': math.nan, 'inf': math.inf, 'huge': HUGE, 'future': 0.001}[kind]
     m.vector.x, m.vector.y, m.vector.z = v, v, v
     return m
@@ -135,12 +138,12 @@ def thruster_fault(kind: str, n_thrusters: int = 16):
     return m
 
 
-def build(topic: str, kind: str, tick_ns: int, template=None):
+def build(topic: str, kind: str, tick_ns: int, epoch_ns: int, template=None):
     """The rogue message of `kind` for `topic` at `tick_ns` (`template`: a real message to copy)."""
     if topic in MEASUREMENT_TOPICS:
-        return measurement_fault(kind, topic, tick_ns, template)
+        return measurement_fault(kind, topic, tick_ns, epoch_ns, template)
     if topic == DELTA_V_TOPIC:
-        return delta_v_fault(kind, tick_ns)
+        return delta_v_fault(kind, tick_ns, epoch_ns)
     if topic == THRUSTER_TOPIC:
         return thruster_fault(kind)
     raise FaultError(f'--topic {topic}: cannot inject on it (one of {", ".join(KINDS)})')
@@ -190,7 +193,7 @@ class RoguePublisher:
         executor.add_node(node)
         cls = message_type(self.topic)
         pub = node.create_publisher(cls, self.topic, RELIABLE)
-        listener = _Listener()
+        listener = _Listener(_run_epoch(node, executor, time.monotonic() + wait_s, self.domain_id))
         node.create_subscription(Clock, '/clock', listener.on_clock, RELIABLE)
         if self.topic in MEASUREMENT_TOPICS:
             node.create_subscription(cls, self.topic, listener.on_real, RELIABLE)
@@ -230,31 +233,48 @@ class RoguePublisher:
             kind = plan[0]
             if kind == 'duplicate' and listener.template is None:
                 continue
-            msg = build(self.topic, kind, t, listener.template)
+            msg = build(self.topic, kind, t, listener.epoch_ns, listener.template)
             if self.topic in MEASUREMENT_TOPICS:
-                listener.ours.add(_Listener.signature(msg))
+                listener.ours.add(listener.signature(msg))
             pub.publish(msg)
             plan.pop(0)
-            stamp = header_ns(msg.header) if hasattr(msg, 'header') else None
+            stamp = stamp_ns(msg, listener.epoch_ns) if hasattr(msg, 'header') else None
             self.sent.append(Injection(t, kind, stamp))
             next_tick = tick + (gaps.randint(1, 2 * self.every - 1) if gaps else self.every)
 
 
-class _Listener:
-    """What the injector hears: the latest tick, and a real sample to copy for 'duplicate'."""
+def _run_epoch(node: Any, executor: Any, deadline: float, domain_id: int) -> int:
+    """The environment node's `epoch_ros_ns` parameter (the ROS time of the run's sim time 0)."""
+    client = node.create_client(GetParameters, f'/{NODE_ENV}/get_parameters')
+    while not client.service_is_ready():
+        executor.spin_once(timeout_sec=0.05)
+        if time.monotonic() > deadline:
+            raise FaultError(f'no {NODE_ENV} node on ROS domain {domain_id}: is a run going?')
+    future = client.call_async(GetParameters.Request(names=['epoch_ros_ns']))
+    while not future.done():
+        executor.spin_once(timeout_sec=0.05)
+        if time.monotonic() > deadline:
+            raise FaultError(f'{NODE_ENV} did not answer for its epoch_ros_ns parameter')
+    return int(future.result().values[0].integer_value)
 
-    def __init__(self) -> None:
+
+class _Listener:
+    """What the injector hears: the latest tick (sim time), and a real sample to copy for 'duplicate'."""
+
+    def __init__(self, epoch_ns: int) -> None:
+        self.epoch_ns = epoch_ns
         self.tick_ns: int | None = None
         self.template: Any = None
         self.ours: set[tuple[Any, ...]] = set()   # our own rogue messages come back on our subscription
 
-    @staticmethod
-    def signature(msg: Any) -> tuple[Any, ...]:
+    def signature(self, msg: Any) -> tuple[Any, ...]:
+        """What tells one measurement message from another: stamp, frame, values."""
         p = msg.pose.pose.position
-        return (header_ns(msg.header), msg.header.frame_id, repr(p.x), repr(p.y), repr(p.z))
+        return (stamp_ns(msg, self.epoch_ns), msg.header.frame_id, repr(p.x), repr(p.y), repr(p.z))
 
     def on_clock(self, msg: Any) -> None:
-        self.tick_ns = time_ns(msg.clock)
+        """Follow the run's ticks."""
+        self.tick_ns = from_time(msg.clock, self.epoch_ns)
 
     def on_real(self, msg: Any) -> None:
         if self.signature(msg) in self.ours or msg.pose.covariance[0] < 0.0:   # rogue, or a no-sample marker

@@ -8,6 +8,7 @@ Foxglove, our nodes with use_sim_time — sees the original types.
 Pacing follows the bag's log timestamps divided by `--rate` (`--rate 0`: as fast as possible).
 If the bag has no /clock (or it was filtered out with --topics), a rosgraph_msgs/Clock is
 published each time the bag timestamp advances, so that sim-time consumers follow the replay.
+The bag's stamps and log times are ROS time (the scenario's date) and are replayed unchanged.
 With --loop the replay restarts from the beginning: /clock jumps back, and nodes with sim time
 should be restarted (measured with the pip rclpy wheels: their sim-time timers re-arm on a
 backwards jump of /clock).
@@ -20,14 +21,14 @@ import time
 from typing import Any
 
 import rclpy
+from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
-from starshade_msgs_py.stamps import NS_PER_S
-from starshade_ros.messages import clock_msg
+from starshade_msgs_py.stamps import NS_PER_S, split_ns
 from starshade_ros.node import RELIABLE
 from starshade_sim.bag.reader import BagError, open_bag
 from starshade_sim.live.echo import import_message, set_domain
@@ -36,8 +37,10 @@ from starshade_sim.live.foxglove_bridge import DEFAULT_PORT, FoxgloveBridge
 CLOCK_TOPIC = '/clock'
 
 
-def _clock_bytes(t_ns: int) -> bytes:
-    return serialize_message(clock_msg(t_ns))
+def _clock_bytes(log_ns: int) -> bytes:
+    """A /clock at a bag log time: ROS time as recorded, like the messages it paces."""
+    sec, nanosec = split_ns(log_ns)
+    return serialize_message(Clock(clock=Time(sec=sec, nanosec=nanosec)))
 
 
 def replay(bag_path: str, *, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,

@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from starshade_msgs_py import jsonio
-from starshade_msgs_py.decode import delta_v_from_msg, estimate_from_msgs
+from starshade_msgs_py.decode import delta_v_from_msg, estimate_from_msgs, stamp_ns
 from starshade_msgs_py.diagnostics import DiagMessage
-from starshade_msgs_py.stamps import NS_PER_S, header_ns, ns_to_s
+from starshade_msgs_py.stamps import NS_PER_S, ns_to_s
 from starshade_msgs_py.topics import (
     ALL_TOPICS,
     GRAPH_NODES,
@@ -108,8 +108,8 @@ def graph_params(setup: RunSetup, bag_path: Path | None, storage: str, stats_pat
     params[NODE_ENV] = {**params[NODE_ENV], 'realtime': bool(realtime),
                         'lockstep.hold_path': str(stats_path.with_name(HOLD_FILE))}
     params[NODE_RECORDER] = {
-        'seed': setup.seed, 'use_sim_time': True, 'bag_path': str(bag_path) if bag_path else '',
-        'storage': storage, 'stats_path': str(stats_path), 'resume': False,
+        'seed': setup.seed, 'epoch_ros_ns': setup.epoch_ros_ns, 'use_sim_time': True,
+        'bag_path': str(bag_path) if bag_path else '', 'storage': storage, 'stats_path': str(stats_path), 'resume': False,
         'formation_distance_m': params[NODE_ENV]['formation.distance_m'],
         'targeting_radius_m': params[NODE_CONTROLLER]['targeting_radius_m'],
     }
@@ -122,6 +122,7 @@ class GraphRun:
     def __init__(self, setup: RunSetup, out: Path, bag_path: Path | None, storage: str, realtime: bool,
                  domain: int, companions: frozenset[str] = frozenset()):
         self.setup, self.out, self.domain = setup, out, domain
+        self.epoch_ns = setup.epoch_ros_ns      # what the monitor's decoders remove from the stamps
         # Node names of this run's own readers beside the graph (its Foxglove bridge): the
         # domain check counts them as ours, not as outsiders.
         self.companions = companions
@@ -171,7 +172,7 @@ class GraphRun:
             if self._first_tick_wall is None:
                 self._first_tick_wall = time.perf_counter()
             p = msg.pose.pose.position
-            t_s = ns_to_s(header_ns(msg.header))
+            t_s = ns_to_s(stamp_ns(msg, self.epoch_ns))
             if t_s > self.sim_time_s or self._last_tick_wall == 0.0:
                 self._last_tick_wall = time.perf_counter()
             self.sim_time_s = t_s
@@ -187,7 +188,7 @@ class GraphRun:
 
         def on_command(msg):
             self._callbacks += 1
-            self._commands[header_ns(msg.header)] = msg
+            self._commands[stamp_ns(msg, self.epoch_ns)] = msg
             while len(self._commands) > 4:
                 del self._commands[min(self._commands)]
         def on_diagnostics(msg):
@@ -197,7 +198,7 @@ class GraphRun:
                 if status.message == DiagMessage.STATE:
                     self._states[status.name] = {kv.key: kv.value for kv in status.values}
                 elif status.name == NODE_CONTROLLER and status.message == DiagMessage.BURN:
-                    self._last_burn_s = ns_to_s(header_ns(msg.header))
+                    self._last_burn_s = ns_to_s(stamp_ns(msg, self.epoch_ns))
         node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, RELIABLE)
         node.create_subscription(Odometry, '/truth/relative', on_truth, RELIABLE)
         node.create_subscription(Odometry, '/gnc/estimate', on_odom, RELIABLE)
@@ -224,13 +225,13 @@ class GraphRun:
         odom, accel = self._odom, self._accel
         if odom is None or accel is None or odom.header.stamp != accel.header.stamp:
             return None
-        return estimate_from_msgs(odom, accel)
+        return estimate_from_msgs(odom, accel, self.epoch_ns)
 
     def _unapplied_burn(self, estimate):
         """The burn command an estimate does not include yet (the controller's command of its own
         tick or of the tick before, which a restarted estimator would otherwise never hear of),
         or None."""
-        recent = [delta_v_from_msg(m) for t, m in sorted(self._commands.items())
+        recent = [delta_v_from_msg(m, self.epoch_ns) for t, m in sorted(self._commands.items())
                   if t >= estimate.stamp_ns - NS_PER_S]
         burns = [c for c in recent if c.is_burn]
         return burns[-1] if burns else None

@@ -15,6 +15,7 @@ from starshade_msgs_py.decode import published_estimate
 from starshade_msgs_py.interfaces import EstimatorCore
 from starshade_msgs_py.params import component_rng
 from starshade_msgs_py.plugins import load_plugin
+from starshade_msgs_py.stamps import to_ros_ns
 from starshade_msgs_py.topics import (
     NODE_ALLOCATOR,
     NODE_ATTITUDE,
@@ -57,7 +58,7 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
         ControllerConfig.from_params(p[NODE_CONTROLLER]))
     allocator = load_plugin(NODE_ALLOCATOR, p[NODE_ALLOCATOR]['plugin'])(AllocatorConfig.from_params(p[NODE_ALLOCATOR]))
     stats = RunStats(p[NODE_ENV]['formation.distance_m'], p[NODE_CONTROLLER]['targeting_radius_m'])
-    recorder = _InProcessRecorder(bag_path, storage) if bag_path is not None else None
+    recorder = _InProcessRecorder(bag_path, storage, setup.epoch_ros_ns) if bag_path is not None else None
     # Live parameter sets (--set-at): queued before tick T, put in force by each node at the
     # start of its tick T, exactly as the node shells do (starshade_msgs_py.live).
     live = live_parameters(p)
@@ -140,9 +141,10 @@ def _statistics(stats: RunStats, setup: RunSetup, env, recorder, wall0: float) -
 
 
 class _InProcessRecorder:
-    """Serialises exactly what each node would publish at this tick, in the order they would."""
+    """Serialises exactly what each node would publish at this tick, in the order they would,
+    stamped in ROS time from `epoch_ns` (the nodes' `epoch_ros_ns`), as the recorder logs it."""
 
-    def __init__(self, path: Path, storage: str):
+    def __init__(self, path: Path, storage: str, epoch_ns: int):
         # Imported here, not at the top: an in-process run without a bag (every Monte Carlo
         # run) needs no ROS at all.
         from rclpy.serialization import serialize_message  # noqa: PLC0415
@@ -150,30 +152,32 @@ class _InProcessRecorder:
         from starshade_ros import messages as ros  # noqa: PLC0415
         self.ros = ros
         self.serialize = serialize_message
-        self.writer = BagWriter(path, storage)
+        self.epoch_ns = epoch_ns
+        self.writer = BagWriter(path, storage, epoch_ns=epoch_ns)
 
-    def _w(self, topic: str, t_ns: int, msg) -> None:
-        self.writer.write(topic, t_ns, self.serialize(msg))
+    def _w(self, topic: str, log_ns: int, msg) -> None:
+        self.writer.write(topic, log_ns, self.serialize(msg))
 
     def tick(self, t_ns, truth, shear, range_, attitude, estimate, command, thrusters,
              diagnostics: tuple[list[Diagnostic], ...]) -> None:
-        r = self.ros
-        self._w('/clock', t_ns, r.clock_msg(t_ns))
-        self._w('/truth/telescope', t_ns, r.telescope_msg(truth.telescope))
-        self._w('/truth/relative', t_ns, r.relative_msg(truth.relative))
-        self._w('/truth/relative_accel', t_ns, r.accel_msg(truth.relative_accel))
-        self._w('/truth/attitude', t_ns, r.attitude_msg(truth.attitude))
-        self._w('/sensors/shear', t_ns, r.shear_msg(shear, t_ns))
-        self._w('/sensors/range', t_ns, r.range_msg(range_, t_ns))
-        self._w('/sensors/attitude', t_ns, r.attitude_msg(attitude))
-        odom, accel = r.estimate_msgs(estimate)
-        self._w('/gnc/estimate', t_ns, odom)
-        self._w('/gnc/accel_estimate', t_ns, accel)
-        self._w('/gnc/delta_v_cmd', t_ns, r.delta_v_msg(command))
-        self._w('/gnc/thruster_cmd', t_ns, r.thruster_msg(thrusters))
+        r, epoch = self.ros, self.epoch_ns
+        log_ns = to_ros_ns(t_ns, epoch)      # the recorder logs each message at its tick's /clock
+        self._w('/clock', log_ns, r.clock_msg(t_ns, epoch))
+        self._w('/truth/telescope', log_ns, r.telescope_msg(truth.telescope, epoch))
+        self._w('/truth/relative', log_ns, r.relative_msg(truth.relative, epoch))
+        self._w('/truth/relative_accel', log_ns, r.accel_msg(truth.relative_accel, epoch))
+        self._w('/truth/attitude', log_ns, r.attitude_msg(truth.attitude, epoch))
+        self._w('/sensors/shear', log_ns, r.shear_msg(shear, t_ns, epoch))
+        self._w('/sensors/range', log_ns, r.range_msg(range_, t_ns, epoch))
+        self._w('/sensors/attitude', log_ns, r.attitude_msg(attitude, epoch))
+        odom, accel = r.estimate_msgs(estimate, epoch)
+        self._w('/gnc/estimate', log_ns, odom)
+        self._w('/gnc/accel_estimate', log_ns, accel)
+        self._w('/gnc/delta_v_cmd', log_ns, r.delta_v_msg(command, epoch))
+        self._w('/gnc/thruster_cmd', log_ns, r.thruster_msg(thrusters, epoch))
         for diags in diagnostics:
             if diags:
-                self._w('/diagnostics', t_ns, r.diagnostics_msg(diags, t_ns))
+                self._w('/diagnostics', log_ns, r.diagnostics_msg(diags, t_ns, epoch))
 
     def close(self) -> None:
         self.writer.close()

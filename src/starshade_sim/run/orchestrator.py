@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         if progress:
             progress.close()
     if interrupted and bag_path is not None and not bag_path.exists():
-        BagWriter(bag_path, args.storage).close()    # interrupted before the recorder opened it
+        BagWriter(bag_path, args.storage, epoch_ns=setup.epoch_ros_ns).close()    # interrupted before the recorder opened it
     summary = run_summary(setup, stats, completed, interrupted, scenario, bag_path, end_reason)
     write_summary(out / 'summary.json', summary)
     if interrupted:

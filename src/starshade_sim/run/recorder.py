@@ -16,7 +16,7 @@ from rclpy.serialization import deserialize_message
 
 from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
-from starshade_msgs_py.stamps import TickSequence, ns_to_s
+from starshade_msgs_py.stamps import TickSequence, ns_to_s, to_ros_ns, to_sim_ns
 from starshade_msgs_py.topics import ALL_TOPICS, DIAGNOSTICS, NODE_ENV, NODE_RECORDER, SUBSCRIBERS
 from starshade_ros import messages as ros
 from starshade_ros.node import STEADY, GraphNode, message_class, run_node, wall_time
@@ -37,7 +37,7 @@ class RecorderNode(GraphNode):
         p = self.params
         self.stats = RunStats(p['formation_distance_m'], p['targeting_radius_m'])
         self.counts = {t.name: 0 for t in ALL_TOPICS}
-        self.t_ns = 0
+        self.t_ns = 0        # sim time of the latest tick
         self._pending_relative = None
         self._pending_accel = None
         self._complete_ticks: int | None = None
@@ -49,10 +49,11 @@ class RecorderNode(GraphNode):
         self._resumed_after_ns: int | None = None     # last tick the files already written hold
         split = None
         if p['resume'] and p['bag_path'] and p['storage'] == 'mcap':
-            split = continue_bag(p['bag_path'])
+            split = continue_bag(p['bag_path'], self.epoch_ns)
             self._resume_from(sealed_splits(Path(p['bag_path'])))
             split = split or None       # the predecessor died before creating the bag: a plain one
-        self.writer = BagWriter(p['bag_path'], p['storage'], split) if p['bag_path'] else None
+        self.writer = (BagWriter(p['bag_path'], p['storage'], epoch_ns=self.epoch_ns, split_index=split)
+                       if p['bag_path'] else None)
         self.ticks = TickSequence(-1 if self._resumed_after_ns is None else self._resumed_after_ns)
         for topic in ALL_TOPICS:
             self.sub(topic.name, self._callback(topic.name, self.classes[topic.name]), raw=True)
@@ -65,7 +66,7 @@ class RecorderNode(GraphNode):
             if topic == '/clock':
                 # The bag's time base is the environment's ticks; a foreign /clock is recorded
                 # as it came but moves nothing.
-                t_ns = ros.from_time(deserialize_message(raw, cls).clock)
+                t_ns = ros.from_time(deserialize_message(raw, cls).clock, self.epoch_ns)
                 if self.ticks.problem(t_ns) is None:
                     if not self._started and self._resumed_after_ns is not None:
                         self._note_gap(t_ns)
@@ -74,7 +75,7 @@ class RecorderNode(GraphNode):
                     self.tick_handled(self.t_ns)
             self.counts[topic] += 1
             if self.writer is not None:
-                self.writer.write(topic, self.t_ns, raw)
+                self.writer.write(topic, to_ros_ns(self.t_ns, self.epoch_ns), raw)
             self._feed(topic, raw, cls)
         return on_message
 
@@ -83,7 +84,7 @@ class RecorderNode(GraphNode):
         recorder had received their messages."""
         for m in iter_mcap(files, None):
             if m.topic == '/clock':
-                self.t_ns = max(self.t_ns, m.log_ns)
+                self.t_ns = max(self.t_ns, to_sim_ns(m.log_ns, self.epoch_ns))
             self.counts[m.topic] += 1
             self._feed(m.topic, m.data, self.classes[m.topic])
         self._resumed_after_ns = self.t_ns if self.counts['/clock'] else -1
@@ -101,13 +102,14 @@ class RecorderNode(GraphNode):
 
     def _feed(self, topic: str, raw: bytes, cls) -> None:
         if topic == '/truth/relative':
-            self._pending_relative = ros.relative_from_msg(deserialize_message(raw, cls))
+            self._pending_relative = ros.relative_from_msg(deserialize_message(raw, cls), self.epoch_ns)
         elif topic == '/truth/relative_accel':
-            self._pending_accel = ros.accel_from_msg(deserialize_message(raw, cls))
+            self._pending_accel = ros.accel_from_msg(deserialize_message(raw, cls), self.epoch_ns)
         elif topic == '/gnc/thruster_cmd':
-            self.stats.add_thruster_command(ros.thruster_from_msg(deserialize_message(raw, cls), self.t_ns))
+            self.stats.add_thruster_command(ros.thruster_from_msg(deserialize_message(raw, cls), self.t_ns,
+                                                                  self.epoch_ns))
         elif topic == '/diagnostics':
-            diags = ros.diagnostics_from_msg(deserialize_message(raw, cls))
+            diags = ros.diagnostics_from_msg(deserialize_message(raw, cls), self.epoch_ns)
             self.stats.add_diagnostics(diags)
             for d in diags:
                 if d.name == NODE_ENV and d.message == DiagMessage.RUN_COMPLETE:

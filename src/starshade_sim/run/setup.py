@@ -33,6 +33,11 @@ class RunSetup:
     environment: Environment    # not yet stepped
 
     @property
+    def epoch_ros_ns(self) -> int:
+        """ROS time (ns since 1970-01-01 UTC) of sim time 0: the offset of every stamp published."""
+        return int(self.node_params[NODE_ENV]['epoch_ros_ns'])
+
+    @property
     def ticks(self) -> int:
         """Number of 1 s ticks of the run."""
         return int(round(self.duration_s))
@@ -123,6 +128,10 @@ def prepare_run(scenario: Scenario, seed: int, duration_s: float,
         params[node]['seed'] = int(seed)
     params[NODE_ENV]['duration_s'] = float(duration_s)
     env = Environment(EnvConfig.from_params(params[NODE_ENV]), component_rng(seed, NODE_ENV))
+    # Every stamp on the wire is ROS time: the scenario epoch's UTC instant plus sim time.
+    epoch_ros_ns = tdb_jd_to_utc(env.epoch_tdb_jd)[1]
+    for node in GRAPH_NODES:
+        params[node]['epoch_ros_ns'] = epoch_ros_ns
     drawn = {**draw.node_params, NODE_ESTIMATOR: draw.initial_estimate_params(env.truth())}
     params[NODE_ESTIMATOR].update(drawn[NODE_ESTIMATOR])
     params = {node: validate(node_specs(node), p, where=node) for node, p in params.items()}

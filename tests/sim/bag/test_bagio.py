@@ -160,8 +160,8 @@ def test_fast_column_decoding_equals_full_deserialisation(bag):
                 by_topic.setdefault((m.topic, m.msgtype), []).append(m.data)
     assert len(by_topic) == 7
     for (topic, msgtype), payloads in by_topic.items():
-        fast, bad_fast = decode_columns(msgtype, payloads)
-        slow, bad_slow = decode_columns(msgtype, payloads, fast=False)
+        fast, bad_fast = decode_columns(msgtype, payloads, epoch_ns=b.epoch_ns)
+        slow, bad_slow = decode_columns(msgtype, payloads, epoch_ns=b.epoch_ns, fast=False)
         assert bad_fast == bad_slow == 0
         assert fast.keys() == slow.keys(), topic
         for k in fast:
@@ -173,7 +173,7 @@ def test_mixed_layouts_fall_back_to_deserialisation():
     from starshade_sim.bag.reader import decode_columns
     msgs = [synthbag._odom(k * 10**9, 'formation' if k % 2 else 'x', (k, 0, 0), (0, 0, k)) for k in range(4)]
     payloads = [synthbag.TS.serialize_cdr(m, 'nav_msgs/msg/Odometry') for m in msgs]
-    cols, bad = decode_columns("nav_msgs/msg/Odometry", payloads)
+    cols, bad = decode_columns("nav_msgs/msg/Odometry", payloads, epoch_ns=0)
     assert bad == 0
     np.testing.assert_array_equal(cols['pos'][:, 0], [0, 1, 2, 3])
     np.testing.assert_array_equal(cols['stamp_ns'], [0, 10**9, 2 * 10**9, 3 * 10**9])

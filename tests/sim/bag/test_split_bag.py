@@ -10,13 +10,16 @@ from starshade_sim.bag.reader import open_bag, recover
 from starshade_sim.bag.writer import BagWriter, continue_bag, sealed_splits, split_staging
 
 TICKS = 1200        # ~5 MiB of messages: several 1 MiB chunks per file
+EPOCH_NS = 1_798_761_530_816_082_647    # the default scenario's epoch: stamps and log times are ROS time
 
 
 @pytest.fixture(scope='module')
 def stream():
     """(topic, log_ns, cdr) of a synthetic run, as the recorder receives them."""
+    run = synthbag.simulate(TICKS)
+    run.epoch_ns = EPOCH_NS
     return [(topic, t, synthbag.TS.serialize_cdr(msg, synthbag.TOPIC_TYPES[topic]))
-            for topic, t, msg in synthbag.messages(synthbag.simulate(TICKS))]
+            for topic, t, msg in synthbag.messages(run)]
 
 
 def _kill(writer: BagWriter, dead_copy_of) -> None:
@@ -35,15 +38,15 @@ def _write(writer: BagWriter, messages) -> None:
 def test_killed_writer_continues_in_split_files_that_read_as_one_bag(stream, tmp_path):
     bag = tmp_path / 'bag'
     third = len(stream) // 3
-    first = BagWriter(bag)
+    first = BagWriter(bag, epoch_ns=EPOCH_NS)
     _write(first, stream[:third])
     _kill(first, bag / 'bag.mcap')
-    assert continue_bag(bag) == 1
-    second = BagWriter(bag, split_index=1)
+    assert continue_bag(bag, EPOCH_NS) == 1
+    second = BagWriter(bag, epoch_ns=EPOCH_NS, split_index=1)
     _write(second, stream[third:2 * third])
     _kill(second, split_staging(bag, 1) / 'bag_1.mcap')
-    assert continue_bag(bag) == 2
-    with BagWriter(bag, split_index=2) as last:
+    assert continue_bag(bag, EPOCH_NS) == 2
+    with BagWriter(bag, epoch_ns=EPOCH_NS, split_index=2) as last:
         _write(last, stream[2 * third:])
 
     # rosbag2's split layout: <bag>_<n>.mcap, every file listed with its own time span and count
@@ -53,7 +56,7 @@ def test_killed_writer_continues_in_split_files_that_read_as_one_bag(stream, tmp
     assert info['relative_file_paths'] == ['bag_0.mcap', 'bag_1.mcap', 'bag_2.mcap']
     assert [f['path'] for f in info['files']] == info['relative_file_paths']
     with open_bag(bag) as b:
-        assert b.kind == 'rosbag2' and b.warning is None
+        assert b.kind == 'rosbag2' and b.warning is None and b.epoch_ns == EPOCH_NS
         read = list(b.messages())
     # what a kill loses is each dead writer's last, unflushed chunk (< 1 MiB uncompressed)
     lost = len(stream) - len(read)
@@ -83,11 +86,11 @@ def test_killed_writer_continues_in_split_files_that_read_as_one_bag(stream, tmp
 def test_a_split_bag_whose_last_writer_died_is_recovered(stream, tmp_path):
     bag = tmp_path / 'bag'
     half = len(stream) // 2
-    first = BagWriter(bag)
+    first = BagWriter(bag, epoch_ns=EPOCH_NS)
     _write(first, stream[:half])
     _kill(first, bag / 'bag.mcap')
-    continue_bag(bag)
-    second = BagWriter(bag, split_index=1)
+    continue_bag(bag, EPOCH_NS)
+    second = BagWriter(bag, epoch_ns=EPOCH_NS, split_index=1)
     _write(second, stream[half:])
     _kill(second, split_staging(bag, 1) / 'bag_1.mcap')
     with open_bag(bag) as b:
@@ -103,18 +106,18 @@ def test_a_split_bag_whose_last_writer_died_is_recovered(stream, tmp_path):
 
 
 def test_continuing_a_bag_that_was_never_opened_starts_a_plain_one(tmp_path):
-    assert continue_bag(tmp_path / 'bag') == 0
+    assert continue_bag(tmp_path / 'bag', EPOCH_NS) == 0
     (tmp_path / 'bag').mkdir()
-    assert continue_bag(tmp_path / 'bag') == 0 and not (tmp_path / 'bag').exists()
+    assert continue_bag(tmp_path / 'bag', EPOCH_NS) == 0 and not (tmp_path / 'bag').exists()
 
 
 def test_a_writer_killed_before_its_first_chunk_leaves_an_empty_split_file(stream, tmp_path):
     bag = tmp_path / 'bag'
-    first = BagWriter(bag)
+    first = BagWriter(bag, epoch_ns=EPOCH_NS)
     _write(first, stream[:50])
     _kill(first, bag / 'bag.mcap')
-    assert continue_bag(bag) == 1
-    with BagWriter(bag, split_index=1) as second:
+    assert continue_bag(bag, EPOCH_NS) == 1
+    with BagWriter(bag, epoch_ns=EPOCH_NS, split_index=1) as second:
         _write(second, stream[50:100])
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert [f['message_count'] for f in info['files']] == [0, 50]
