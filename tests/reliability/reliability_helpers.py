@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from domains import free_domain, wait_graph_started
+from sim_helpers import DEFAULT_EPOCH_NS, bag_epoch_ns
 
 ROOT = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable
@@ -131,7 +132,7 @@ class ClockProbe:
         self._thread.start()
 
     def _on_clock(self, msg) -> None:
-        self.tick_s = msg.clock.sec + msg.clock.nanosec * 1e-9
+        self.tick_s = (msg.clock.sec * 10**9 + msg.clock.nanosec - DEFAULT_EPOCH_NS) * 1e-9
 
     def _spin(self) -> None:
         while not self._stop:
@@ -172,18 +173,18 @@ class ClockProbe:
 
 # ----------------------------------------------------------------------------- bags
 
-def _stamp(h) -> int:
-    return h.stamp.sec * 10**9 + h.stamp.nanosec
-
-
 class Bag:
     """Everything the tests look at, read once: per-topic counts, diagnostics, truth, estimates,
-    commands."""
+    commands; every time in sim time (the bag's stamps less its epoch)."""
 
     def __init__(self, path: Path):
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
         self.path = Path(path)
+        epoch = bag_epoch_ns(self.path)
+
+        def _stamp(h) -> int:
+            return h.stamp.sec * 10**9 + h.stamp.nanosec - epoch
         self.counts: Counter = Counter()
         self.diags: list[tuple[int, str, str, dict]] = []
         self.truth: dict[int, np.ndarray] = {}
@@ -214,7 +215,7 @@ class Bag:
                 elif topic == '/gnc/thruster_cmd':
                     self.thruster.append(np.array(m.data, dtype=float))
                 elif topic == '/clock':
-                    self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec)
+                    self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec - epoch)
         self.diags.sort(key=lambda d: d[0])
         self.estimates.sort(key=lambda e: e[0])
 

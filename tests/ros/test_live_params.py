@@ -10,7 +10,7 @@ from pathlib import Path
 
 from domains import free_domain, wait_graph_started
 from ros_helpers import ros_node
-from sim_helpers import read_diagnostics
+from sim_helpers import DEFAULT_EPOCH_NS, read_diagnostics
 
 from starshade_gnc.config import CONTROLLER_PARAMS, ControllerConfig
 from starshade_msgs_py.diagnostics import DiagMessage
@@ -55,7 +55,8 @@ def test_parameter_client_against_a_dds_run(tmp_path):
         sim = {'t': -1}
         client = AsyncParameterClient(node, NODE_CONTROLLER)     # services only: not a contract topic
         wait_graph_started(run)     # a /clock reader joins once the run has checked its domain
-        node.create_subscription(Clock, '/clock', lambda m: sim.update(t=m.clock.sec), 10)
+        node.create_subscription(Clock, '/clock', lambda m: sim.update(
+            t=(m.clock.sec * 10**9 + m.clock.nanosec - DEFAULT_EPOCH_NS) // 10**9), 10)
 
         def call(future):
             deadline = time.monotonic() + 30

@@ -3,11 +3,12 @@ the orchestrator as separate processes; DDS and in-process give the same truth t
 import json
 import subprocess
 import sys
+from datetime import UTC, date, datetime
 from pathlib import Path
 
 import numpy as np
 import pytest
-from sim_helpers import read_bag, read_diagnostics
+from sim_helpers import bag_epoch_ns, read_bag, read_diagnostics, read_stamps
 
 from starshade_msgs_py.topics import ALL_TOPICS
 from starshade_sim.run.inprocess import run_inprocess
@@ -68,6 +69,17 @@ def test_dds_run_equals_inprocess_run(tmp_path, domain_id):
     assert [(c['t_s'], c['node']) for c in sd['parameter_changes']] == [(150.0, 'deadband_controller')] * 3 \
         + [(200.0, 'range_sensor')]
     assert sd['mode'] == 'dds' and si['mode'] == 'inprocess'
+    # `ros2 topic delay` style: /clock is ROS time on the scenario's UTC date (the summary's
+    # epoch_utc plus the tick), and every header of a tick carries its /clock (the sensors'
+    # time tags are their own)
+    clock, stamps = read_stamps(tmp_path / 'dds' / 'bag')
+    epoch_utc = datetime.strptime(sd['epoch_utc'], '%Y-%m-%dT%H:%M:%S.%fZ').replace(tzinfo=UTC)
+    assert datetime.fromtimestamp(clock[0] / 1e9, UTC).date() == epoch_utc.date() == date(2026, 12, 31)
+    assert abs(clock[0] - round(epoch_utc.timestamp() * 1e9)) < 1e6       # epoch_utc: ms resolution
+    assert clock == [clock[0] + k * 10**9 for k in range(300)] and bag_epoch_ns(tmp_path / 'dds' / 'bag') == clock[0]
+    for topic in ('/truth/telescope', '/truth/relative', '/truth/relative_accel', '/truth/attitude',
+                  '/sensors/attitude', '/gnc/estimate', '/gnc/accel_estimate', '/gnc/delta_v_cmd'):
+        assert sorted(stamps[topic]) == clock, topic
 
 
 def test_real_nodes_spun_in_one_process(tmp_path, domain_id, monkeypatch):
