@@ -1,7 +1,8 @@
 """The Foxglove bridge speaks the Foxglove WebSocket protocol: a plain WebSocket client (the
 `websockets` package, not the SDK) sees every topic advertised with its ros2msg schema and cdr
 encoding, subscribes to /truth/relative, and decodes the binary message frames with the advertised
-schema text alone (rosbags parses it) back into the truth the bag holds."""
+schema text alone (rosbags parses it) back into the truth the bag holds. The bridge knows which
+topics a client watches (its DDS side subscribes to those alone) and forwards nothing else."""
 import asyncio
 import json
 import struct
@@ -11,13 +12,52 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from starshade_msgs_py.topics import ALL_TOPICS
 from starshade_sim.bag.reader import open_bag
-from starshade_sim.live.foxglove_bridge import FoxgloveBridge
+from starshade_sim.live.foxglove_bridge import FoxgloveBridge, _LiveSubscriptions
 from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.scenario import load_scenario
 from starshade_sim.run.setup import prepare_run
 
 SEPARATOR = '=' * 80 + '\n'
 MESSAGE_DATA = 0x01     # server → client binary opcode
+UNWATCHED_LOG_TIME = 999
+
+
+class _FakeBridge:
+    def __init__(self):
+        self.topics = frozenset()
+
+    def watched(self):
+        return self.topics
+
+
+class _FakeNode:
+    """What the bridge's DDS side asks of an rclpy node: subscriptions made and destroyed."""
+
+    def __init__(self):
+        self.live = {}
+
+    def create_subscription(self, cls, topic, callback, qos, raw=False):
+        assert raw and topic not in self.live
+        self.live[topic] = (cls, qos)
+        return topic
+
+    def destroy_subscription(self, handle):
+        del self.live[handle]
+
+
+def test_the_dds_side_subscribes_to_watched_topics_only():
+    bridge, node = _FakeBridge(), _FakeNode()
+    subs = _LiveSubscriptions(node, bridge, 'best effort', lambda type_name: type_name)
+    seen = []
+    for watched in ({'/truth/relative', '/diagnostics'}, {'/truth/relative', '/gnc/estimate'}, set()):
+        bridge.topics = frozenset(watched)
+        subs.sync()
+        seen.append(dict(node.live))
+    assert seen == [{'/truth/relative': ('nav_msgs/msg/Odometry', 'best effort'),
+                     '/diagnostics': ('diagnostic_msgs/msg/DiagnosticArray', 'best effort')},
+                    {'/truth/relative': ('nav_msgs/msg/Odometry', 'best effort'),
+                     '/gnc/estimate': ('nav_msgs/msg/Odometry', 'best effort')},
+                    {}]
 
 
 def _typestore_from_schema(name: str, text: str):
@@ -40,8 +80,11 @@ async def _receive(port: int, bridge: FoxgloveBridge, truth: list[bytes]):
             if msg['op'] == 'advertise':
                 channels.update({c['topic']: c for c in msg['channels']})
         relative = channels['/truth/relative']
+        watched = [bridge.watched()]
+        bridge.log('/truth/relative', truth[0], UNWATCHED_LOG_TIME)     # nobody subscribed yet: dropped
         await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [{'id': 7, 'channelId': relative['id']}]}))
         await asyncio.sleep(0.5)        # the server registers the subscription
+        watched.append(bridge.watched())
         for k, raw in enumerate(truth):
             bridge.log('/truth/relative', raw, k * 10**9)
         frames = []
@@ -50,7 +93,10 @@ async def _receive(port: int, bridge: FoxgloveBridge, truth: list[bytes]):
             if isinstance(frame, bytes) and frame[0] == MESSAGE_DATA:
                 sub_id, log_time = struct.unpack_from('<IQ', frame, 1)
                 frames.append((sub_id, log_time, frame[13:]))
-        return channels, frames
+        await ws.send(json.dumps({'op': 'unsubscribe', 'subscriptionIds': [7]}))
+        await asyncio.sleep(0.5)
+        watched.append(bridge.watched())
+        return channels, frames, watched
 
 
 def test_bridge_serves_cdr_with_ros2msg_schemas(tmp_path):
@@ -60,13 +106,15 @@ def test_bridge_serves_cdr_with_ros2msg_schemas(tmp_path):
         expected = [bag.deserialize(raw, 'nav_msgs/msg/Odometry') for raw in truth]
     bridge = FoxgloveBridge(port=0)
     try:
-        channels, frames = asyncio.run(_receive(bridge.port, bridge, truth))
+        channels, frames, watched = asyncio.run(_receive(bridge.port, bridge, truth))
     finally:
         bridge.close()
+    assert watched == [frozenset(), frozenset({'/truth/relative'}), frozenset()]
     assert {t.name: t.type for t in ALL_TOPICS} == {topic: c['schemaName'] for topic, c in channels.items()}
     assert all(c['encoding'] == 'cdr' and c['schemaEncoding'] == 'ros2msg' for c in channels.values())
     relative = channels['/truth/relative']
     store = _typestore_from_schema(relative['schemaName'], relative['schema'])
+    # the message logged before the subscription never came
     assert [f[0] for f in frames] == [7] * len(truth) and [f[1] for f in frames] == [k * 10**9 for k in range(5)]
     assert [f[2] for f in frames] == truth                      # the bytes as published
     for (_, _, payload), want in zip(frames, expected):
