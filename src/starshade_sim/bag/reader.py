@@ -256,7 +256,7 @@ def _run_epoch(bag: Path) -> int:
     except (OSError, yaml.YAMLError):
         return 0
     for node in nodes.values():
-        value = ((node or {}).get('ros__parameters') or {}).get('epoch_ros_ns') if isinstance(node, dict) else None
+        value = (node.get('ros__parameters') or {}).get('epoch_ros_ns') if isinstance(node, dict) else None
         if isinstance(value, int):
             return value
     return 0
