@@ -122,3 +122,58 @@ def test_bridge_serves_cdr_with_ros2msg_schemas(tmp_path):
         assert (got.header.stamp.sec, got.header.frame_id) == (want.header.stamp.sec, want.header.frame_id)
         assert got.pose.pose.position.x == want.pose.pose.position.x
         assert got.pose.pose.position.z == want.pose.pose.position.z
+
+
+def test_a_graph_publisher_has_no_extra_reader_until_a_client_watches(tmp_path):
+    """The bridge process beside a publisher: no DDS reader of its topic until a client subscribes,
+    one while it watches (the messages arrive), none once it unsubscribes; SIGTERM ends it."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from domains import free_domain
+    from nav_msgs.msg import Odometry
+    from ros_helpers import ros_node
+
+    from starshade_ros.node import RELIABLE
+    domain = free_domain()
+    bridge = subprocess.Popen([sys.executable, '-m', 'starshade_sim.live.foxglove_bridge', '--port', '0',
+                               '--domain-id', str(domain)], stderr=subprocess.PIPE, text=True)
+    try:
+        port = int(bridge.stderr.readline().rsplit(':', 1)[1])
+        with ros_node('truth_publisher', domain) as (node, executor):
+            pub = node.create_publisher(Odometry, '/truth/relative', RELIABLE)
+
+            def readers_after(wait_s, want):
+                deadline = time.monotonic() + wait_s
+                while pub.get_subscription_count() != want and time.monotonic() < deadline:
+                    pub.publish(Odometry())
+                    executor.spin_once(timeout_sec=0.05)
+                return pub.get_subscription_count()
+
+            async def watch():
+                async with websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=['foxglove.sdk.v1']) as ws:
+                    channels = {}
+                    while '/truth/relative' not in channels:
+                        msg = json.loads(await ws.recv())
+                        if msg['op'] == 'advertise':
+                            channels.update({c['topic']: c for c in msg['channels']})
+                    counts = [readers_after(2.0, 1)]       # connected, nothing watched: must stay 0
+                    await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                        {'id': 1, 'channelId': channels['/truth/relative']['id']}]}))
+                    counts.append(readers_after(20.0, 1))
+                    pub.publish(Odometry())
+                    frame = await asyncio.wait_for(ws.recv(), timeout=10)
+                    await ws.send(json.dumps({'op': 'unsubscribe', 'subscriptionIds': [1]}))
+                    counts.append(readers_after(20.0, 0))
+                    return counts, frame
+            counts, frame = asyncio.run(watch())
+        assert counts == [0, 1, 0]
+        assert isinstance(frame, bytes) and frame[0] == MESSAGE_DATA
+        bridge.send_signal(signal.SIGTERM)
+        assert bridge.wait(timeout=10) == 0
+    finally:
+        if bridge.poll() is None:
+            bridge.kill()
+            bridge.wait()
