@@ -2,12 +2,15 @@
 """Mutation score of the core packages with mutmut (a periodic measurement, not part of .ci/run).
 
     python scripts/mutation_report.py gnc [--only deadband.py longitudinal.py]
-        [--tests tests/gnc/test_deadband.py] [--max-children 1]
+        [--tests tests/gnc/test_deadband.py] [--deselect TEST_ID ...] [--max-children 1]
+        [--rerun-survivors]
 
 For each package (gnc, env, sensing) mutmut mutates src/starshade_<package>/ (or only the listed
 modules) and runs that package's unit tests (tests/<package>/) against every mutant, in the work
 directory .mutation/<package>/ (mutmut's `mutants/` copy lives there; nothing in src/ changes);
-`--tests` narrows the tests to those of the mutated modules.
+`--tests` narrows the tests to those of the mutated modules, `--deselect` leaves out slow statistical
+tests by node id. `--rerun-survivors` runs the surviving mutants again (after tests were added: mutmut
+otherwise keeps every earlier result).
 Runs under `nice -n 19`: it is CPU-heavy and the machine is shared. Prints a Markdown table of
 killed / survived per module and the score; the equivalent
 mutants are listed with their reason in scripts/mutation_equivalent.txt (`name<TAB>reason`).
@@ -33,7 +36,7 @@ PACKAGES = ('gnc', 'env', 'sensing')
 RESULT = re.compile(r'^\s+(\S+): (.+)$')
 
 
-def _setup_cfg(package: str, only: list[str], tests: list[str]) -> str:
+def _setup_cfg(package: str, only: list[str], tests: list[str], deselect: list[str]) -> str:
     others = [p for p in sorted((ROOT / 'src').iterdir()) if p.is_dir() and p.name != f'starshade_{package}'
               and p.name.startswith('starshade')]
     lines = ['[mutmut]', f'source_paths = src/starshade_{package}']
@@ -41,12 +44,13 @@ def _setup_cfg(package: str, only: list[str], tests: list[str]) -> str:
         lines.append('only_mutate =\n' + '\n'.join(f'    src/starshade_{package}/{m}' for m in only))
     # The packages not mutated are copied as they are: mutmut takes src/ off sys.path.
     lines.append('also_copy =\n' + '\n'.join(f'    src/{p.name}' for p in others))
-    lines.append('pytest_add_cli_args_test_selection =\n' + '\n'.join(f'    {t}' for t in tests))
+    selection = tests + [arg for test_id in deselect for arg in ('--deselect', test_id)]
+    lines.append('pytest_add_cli_args_test_selection =\n' + '\n'.join(f'    {t}' for t in selection))
     lines.append('pytest_add_cli_args =\n    -p\n    no:cacheprovider\n    -q')
     return '\n'.join(lines) + '\n'
 
 
-def _prepare(package: str, only: list[str], tests: list[str]) -> Path:
+def _prepare(package: str, only: list[str], tests: list[str], deselect: list[str]) -> Path:
     work = WORK / package
     work.mkdir(parents=True, exist_ok=True)
     for name in ('src', 'tests'):
@@ -54,7 +58,7 @@ def _prepare(package: str, only: list[str], tests: list[str]) -> Path:
         if not link.exists():
             link.symlink_to(ROOT / name)
     cfg = work / 'setup.cfg'
-    text = _setup_cfg(package, only, tests)
+    text = _setup_cfg(package, only, tests, deselect)
     if cfg.is_file() and cfg.read_text() != text and (work / 'mutants').exists():
         shutil.rmtree(work / 'mutants')         # another selection: start afresh
     cfg.write_text(text)
@@ -109,6 +113,8 @@ def main() -> int:
     ap.add_argument('packages', nargs='*', default=list(PACKAGES), choices=PACKAGES)
     ap.add_argument('--only', nargs='*', default=[], help='modules of the package to mutate (default: all)')
     ap.add_argument('--tests', nargs='*', default=[], help='test files to run (default: tests/<package>)')
+    ap.add_argument('--deselect', nargs='*', default=[], help='test node ids to leave out (slow statistical tests)')
+    ap.add_argument('--rerun-survivors', action='store_true', help='run the surviving mutants again')
     ap.add_argument('--max-children', type=int, default=1, help='parallel mutant runs')
     ap.add_argument('--report-only', action='store_true', help='tabulate the results of earlier runs')
     args = ap.parse_args()
@@ -120,11 +126,16 @@ def main() -> int:
     print('| module | mutants | not yet run | killed | survived | equivalent | timeout / no tests / other | score |')
     print('|---|---|---|---|---|---|---|---|')
     for package in args.packages:
-        work = _prepare(package, args.only, args.tests or [f'tests/{package}'])
+        work = _prepare(package, args.only, args.tests or [f'tests/{package}'], args.deselect)
         if not args.report_only:
+            names = []
+            if args.rerun_survivors:
+                names = [name for name, status in _results(work, mutmut).items()
+                         if status == 'survived' and name not in equivalent]
             env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
-            subprocess.run(['nice', '-n', '19', mutmut, 'run', '--max-children', str(args.max_children)],
-                           cwd=work, env=env, check=False, stdout=sys.stderr)
+            if names or not args.rerun_survivors:
+                subprocess.run(['nice', '-n', '19', mutmut, 'run', '--max-children', str(args.max_children), *names],
+                               cwd=work, env=env, check=False, stdout=sys.stderr)
         for row in report(package, _results(work, mutmut), equivalent):
             print(row)
     return 0

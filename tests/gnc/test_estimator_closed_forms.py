@@ -1,0 +1,392 @@
+"""Estimator, one step at a time against closed forms: the transition and process noise against
+Van Loan's matrix exponential (a second method), one Kalman update against the textbook Joseph
+form, a burn's effect on the mean and covariance against its linearisation, the gate's axis reset,
+the first step's move back to an earlier tag, restore and the diagnostics' counters. Every sample
+here is tagged at its tick, so the published estimate is the filter state itself. Unit-level:
+milliseconds each."""
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from starshade_gnc.config import ESTIMATOR_PARAMS, EstimatorConfig
+from starshade_gnc.estimator import Estimator, transition
+from starshade_msgs_py.params import validate
+from starshade_msgs_py.types import NS_PER_S, DeltaVCommand, Level, RangeMeasurement, ShearMeasurement, StateEstimate
+
+D = 38.8e6
+SHEAR_VAR = 0.1 ** 2
+RANGE_VAR = (500.0 / 3.0) ** 2
+# Relative tolerance of two double-precision evaluations of the same linear algebra (a few
+# hundred flops on numbers spanning ~1e-15 .. 1e15 of the covariance): well above rounding, far
+# below any modelling term a mutant could change (each is at least a fraction 1e-6 of its entry).
+RTOL = 1e-9
+
+
+def config(**overrides) -> EstimatorConfig:
+    return EstimatorConfig.from_params(validate(ESTIMATOR_PARAMS, overrides))
+
+
+def at_rest(**overrides) -> Estimator:
+    return Estimator(config(**{'initial.position_m': [0.0, 0.0, D], **overrides}))
+
+
+def shear_at(t_s: float, xy, var=SHEAR_VAR) -> ShearMeasurement:
+    return ShearMeasurement(int(round(t_s * NS_PER_S)), np.asarray(xy, dtype=float), np.eye(2) * var)
+
+
+def range_at(t_s: float, z, var=RANGE_VAR) -> RangeMeasurement:
+    return RangeMeasurement(int(round(t_s * NS_PER_S)), float(z), var)
+
+
+def state_of(e: StateEstimate) -> np.ndarray:
+    return np.concatenate([e.position, e.velocity, e.acceleration])
+
+
+def van_loan(dt: float, jerk_psd: float, vel_psd: float) -> tuple[np.ndarray, np.ndarray]:
+    """F = exp(A dt) and Q = ∫₀^dt exp(A s) Qc exp(A s)ᵀ ds of the continuous model ṗ = v, v̇ = a + w,
+    ȧ = j (white w, j of psd vel_psd, jerk_psd), by Van Loan's block matrix exponential."""
+    A = np.kron(np.eye(3, k=1), np.eye(3))
+    Qc = np.kron(np.diag([0.0, vel_psd, jerk_psd]), np.eye(3))
+    M = np.zeros((18, 18))
+    M[:9, :9], M[:9, 9:], M[9:, 9:] = -A * dt, Qc * dt, A.T * dt
+    E = expm(M)
+    F = E[9:, 9:].T
+    return F, F @ E[:9, 9:]
+
+
+def process_noise(dt: float, jerk_psd: float, vel_psd: float) -> np.ndarray:
+    """Q by Van Loan at unit psds, scaled (Q is linear in them): the exponential's rounding is
+    relative to its largest entry, so the filter's psds (1e-18, 1e-14) are not used in it directly."""
+    return jerk_psd * van_loan(dt, 1.0, 0.0)[1] + vel_psd * van_loan(dt, 0.0, 1.0)[1]
+
+
+def textbook_update(x, P, H, z, R):
+    """Kalman update in Joseph form (a different formula from the filter's P − K H P)."""
+    S = H @ P @ H.T + R
+    K = P @ H.T @ np.linalg.inv(S)
+    e = z - H @ x
+    I_KH = np.eye(len(x)) - K @ H
+    return x + K @ e, I_KH @ P @ I_KH.T + K @ R @ K.T, float(e @ np.linalg.solve(S, e))
+
+
+def selector(axes, n=9) -> np.ndarray:
+    H = np.zeros((len(axes), n))
+    for row, axis in enumerate(axes):
+        H[row, axis] = 1.0
+    return H
+
+
+@pytest.mark.parametrize('dt', [0.37, 1.0, 6.5])
+def test_transition_equals_the_matrix_exponential_of_the_continuous_model(dt):
+    """Both process noises at once, psds chosen so that neither term drowns the other."""
+    j, w = 2.0, 0.7
+    F, Q = transition(dt, j, w)
+    F_ref, Q_ref = van_loan(dt, j, w)
+    assert np.allclose(F, F_ref, rtol=RTOL, atol=1e-12)
+    assert np.allclose(Q, Q_ref, rtol=RTOL, atol=1e-14 * float(np.abs(Q_ref).max()))
+    # Backwards the transition is the exact inverse (the first step moves the state back with it).
+    F_back, _ = transition(-dt, 0.0, 0.0)
+    assert np.allclose(F_back @ F, np.eye(9), rtol=0.0, atol=1e-12)
+
+
+def test_transition_with_the_delta_v_scale_holds_it_constant():
+    F, Q = transition(2.0, 1e-3, 1e-2, n=10)
+    F9, Q9 = transition(2.0, 1e-3, 1e-2)
+    assert F.shape == Q.shape == (10, 10)
+    assert np.array_equal(F[:9, :9], F9) and np.array_equal(Q[:9, :9], Q9)
+    k_row = np.zeros(10)
+    k_row[9] = 1.0
+    assert np.array_equal(F[9], k_row) and np.array_equal(F[:, 9], k_row)
+    assert not Q[9].any() and not Q[:, 9].any()
+
+
+def test_one_shear_and_one_range_update_are_the_textbook_kalman_update():
+    """First step, both samples tagged at the tick: the estimate is the prior updated by the shear
+    (2 axes) and then the range (1 axis), and `last_nis` holds each innovation's NIS."""
+    cfg = config(**{'initial.position_m': [0.1, -0.2, D], 'initial.velocity_mps': [1e-4, 2e-4, 0.01]})
+    est = Estimator(cfg)
+    # Shear with unequal, correlated axes (the 2×2 inverse is written out in the filter).
+    R_shear = np.array([[0.02, 0.006], [0.006, 0.01]])
+    z_shear, z_range = np.array([0.25, -0.05]), D + 120.0
+    e, diags = est.step(5 * NS_PER_S, ShearMeasurement(5 * NS_PER_S, z_shear, R_shear),
+                        range_at(5.0, z_range), None)
+    assert diags == []
+    x, P = est.config.initial_position, est.config.initial_covariance
+    x = np.concatenate([x, cfg.initial_velocity, cfg.initial_acceleration])
+    x, P, nis_shear = textbook_update(x, P, selector([0, 1]), z_shear, R_shear)
+    x, P, nis_range = textbook_update(x, P, selector([2]), np.array([z_range]), np.array([[RANGE_VAR]]))
+    assert np.allclose(state_of(e), x, rtol=RTOL, atol=1e-12)
+    assert np.allclose(e.covariance, P, rtol=RTOL, atol=1e-18)
+    assert np.array_equal(e.covariance, e.covariance.T)
+    assert est.last_nis['/sensors/shear'] == pytest.approx(nis_shear, rel=RTOL)
+    assert est.last_nis['/sensors/range'] == pytest.approx(nis_range, rel=RTOL)
+    assert est.updates == {'/sensors/shear': 1, '/sensors/range': 1}
+
+
+def test_prediction_between_ticks_is_the_transition_with_process_noise():
+    """Two ticks 1 s apart without samples: the second estimate is the first moved by F(1 s),
+    with covariance F P Fᵀ + Q(1 s) (the filter's own psds)."""
+    est = at_rest(**{'initial.velocity_mps': [1e-3, -2e-3, 0.05], 'initial.acceleration_mps2': [1e-6, 0, 0]})
+    e1, _ = est.step(7 * NS_PER_S, None, None, None)
+    e2, _ = est.step(8 * NS_PER_S, None, None, None)
+    F, _ = van_loan(1.0, 0.0, 0.0)
+    Q = process_noise(1.0, est.config.jerk_psd, est.config.velocity_psd)
+    assert np.allclose(state_of(e2), F @ state_of(e1), rtol=RTOL, atol=1e-15)
+    assert np.allclose(e2.covariance, F @ e1.covariance @ F.T + Q, rtol=RTOL, atol=1e-24)
+
+
+def burn_noise(cfg: EstimatorConfig, dv: np.ndarray, with_mass: bool) -> np.ndarray:
+    """The seeds' burn execution noise: along the Δv σ_along²|Δv|² (magnitude, plus the mass
+    knowledge in the 9-state filter), across (σ_angle² + σ_hold²)|Δv|², plus a floor per axis."""
+    mag = float(np.linalg.norm(dv))
+    u = dv / mag
+    along = cfg.magnitude_sigma ** 2 + (cfg.mass_fraction_sigma ** 2 if with_mass else 0.0)
+    across = cfg.angle_sigma_rad ** 2 + cfg.attitude_hold_sigma_rad ** 2
+    return (along * np.outer(u, u) + across * (np.eye(3) - np.outer(u, u))) * mag ** 2 \
+        + cfg.velocity_floor_sigma ** 2 * np.eye(3)
+
+
+@pytest.mark.parametrize('scale_state', [False, True])
+def test_burn_adds_its_delta_v_and_execution_noise_at_thrust_start(scale_state):
+    """A burn commanded at 10 s acts at 11 s (the nominal command delay). At 13 s the estimate
+    differs from the same filter without the burn by exactly the impulse: position Δv·2 s, velocity
+    Δv; and the covariance by the burn noise Qb carried 2 s: P_pp += 4 Qb, P_pv += 2 Qb, P_vv += Qb.
+    With the Δv-scale state the mass part is the prior of k instead: v = v⁻ + k Δv linearised at
+    k = 1 adds σ_k² Δv Δvᵀ, and k is correlated with the velocity by σ_k² Δv."""
+    # A small longitudinal uncertainty keeps the covariance differences clear of cancellation.
+    params = {'estimate_delta_v_scale': scale_state, 'initial.longitudinal_position_3sigma_m': 0.3}
+    burnt, plain = at_rest(**params), at_rest(**params)
+    for k in range(1, 11):
+        burnt.step(k * NS_PER_S, None, None, None)
+        plain.step(k * NS_PER_S, None, None, None)
+    dv = np.array([4e-3, -3e-3, 1e-3])
+    cmd = DeltaVCommand(10 * NS_PER_S, dv)
+    for k, c in ((11, cmd), (12, None), (13, None)):
+        e, diags = burnt.step(k * NS_PER_S, None, None, c)
+        r, _ = plain.step(k * NS_PER_S, None, None, None)
+        assert diags == []
+        if k == 11:
+            # At the thrust start itself the burn has not acted yet.
+            assert np.array_equal(e.velocity, r.velocity) and np.array_equal(e.covariance, r.covariance)
+    since = 13.0 - 11.0
+    # 1e-8 m: the rounding of a 38.8e6 m range.
+    assert np.allclose(e.position - r.position, dv * since, rtol=RTOL, atol=1e-8)
+    assert np.allclose(e.velocity - r.velocity, dv, rtol=RTOL, atol=1e-15)
+    cfg = burnt.config
+    qb = burn_noise(cfg, dv, with_mass=not scale_state)
+    if scale_state:
+        qb = qb + cfg.mass_fraction_sigma ** 2 * np.outer(dv, dv)
+    dP = e.covariance - r.covariance
+    assert np.allclose(dP[0:3, 0:3], qb * since ** 2, rtol=1e-7, atol=1e-18)
+    assert np.allclose(dP[0:3, 3:6], qb * since, rtol=1e-7, atol=1e-18)
+    assert np.allclose(dP[3:6, 3:6], qb, rtol=1e-7, atol=1e-18)
+    assert np.allclose(dP[6:9], 0.0, rtol=0.0, atol=1e-24)
+    assert burnt.dv_scale == ((1.0, cfg.mass_fraction_sigma) if scale_state else (1.0, 0.0))
+
+
+def test_burn_window_spans_the_burn_and_its_margins():
+    """Thrust from 11 s for `burn.window_s` (0.6 s), ± `burn.margin_s` (0.2 s): samples tagged
+    10.85 s and 11.75 s are inside [10.8, 11.8] s and skipped; 10.75 s and 11.85 s are used."""
+    est = at_rest()
+    for k in range(1, 11):
+        est.step(k * NS_PER_S, None, None, None)
+    est.step(10 * NS_PER_S + 500_000_000, None, None, DeltaVCommand(10 * NS_PER_S, np.array([1e-3, 0.0, 0.0])))
+    used = []
+    for tag in (10.75, 10.85, 11.75, 11.85):
+        n = est.updates['/sensors/shear']
+        _, diags = est.step(int(round((tag + 0.1) * NS_PER_S)), shear_at(tag, [0.0, 0.0]), None, None)
+        assert diags == []
+        used.append(est.updates['/sensors/shear'] - n)
+    assert used == [1, 0, 0, 1]
+    assert est.skipped_during_burn == 2
+
+
+def test_sample_tagged_before_the_pending_burn_is_processed_before_it():
+    """A burn acts at 11 s; a sample tagged 10.5 s but delivered at 12 s (after the burn was
+    registered) updates the pre-burn state: the result equals updating first and burning after."""
+    dv = np.array([2e-3, 0.0, 0.0])
+    late, ref = at_rest(), at_rest()
+    for k in range(1, 11):
+        late.step(k * NS_PER_S, None, None, None)
+        ref.step(k * NS_PER_S, None, None, None)
+    sample = shear_at(10.5, [0.3, 0.0])
+    ref.step(10 * NS_PER_S + 500_000_000, sample, None, None)
+    e_ref, _ = ref.step(12 * NS_PER_S, None, None, DeltaVCommand(10 * NS_PER_S, dv))
+    late.step(10 * NS_PER_S + 500_000_000, None, None, DeltaVCommand(10 * NS_PER_S, dv))
+    e, diags = late.step(12 * NS_PER_S, sample, None, None)
+    assert diags == [] and late.updates['/sensors/shear'] == 1
+    assert np.allclose(state_of(e), state_of(e_ref), rtol=RTOL, atol=1e-15)
+    assert np.allclose(e.covariance, e_ref.covariance, rtol=1e-7, atol=1e-24)
+
+
+def test_first_step_moves_the_initial_state_back_to_the_earliest_tag():
+    """The initial estimate describes the first tick (10 s); samples delivered with it are tagged
+    9 s and 8.6 s. The filter moves the state back to 8.6 s with the exact inverse transition, so
+    samples that agree with the initial motion have zero innovation and change nothing."""
+    v = np.array([0.01, -0.02, 0.3])
+    est = Estimator(config(**{'initial.position_m': [0.0, 0.0, D], 'initial.velocity_mps': v.tolist()}))
+    p10 = np.array([0.0, 0.0, D])
+    e, diags = est.step(10 * NS_PER_S, shear_at(9.0, (p10 - v)[:2]), range_at(8.6, (p10 - 1.4 * v)[2]), None)
+    assert diags == [] and est.updates == {'/sensors/shear': 1, '/sensors/range': 1}
+    assert est.last_nis['/sensors/shear'] == pytest.approx(0.0, abs=1e-12)
+    assert est.last_nis['/sensors/range'] == pytest.approx(0.0, abs=1e-12)
+    # 1 µm: rounding of a 38.8e6 m range; not moving back, or moving by the wrong time, errs by cm.
+    assert np.allclose(e.position, p10, rtol=0.0, atol=1e-6)
+    assert np.allclose(e.velocity, v, rtol=0.0, atol=1e-12)
+
+
+def test_gate_reopening_resets_the_measured_axes_then_updates():
+    """After `reopen_after` χ² rejections in a row the shear axes are reset: their position
+    variance becomes max(initial, innovation²), velocity and acceleration variances the initial
+    ones, all their cross-terms zero; then the sample is used. The published covariance is the
+    textbook update of that reset prior."""
+    est = at_rest(**{'gate.reopen_after': 2})
+    e, _ = est.step(1 * NS_PER_S, shear_at(1.0, [0.0, 0.0]), range_at(1.0, D), None)
+    _, diags = est.step(2 * NS_PER_S, shear_at(2.0, [3.0, -2.0]), None, None)
+    assert [d.values['reason'][:15] for d in diags] == ['innovation gate']
+    x_prev, P_prev = est.x.copy(), est.P.copy()
+    F, Q = transition(1.0, est.config.jerk_psd, est.config.velocity_psd)
+    x_pred, P_pred = F @ x_prev, F @ P_prev @ F.T + Q
+    z = np.array([3.5, -2.5])
+    e, diags = est.step(3 * NS_PER_S, shear_at(3.0, z), None, None)
+    (d,) = diags
+    assert d.level == Level.WARN and d.message == '/sensors/shear: gate reopened, axes reset'
+    assert d.values == {'topic': '/sensors/shear', 'consecutive_rejections': '2'}
+    init = est.config.initial_covariance
+    reset = P_pred.copy()
+    states = [0, 1, 3, 4, 6, 7]
+    reset[states, :] = 0.0
+    reset[:, states] = 0.0
+    for i in states:
+        reset[i, i] = init[i, i]
+    for i in (0, 1):
+        reset[i, i] = max(init[i, i], (z[i] - x_pred[i]) ** 2)
+    assert reset[0, 0] == (z[0] - x_pred[0]) ** 2 > init[0, 0]
+    x, P, _ = textbook_update(x_pred, reset, selector([0, 1]), z, np.eye(2) * SHEAR_VAR)
+    assert np.allclose(state_of(e), x, rtol=RTOL, atol=1e-12)
+    assert np.allclose(e.covariance, P, rtol=RTOL, atol=1e-20)
+    assert est.rejected['/sensors/shear'] == 1
+
+
+def test_gate_counts_only_consecutive_rejections():
+    """An accepted sample between two gate rejections restarts the count: with reopen_after = 2
+    the gate then still rejects (no reset)."""
+    est = at_rest(**{'gate.reopen_after': 2})
+    est.step(1 * NS_PER_S, shear_at(1.0, [0.0, 0.0]), None, None)
+    reasons = []
+    for k, xy in ((2, [3.0, 0.0]), (3, [0.0, 0.0]), (4, [3.0, 0.0])):
+        _, diags = est.step(k * NS_PER_S, shear_at(float(k), xy), None, None)
+        reasons += [d.message for d in diags]
+    assert len(reasons) == 2 and all('innovation gate' in r for r in reasons)
+    assert est.rejected == {'/sensors/shear': 2, '/sensors/range': 0, '/gnc/delta_v_cmd': 0}
+
+
+def test_gate_boundaries_are_the_configured_nis():
+    """A shear innovation with NIS just below `gate.nis_shear` is used, just above it rejected;
+    likewise for range with `gate.nis_range` (set different from the shear gate)."""
+    for nis, used in ((24.9, 1), (25.1, 0)):
+        est = at_rest(**{'gate.nis_range': 9.0})
+        P = est.config.initial_covariance
+        d = math.sqrt(nis * (P[0, 0] + SHEAR_VAR))
+        est.step(1 * NS_PER_S, shear_at(1.0, [d, 0.0]), None, None)
+        assert est.updates['/sensors/shear'] == used
+    for nis, used in ((8.9, 1), (9.1, 0)):
+        est = at_rest(**{'gate.nis_range': 9.0})
+        P = est.config.initial_covariance
+        d = math.sqrt(nis * (P[2, 2] + RANGE_VAR))
+        est.step(1 * NS_PER_S, None, range_at(1.0, D + d), None)
+        assert est.updates['/sensors/range'] == used
+
+
+def test_plausibility_bounds_are_the_configured_ones():
+    """Each bound of `gate.*` rejects just beyond its value and accepts just within (a generous χ²
+    gate so that only the bound decides)."""
+    overrides = {'gate.nis_shear': 1e6, 'gate.nis_range': 1e6, 'initial.lateral_position_3sigma_m': 1e3,
+                 'initial.longitudinal_position_3sigma_m': 1e9}
+    cases = [
+        (shear_at(1.0, [0.0, 19.9]), None), (shear_at(1.0, [-20.1, 0.0]), 'absurd value'),
+        (shear_at(1.0, [0.0, 0.0], var=9.9 ** 2), None),
+        (shear_at(1.0, [0.0, 0.0], var=10.1 ** 2), 'covariance implausibly large'),
+        (range_at(1.0, 1.01e6), None), (range_at(1.0, 0.99e6), 'absurd value'),
+        (range_at(1.0, 1.99e8), None), (range_at(1.0, 2.01e8), 'absurd value'),
+        (range_at(1.0, D, var=0.99e5 ** 2), None),
+        (range_at(1.0, D, var=1.01e5 ** 2), 'covariance implausibly large'),
+        (ShearMeasurement(NS_PER_S, np.zeros(2), np.diag([0.01, -0.01])), 'covariance not positive definite'),
+        (ShearMeasurement(NS_PER_S, np.zeros(2), np.array([[0.01, 0.02], [0.02, 0.01]])),
+         'covariance not positive definite'),
+        # Not positive definite once symmetrised (off-diagonal 0.012 > 0.01), though its determinant
+        # as given is positive: the filter uses the symmetric part.
+        (ShearMeasurement(NS_PER_S, np.zeros(2), np.array([[0.01, 0.0], [0.024, 0.01]])),
+         'covariance not positive definite'),
+    ]
+    for m, reason in cases:
+        est = at_rest(**overrides)
+        est.step(NS_PER_S // 2, None, None, None)
+        shear, rng = (m, None) if isinstance(m, ShearMeasurement) else (None, m)
+        assert est.screen(NS_PER_S, m) == reason, (m, reason)
+        _, diags = est.step(NS_PER_S, shear, rng, None)
+        assert [d.values['reason'] for d in diags] == ([reason] if reason else []), (m, reason)
+
+
+def test_time_tag_bounds_are_the_configured_tolerances():
+    """`gate.future_tolerance_s` (0.25 s) after the tick, `gate.max_age_s` (10 s) before it and
+    `gate.late_tolerance_s` (0.25 s) before the filter time, each just within and just beyond."""
+    def reason_at(tick_s, tag_s, filter_s=None):
+        est = at_rest()
+        if filter_s is not None:
+            est.step(int(round(filter_s * NS_PER_S)), shear_at(filter_s, [0.0, 0.0]), None, None)
+        return est.screen(int(round(tick_s * NS_PER_S)), range_at(tag_s, D))
+    assert reason_at(20.0, 20.24, filter_s=19.5) is None
+    assert reason_at(20.0, 20.26, filter_s=19.5) == 'time tag in the future'
+    assert reason_at(20.0, 10.01, filter_s=5.0) is None
+    assert reason_at(20.0, 9.99, filter_s=5.0) == 'stale time tag'
+    assert reason_at(20.0, 14.76, filter_s=15.0) is None
+    assert reason_at(20.0, 14.74, filter_s=15.0) == 'older than filter time'
+
+
+def test_command_bounds():
+    """|Δv| up to `burn.max_delta_v_mps` (0.1 m/s) is applied, above it rejected with an
+    incrementing counter; a command repeated with its stamp is applied once."""
+    est = at_rest()
+    est.step(NS_PER_S, None, None, None)
+    _, diags = est.step(2 * NS_PER_S, None, None, DeltaVCommand(NS_PER_S, np.array([0.0, 0.0999, 0.0])))
+    assert diags == []
+    for k in (3, 4):
+        _, diags = est.step(k * NS_PER_S, None, None, DeltaVCommand((k - 1) * NS_PER_S, np.array([0.0, 0.1001, 0.0])))
+        (d,) = diags
+        assert d.level == Level.WARN and d.values['rejected_total'] == str(k - 2)
+        assert d.values['reason'] == 'implausible |dv| 0.1 m/s'
+    e, _ = est.step(10 * NS_PER_S, None, None, None)
+    assert e.velocity[1] == pytest.approx(0.0999, rel=RTOL)
+    assert est.rejected['/gnc/delta_v_cmd'] == 2
+
+
+def test_restore_takes_the_published_estimate_as_it_is():
+    """Restored at 3.5 s from an estimate whose covariance has rounding asymmetry: a step at the
+    same time returns that estimate, covariance symmetrised; the hidden Δv scale restarts at its
+    prior 1 ± σ_mass; the burn pending at the restore (acting at 5 s) and the tag history are
+    forgotten: at 6 s the velocity is the restored one carried by its acceleration, and a sample
+    tagged before the last one seen before the restore is used."""
+    rng = np.random.default_rng(12)
+    A = rng.normal(size=(9, 9))
+    cov = A @ A.T * 1e-4
+    cov[0, 1] += 1e-12
+    pos, vel, acc = np.array([0.2, -0.1, D]), np.array([1e-4, 0.0, 0.02]), np.array([1e-6, 2e-6, 0.0])
+    for scale_state in (False, True):
+        est = at_rest(estimate_delta_v_scale=scale_state)
+        for k in range(1, 5):
+            est.step(k * NS_PER_S, shear_at(float(k), [0.0, 0.0]), None, DeltaVCommand(4 * NS_PER_S, np.ones(3) * 1e-3)
+                     if k == 4 else None)
+        est.restore(StateEstimate(3_500_000_000, pos, vel, acc, cov))
+        e, diags = est.step(3_500_000_000, None, None, None)
+        assert diags == []
+        assert np.array_equal(e.position, pos) and np.array_equal(e.velocity, vel)
+        assert np.array_equal(e.acceleration, acc)
+        assert np.allclose(e.covariance, 0.5 * (cov + cov.T), rtol=0.0, atol=1e-20)
+        assert est.dv_scale == ((1.0, est.config.mass_fraction_sigma) if scale_state else (1.0, 0.0))
+        e, _ = est.step(6 * NS_PER_S, None, None, None)
+        assert np.allclose(e.velocity, vel + acc * 2.5, rtol=0.0, atol=1e-15)
+        _, diags = est.step(6 * NS_PER_S, shear_at(3.7, [0.2, -0.1]), None, None)
+        assert diags == [] and est.updates['/sensors/shear'] == 5
