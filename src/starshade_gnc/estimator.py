@@ -497,7 +497,8 @@ class Estimator:
         last = self._last_tag[s.topic]
         if last is not None and tag <= last:
             return 'duplicate time tag' if tag == last else 'out-of-order time tag'
-        if tag < self._started_t_ns - self._late_ns:
+        # Before the first step there is no filter time: that step moves back to the earliest tag.
+        if self.t_ns is not None and tag < self.t_ns - self._late_ns:
             return 'older than filter time'
         return None
 

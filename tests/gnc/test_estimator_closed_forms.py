@@ -390,3 +390,16 @@ def test_restore_takes_the_published_estimate_as_it_is():
         assert np.allclose(e.velocity, vel + acc * 2.5, rtol=0.0, atol=1e-15)
         _, diags = est.step(6 * NS_PER_S, shear_at(3.7, [0.2, -0.1]), None, None)
         assert diags == [] and est.updates['/sensors/shear'] == 5
+
+
+def test_screen_before_the_first_step_judges_what_the_first_step_will_do():
+    """A node shell may screen a queued sample before the filter's first step (a rogue message on
+    the first tick). Then no filter time exists yet; the first step moves the state back to the
+    earliest tag within `gate.max_age_s`, so only the sample itself and the tick bound it."""
+    est = at_rest()
+    assert est.screen(10 * NS_PER_S, shear_at(9.0, [0.1, 0.0])) is None
+    assert est.screen(10 * NS_PER_S, shear_at(10.5, [0.1, 0.0])) == 'time tag in the future'
+    assert est.screen(10 * NS_PER_S, shear_at(-0.5, [0.1, 0.0])) == 'stale time tag'
+    assert est.screen(10 * NS_PER_S, shear_at(9.0, [30.0, 0.0])) == 'absurd value'
+    _, diags = est.step(10 * NS_PER_S, shear_at(9.0, [0.1, 0.0]), None, None)
+    assert diags == [] and est.updates['/sensors/shear'] == 1
