@@ -233,3 +233,56 @@ def test_cross_field_checks():
     with pytest.raises(ParameterError) as e:
         AllocatorConfig.from_params(validate(ALLOCATOR_PARAMS, {'min_on_time_s': 0.95}))
     assert e.value.key == 'min_on_time_s'
+
+
+def test_rejections_report_stamp_reason_and_a_running_count():
+    """Each rejected command is an ERROR of the allocator stamped with the command, naming the
+    topic and reason, with the count of rejections so far."""
+    alloc = allocator()
+    att = measured_attitude(0.0, 0.0, 0.0)
+    cases = [(DeltaVCommand(11, np.array([np.nan, 0, 0])), att, '/gnc/delta_v_cmd', 'non-finite'),
+             (DeltaVCommand(12, np.array([0.2, 0, 0])), att, '/gnc/delta_v_cmd', 'implausible |dv| 0.2 m/s'),
+             (DeltaVCommand(13, np.array([0.01, 0, 0])), Attitude(0, np.array([0.0, 0.0, 0.0, 1.01]), np.zeros(3)),
+              '/sensors/attitude', 'invalid attitude'),
+             (DeltaVCommand(14, np.array([0.01, 0, 0])), Attitude(0, att.quaternion, np.array([0.0, np.inf, 0.0])),
+              '/sensors/attitude', 'invalid attitude')]
+    for count, (cmd, attitude, topic, reason) in enumerate(cases, start=1):
+        out, (d,) = alloc.step(cmd, attitude)
+        assert out.stamp_ns == cmd.stamp_ns and not out.on_times.any()
+        assert d.stamp_ns == cmd.stamp_ns and d.level == Level.ERROR and d.name == 'thrust_allocator'
+        assert d.message == f'rejected {topic}: {reason}'
+        assert d.values == {'topic': topic, 'reason': reason, 'rejected_total': str(count)}
+    # A quaternion off unit norm by less than 1e-3 is still an attitude.
+    _, (d,) = alloc.step(DeltaVCommand(15, np.array([0.01, 0, 0])),
+                         Attitude(0, att.quaternion * (1 + 9e-4), att.body_rate))
+    assert d.message == 'allocation'
+
+
+def test_allocation_report_is_the_residual_of_the_on_times():
+    """The 'allocation' diagnostic, recomputed here from the on-times and the layout: impulse
+    residual |A_F t − m R(t_cmd)ᵀ Δv| (N·s), angular impulse |A_T t| (N·m·s), their ratio to the
+    burn duration (N, N·m), the relative error, the active count, the propellant Σ F_i t_i /
+    (Isp g0) and the mass after the burn. Rounded to the 6 digits printed."""
+    alloc = allocator()
+    att = measured_attitude(3.0, 0.4, 1.1)
+    dv = np.array([0.006, -0.004, 0.001])
+    lay = alloc.config.layout
+    dirs = tilted_directions(lay.directions, alloc.config.angle_bias_known_rad)
+    forces = lay.force_n * (1.0 + alloc.config.magnitude_bias_known)
+    mass = alloc.mass_kg
+    out, (d,) = alloc.step(DeltaVCommand(3 * NS_PER_S, dv), att)
+    t = out.on_times
+    target = Rotation.from_quat(att.quaternion).inv().apply(mass * dv)
+    impulse = (forces[:, None] * dirs).T @ t
+    angular = np.cross(lay.positions, forces[:, None] * dirs).T @ t
+    res, ang, duration = np.linalg.norm(impulse - target), np.linalg.norm(angular), t.max()
+    propellant = float(forces / (lay.isp_s * 9.80665) @ t)
+    expected = {'residual_impulse_ns': res, 'residual_angular_impulse_nms': ang,
+                'residual_force_n': res / duration, 'residual_torque_nm': ang / duration,
+                'relative_impulse_error': res / np.linalg.norm(target), 'burn_duration_s': duration,
+                'propellant_kg': propellant, 'mass_kg': mass - propellant}
+    for key, value in expected.items():
+        assert float(d.values[key]) == pytest.approx(value, rel=1e-5, abs=1e-12), key
+    assert d.values['active_thrusters'] == str(np.count_nonzero(t))
+    assert d.stamp_ns == 3 * NS_PER_S and d.level == Level.OK
+    assert alloc.propellant_used_kg == pytest.approx(propellant, rel=1e-12)

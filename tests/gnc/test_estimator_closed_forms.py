@@ -237,37 +237,52 @@ def test_first_step_moves_the_initial_state_back_to_the_earliest_tag():
     assert np.allclose(e.velocity, v, rtol=0.0, atol=1e-12)
 
 
-def test_gate_reopening_resets_the_measured_axes_then_updates():
-    """After `reopen_after` χ² rejections in a row the shear axes are reset: their position
+@pytest.mark.parametrize('scale_state', [False, True])
+@pytest.mark.parametrize('topic', ['/sensors/shear', '/sensors/range'])
+def test_gate_reopening_resets_the_measured_axes_then_updates(topic, scale_state):
+    """After `reopen_after` χ² rejections in a row the sensor's axes are reset: their position
     variance becomes max(initial, innovation²), velocity and acceleration variances the initial
-    ones, all their cross-terms zero; then the sample is used. The published covariance is the
-    textbook update of that reset prior."""
-    est = at_rest(**{'gate.reopen_after': 2})
-    e, _ = est.step(1 * NS_PER_S, shear_at(1.0, [0.0, 0.0]), range_at(1.0, D), None)
-    _, diags = est.step(2 * NS_PER_S, shear_at(2.0, [3.0, -2.0]), None, None)
+    ones, all their cross-terms zero (the other axes, and the Δv scale, keep theirs); then the
+    sample is used. The published covariance is the textbook update of that reset prior."""
+    est = at_rest(**{'gate.reopen_after': 2, 'estimate_delta_v_scale': scale_state})
+    n = est.n_states
+    # A burn first, so that the Δv scale is correlated with the velocity (cross-terms to keep).
+    est.step(1 * NS_PER_S, shear_at(1.0, [0.0, 0.0]), range_at(1.0, D), None)
+    est.step(2 * NS_PER_S, shear_at(2.0, [0.0, 0.0]), range_at(2.0, D), DeltaVCommand(NS_PER_S, np.full(3, 1e-3)))
+    est.step(3 * NS_PER_S, shear_at(3.0, [0.002, 0.002]), range_at(3.0, D + 3e-3), None)
+    if topic == '/sensors/shear':
+        axes, bad, z, R = [0, 1], shear_at(4.0, [3.0, -2.0]), np.array([3.5, -2.5]), np.eye(2) * SHEAR_VAR
+        wrong = shear_at(5.0, z)
+    else:
+        axes, bad, z, R = [2], range_at(4.0, D + 9e3), np.array([D + 9.5e3]), np.array([[RANGE_VAR]])
+        wrong = range_at(5.0, z[0])
+    pair = (bad, None) if topic == '/sensors/shear' else (None, bad)
+    _, diags = est.step(4 * NS_PER_S, *pair, None)
     assert [d.values['reason'][:15] for d in diags] == ['innovation gate']
-    x_prev, P_prev = est.x.copy(), est.P.copy()
-    F, Q = transition(1.0, est.config.jerk_psd, est.config.velocity_psd)
-    x_pred, P_pred = F @ x_prev, F @ P_prev @ F.T + Q
-    z = np.array([3.5, -2.5])
-    e, diags = est.step(3 * NS_PER_S, shear_at(3.0, z), None, None)
+    F, Q = transition(1.0, est.config.jerk_psd, est.config.velocity_psd, n)
+    x_pred, P_pred = F @ est.x, F @ est.P @ F.T + Q
+    pair = (wrong, None) if topic == '/sensors/shear' else (None, wrong)
+    e, diags = est.step(5 * NS_PER_S, *pair, None)
     (d,) = diags
-    assert d.level == Level.WARN and d.message == '/sensors/shear: gate reopened, axes reset'
-    assert d.values == {'topic': '/sensors/shear', 'consecutive_rejections': '2'}
+    assert d.level == Level.WARN and d.message == f'{topic}: gate reopened, axes reset'
+    assert d.values == {'topic': topic, 'consecutive_rejections': '2'}
     init = est.config.initial_covariance
     reset = P_pred.copy()
-    states = [0, 1, 3, 4, 6, 7]
+    states = [k + 3 * j for j in range(3) for k in axes]
     reset[states, :] = 0.0
     reset[:, states] = 0.0
     for i in states:
         reset[i, i] = init[i, i]
-    for i in (0, 1):
-        reset[i, i] = max(init[i, i], (z[i] - x_pred[i]) ** 2)
-    assert reset[0, 0] == (z[0] - x_pred[0]) ** 2 > init[0, 0]
-    x, P, _ = textbook_update(x_pred, reset, selector([0, 1]), z, np.eye(2) * SHEAR_VAR)
-    assert np.allclose(state_of(e), x, rtol=RTOL, atol=1e-12)
-    assert np.allclose(e.covariance, P, rtol=RTOL, atol=1e-20)
-    assert est.rejected['/sensors/shear'] == 1
+    for row, i in enumerate(axes):
+        reset[i, i] = max(init[i, i], (z[row] - x_pred[i]) ** 2)
+        assert reset[i, i] == (z[row] - x_pred[i]) ** 2 > init[i, i]
+    x, P, _ = textbook_update(x_pred, reset, selector(axes, n), z, R)
+    assert np.allclose(state_of(e), x[:9], rtol=RTOL, atol=1e-12)
+    assert np.allclose(e.covariance, P[:9, :9], rtol=RTOL, atol=1e-20)
+    assert est.rejected[topic] == 1
+    if scale_state:
+        assert est.P[9, 9] == pytest.approx(P[9, 9], rel=RTOL)
+        assert np.allclose(est.P[:9, 9], P[:9, 9], rtol=RTOL, atol=1e-24)
 
 
 def test_gate_counts_only_consecutive_rejections():
