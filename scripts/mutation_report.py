@@ -10,7 +10,11 @@ modules) and runs that package's unit tests (tests/<package>/) against every mut
 directory .mutation/<package>/ (mutmut's `mutants/` copy lives there; nothing in src/ changes);
 `--tests` narrows the tests to those of the mutated modules, `--deselect` leaves out slow statistical
 tests by node id. `--rerun-survivors` runs the surviving mutants again (after tests were added: mutmut
-otherwise keeps every earlier result).
+otherwise keeps every earlier result). `--fresh-import GLOB` runs the matching mutants one by one in a
+fresh pytest process: mutmut forks every mutant from a process that has already imported the code,
+so a function called at import time (e.g. a table built at module level) keeps its unmutated result
+and all its mutants "survive"; the fresh-process verdicts are kept in `fresh_import.json` in the
+work directory and take the place of mutmut's.
 Runs under `nice -n 19`: it is CPU-heavy and the machine is shared. Prints a Markdown table of
 killed / survived per module and the score; the equivalent
 mutants are listed with their reason in scripts/mutation_equivalent.txt (`name<TAB>reason`).
@@ -19,6 +23,8 @@ Needs mutmut in the venv (`.venv/bin/pip install mutmut==3.8.1`). Re-running res
 keeps its results in the work directory.
 """
 import argparse
+import fnmatch
+import json
 import os
 import re
 import shutil
@@ -65,6 +71,14 @@ def _prepare(package: str, only: list[str], tests: list[str], deselect: list[str
     return work
 
 
+def _refresh_tests(work: Path) -> None:
+    """mutmut copies tests/ into mutants/ once and never again: copy the current tests for a rerun."""
+    copy = work / 'mutants' / 'tests'
+    if copy.exists():
+        shutil.rmtree(copy)
+        shutil.copytree(ROOT / 'tests', copy)
+
+
 def _equivalent() -> dict[str, str]:
     if not EQUIVALENT.is_file():
         return {}
@@ -79,7 +93,29 @@ def _equivalent() -> dict[str, str]:
 def _results(work: Path, mutmut: str) -> dict[str, str]:
     text = subprocess.run([mutmut, 'results', '--all', 'true'], cwd=work, capture_output=True, text=True,
                           check=True).stdout
-    return {m.group(1): m.group(2) for m in map(RESULT.match, text.splitlines()) if m}
+    results = {m.group(1): m.group(2) for m in map(RESULT.match, text.splitlines()) if m}
+    fresh = work / 'fresh_import.json'
+    if fresh.is_file():
+        results.update(json.loads(fresh.read_text()))
+    return results
+
+
+def run_fresh_import(work: Path, mutmut: str, pattern: str, tests: list[str], deselect: list[str]) -> None:
+    """Run the mutants matching `pattern` each in a new pytest process (the mutant active from the
+    first import on) and record killed / survived in fresh_import.json."""
+    fresh = work / 'fresh_import.json'
+    verdicts = json.loads(fresh.read_text()) if fresh.is_file() else {}
+    names = [n for n in _results(work, mutmut) if fnmatch.fnmatch(n, pattern) and n not in verdicts]
+    env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
+    env['PYTHONPATH'] = 'src'
+    args = [arg for test_id in deselect for arg in ('--deselect', test_id)]
+    for name in names:
+        code = subprocess.run(['nice', '-n', '19', sys.executable, '-m', 'pytest', '-x', '-q', '-p', 'no:cacheprovider',
+                               *tests, *args], cwd=work / 'mutants', env={**env, 'MUTANT_UNDER_TEST': name},
+                              capture_output=True, check=False).returncode
+        verdicts[name] = 'survived' if code == 0 else 'killed'
+        fresh.write_text(json.dumps(verdicts, indent=1, sort_keys=True))
+        print(f'{name}: {verdicts[name]}', file=sys.stderr)
 
 
 def report(package: str, results: dict[str, str], equivalent: dict[str, str]) -> list[str]:
@@ -115,6 +151,7 @@ def main() -> int:
     ap.add_argument('--tests', nargs='*', default=[], help='test files to run (default: tests/<package>)')
     ap.add_argument('--deselect', nargs='*', default=[], help='test node ids to leave out (slow statistical tests)')
     ap.add_argument('--rerun-survivors', action='store_true', help='run the surviving mutants again')
+    ap.add_argument('--fresh-import', metavar='GLOB', help='run these mutants in fresh processes (import-time code)')
     ap.add_argument('--max-children', type=int, default=1, help='parallel mutant runs')
     ap.add_argument('--report-only', action='store_true', help='tabulate the results of earlier runs')
     args = ap.parse_args()
@@ -128,6 +165,10 @@ def main() -> int:
     for package in args.packages:
         work = _prepare(package, args.only, args.tests or [f'tests/{package}'], args.deselect)
         if not args.report_only:
+            _refresh_tests(work)
+        if args.fresh_import:
+            run_fresh_import(work, mutmut, args.fresh_import, args.tests or [f'tests/{package}'], args.deselect)
+        elif not args.report_only:
             names = []
             if args.rerun_survivors:
                 names = [name for name, status in _results(work, mutmut).items()

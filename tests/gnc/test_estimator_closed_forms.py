@@ -405,6 +405,8 @@ def test_restore_takes_the_published_estimate_as_it_is():
         assert np.allclose(e.velocity, vel + acc * 2.5, rtol=0.0, atol=1e-15)
         _, diags = est.step(6 * NS_PER_S, shear_at(3.7, [0.2, -0.1]), None, None)
         assert diags == [] and est.updates['/sensors/shear'] == 5
+    with pytest.raises(ValueError, match='non-finite'):
+        est.restore(StateEstimate(0, pos, vel, np.array([0.0, np.nan, 0.0]), cov))
 
 
 def test_screen_before_the_first_step_judges_what_the_first_step_will_do():
