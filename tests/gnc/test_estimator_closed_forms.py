@@ -188,19 +188,20 @@ def test_burn_adds_its_delta_v_and_execution_noise_at_thrust_start(scale_state):
 
 def test_burn_window_spans_the_burn_and_its_margins():
     """Thrust from 11 s for `burn.window_s` (0.6 s), ± `burn.margin_s` (0.2 s): samples tagged
-    10.85 s and 11.75 s are inside [10.8, 11.8] s and skipped; 10.75 s and 11.85 s are used."""
+    10.8 s to 11.8 s (both ends included) are inside the window and skipped; 10.75 s and 11.85 s
+    are used."""
     est = at_rest()
     for k in range(1, 11):
         est.step(k * NS_PER_S, None, None, None)
     est.step(10 * NS_PER_S + 500_000_000, None, None, DeltaVCommand(10 * NS_PER_S, np.array([1e-3, 0.0, 0.0])))
     used = []
-    for tag in (10.75, 10.85, 11.75, 11.85):
+    for tag in (10.75, 10.8, 10.85, 11.75, 11.8, 11.85):
         n = est.updates['/sensors/shear']
         _, diags = est.step(int(round((tag + 0.1) * NS_PER_S)), shear_at(tag, [0.0, 0.0]), None, None)
         assert diags == []
         used.append(est.updates['/sensors/shear'] - n)
-    assert used == [1, 0, 0, 1]
-    assert est.skipped_during_burn == 2
+    assert used == [1, 0, 0, 0, 0, 1]
+    assert est.skipped_during_burn == 4
 
 
 def test_sample_tagged_before_the_pending_burn_is_processed_before_it():
@@ -362,11 +363,11 @@ def test_time_tag_bounds_are_the_configured_tolerances():
 
 
 def test_command_bounds():
-    """|Δv| up to `burn.max_delta_v_mps` (0.1 m/s) is applied, above it rejected with an
+    """|Δv| up to `burn.max_delta_v_mps` (0.1 m/s, included) is applied, above it rejected with an
     incrementing counter; a command repeated with its stamp is applied once."""
     est = at_rest()
     est.step(NS_PER_S, None, None, None)
-    _, diags = est.step(2 * NS_PER_S, None, None, DeltaVCommand(NS_PER_S, np.array([0.0, 0.0999, 0.0])))
+    _, diags = est.step(2 * NS_PER_S, None, None, DeltaVCommand(NS_PER_S, np.array([0.0, 0.1, 0.0])))
     assert diags == []
     for k in (3, 4):
         _, diags = est.step(k * NS_PER_S, None, None, DeltaVCommand((k - 1) * NS_PER_S, np.array([0.0, 0.1001, 0.0])))
@@ -374,7 +375,7 @@ def test_command_bounds():
         assert d.level == Level.WARN and d.values['rejected_total'] == str(k - 2)
         assert d.values['reason'] == 'implausible |dv| 0.1 m/s'
     e, _ = est.step(10 * NS_PER_S, None, None, None)
-    assert e.velocity[1] == pytest.approx(0.0999, rel=RTOL)
+    assert e.velocity[1] == pytest.approx(0.1, rel=RTOL)
     assert est.rejected['/gnc/delta_v_cmd'] == 2
 
 
@@ -420,3 +421,71 @@ def test_screen_before_the_first_step_judges_what_the_first_step_will_do():
     assert est.screen(10 * NS_PER_S, shear_at(9.0, [30.0, 0.0])) == 'absurd value'
     _, diags = est.step(10 * NS_PER_S, shear_at(9.0, [0.1, 0.0]), None, None)
     assert diags == [] and est.updates['/sensors/shear'] == 1
+
+
+def test_every_diagnostic_is_stamped_with_its_tick():
+    """Rejected samples (plausibility, time tag, χ² gate), rejected commands and a gate reset are
+    reported at the tick time that processed them."""
+    est = at_rest(**{'gate.reopen_after': 2})
+    est.step(1 * NS_PER_S, shear_at(1.0, [0.0, 0.0]), range_at(1.0, D), None)
+    inputs = {
+        2: (shear_at(2.0, [30.0, 0.0]), None, None),
+        3: (shear_at(3.0, [3.0, 0.0]), range_at(5.0, D), DeltaVCommand(2 * NS_PER_S, np.array([np.nan, 0.0, 0.0]))),
+        4: (shear_at(4.0, [3.0, 0.0]), None, DeltaVCommand(3 * NS_PER_S, np.array([0.5, 0.0, 0.0]))),
+    }
+    seen = []
+    for k, (shear, rng, burn) in inputs.items():
+        _, diags = est.step(k * NS_PER_S, shear, rng, burn)
+        assert diags and all(d.stamp_ns == k * NS_PER_S for d in diags)
+        seen += [d.message for d in diags]
+    assert [m.split(':')[0] for m in seen] == [
+        'rejected /sensors/shear', 'rejected /gnc/delta_v_cmd', 'rejected /sensors/shear', 'rejected /sensors/range',
+        'rejected /gnc/delta_v_cmd', '/sensors/shear']
+
+
+def test_burn_learnt_after_the_filter_passed_it_is_applied_first_with_its_shift():
+    """A command that reaches the filter late (thrust at 9.5 s, filter already at 10.5 s) is
+    applied at the filter time with the motion it caused since (position Δv·1 s, P_pp += Qb,
+    P_pv += Qb, P_vv += Qb), before the sample processed with it (tagged 10.4 s, within the late
+    tolerance, outside the burn window [9.3, 10.3] s); then the estimate is predicted to 11 s."""
+    est = at_rest()
+    est.step(1 * NS_PER_S, shear_at(1.0, [0.0, 0.0]), range_at(1.0, D), None)
+    est.step(10_500_000_000, None, range_at(10.5, D), None)
+    x0, P0 = est.x.copy(), est.P.copy()
+    dv = np.array([3e-3, 1e-3, 0.0])
+    z = np.array([0.01, 0.004])
+    e, diags = est.step(11 * NS_PER_S, shear_at(10.4, z), None, DeltaVCommand(8_500_000_000, dv))
+    assert diags == [] and est.updates['/sensors/shear'] == 2
+    qb = burn_noise(est.config, dv, with_mass=True)
+    x, P = x0.copy(), P0.copy()
+    x[0:3] += dv * 1.0
+    x[3:6] += dv
+    P[0:3, 0:3] += qb
+    P[0:3, 3:6] += qb
+    P[3:6, 0:3] += qb
+    P[3:6, 3:6] += qb
+    x, P, _ = textbook_update(x, P, selector([0, 1]), z, np.eye(2) * SHEAR_VAR)
+    F, _ = van_loan(0.5, 0.0, 0.0)
+    Q = process_noise(0.5, est.config.jerk_psd, est.config.velocity_psd)
+    assert np.allclose(state_of(e), F @ x, rtol=RTOL, atol=1e-8)
+    assert np.allclose(e.covariance, F @ P @ F.T + Q, rtol=1e-8, atol=1e-20)
+
+
+def test_a_burn_due_exactly_at_a_processed_tag_stays_pending():
+    """Without burn window or margin, a sample tagged after the tick is processed at the tick,
+    which is the thrust start of the last command (the earlier burn is committed on the way):
+    that burn must not be lost. Two ticks later the velocity carries both Δv (the sample's gain on
+    the velocity, σ_p² / σ_R² ≈ 1e-10 of an innovation of mm, is far below the 1e-7 m/s bound)."""
+    params = {'burn.window_s': 0.0, 'burn.margin_s': 0.0, 'gate.max_sigma_shear_m': 1e6}
+    est, ref = at_rest(**params), at_rest(**params)
+    dv_a, dv_b = np.array([1e-3, 0.0, 0.0]), np.array([0.0, 2e-3, 0.0])
+    for f, with_burns in ((est, True), (ref, False)):
+        f.step(8 * NS_PER_S, None, None, None)
+        f.step(9 * NS_PER_S, None, None, DeltaVCommand(7 * NS_PER_S, dv_a) if with_burns else None)
+        f.step(10 * NS_PER_S, None, None, None)
+        f.step(11 * NS_PER_S, shear_at(11.1, [0.0, 0.0], var=1e4), None,
+               DeltaVCommand(10 * NS_PER_S, dv_b) if with_burns else None)
+        assert f.updates['/sensors/shear'] == 1
+    e, _ = est.step(13 * NS_PER_S, None, None, None)
+    r, _ = ref.step(13 * NS_PER_S, None, None, None)
+    assert np.allclose(e.velocity - r.velocity, dv_a + dv_b, rtol=0.0, atol=1e-7)
