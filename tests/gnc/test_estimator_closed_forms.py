@@ -332,6 +332,9 @@ def test_plausibility_bounds_are_the_configured_ones():
         (ShearMeasurement(NS_PER_S, np.zeros(2), np.diag([0.01, -0.01])), 'covariance not positive definite'),
         (ShearMeasurement(NS_PER_S, np.zeros(2), np.array([[0.01, 0.02], [0.02, 0.01]])),
          'covariance not positive definite'),
+        # Singular (determinant exactly 0): not positive definite either.
+        (ShearMeasurement(NS_PER_S, np.zeros(2), np.array([[0.01, 0.01], [0.01, 0.01]])),
+         'covariance not positive definite'),
         # Not positive definite once symmetrised (off-diagonal 0.012 > 0.01), though its determinant
         # as given is positive: the filter uses the symmetric part.
         (ShearMeasurement(NS_PER_S, np.zeros(2), np.array([[0.01, 0.0], [0.024, 0.01]])),
