@@ -328,6 +328,9 @@ def test_plausibility_bounds_are_the_configured_ones():
         (range_at(1.0, 1.01e6), None), (range_at(1.0, 0.99e6), 'absurd value'),
         (range_at(1.0, 1.99e8), None), (range_at(1.0, 2.01e8), 'absurd value'),
         (range_at(1.0, D, var=0.99e5 ** 2), None),
+        # The bounds themselves are plausible.
+        (shear_at(1.0, [20.0, 0.0]), None), (shear_at(1.0, [0.0, 0.0], var=10.0 ** 2), None),
+        (range_at(1.0, 1e6), None), (range_at(1.0, 2e8), None), (range_at(1.0, D, var=1e5 ** 2), None),
         (range_at(1.0, D, var=1.01e5 ** 2), 'covariance implausibly large'),
         (ShearMeasurement(NS_PER_S, np.zeros(2), np.diag([0.01, -0.01])), 'covariance not positive definite'),
         (ShearMeasurement(NS_PER_S, np.zeros(2), np.array([[0.01, 0.02], [0.02, 0.01]])),
@@ -363,6 +366,10 @@ def test_time_tag_bounds_are_the_configured_tolerances():
     assert reason_at(20.0, 9.99, filter_s=5.0) == 'stale time tag'
     assert reason_at(20.0, 14.76, filter_s=15.0) is None
     assert reason_at(20.0, 14.74, filter_s=15.0) == 'older than filter time'
+    # The bounds themselves are accepted (integer ns, so exactly representable).
+    assert reason_at(20.0, 20.25, filter_s=19.5) is None
+    assert reason_at(20.0, 10.0, filter_s=5.0) is None
+    assert reason_at(20.0, 14.75, filter_s=15.0) is None
 
 
 def test_command_bounds():
@@ -383,30 +390,37 @@ def test_command_bounds():
 
 
 def test_restore_takes_the_published_estimate_as_it_is():
-    """Restored at 3.5 s from an estimate whose covariance has rounding asymmetry: a step at the
-    same time returns that estimate, covariance symmetrised; the hidden Δv scale restarts at its
-    prior 1 ± σ_mass; the burn pending at the restore (acting at 5 s) and the tag history are
-    forgotten: at 6 s the velocity is the restored one carried by its acceleration, and a sample
+    """Restored from an estimate stamped 3.5 s whose covariance has rounding asymmetry: a step at
+    that time returns it, covariance symmetrised; the next step at 6 s (no other step between)
+    predicts it over 2.5 s (F, F P Fᵀ + Q), without the burn pending at the restore (acting at 5 s);
+    the hidden Δv scale restarts at its prior 1 ± σ_mass; the tag history is forgotten: a sample
     tagged before the last one seen before the restore is used."""
     rng = np.random.default_rng(12)
     A = rng.normal(size=(9, 9))
     cov = A @ A.T * 1e-4
     cov[0, 1] += 1e-12
+    sym = 0.5 * (cov + cov.T)
     pos, vel, acc = np.array([0.2, -0.1, D]), np.array([1e-4, 0.0, 0.02]), np.array([1e-6, 2e-6, 0.0])
     for scale_state in (False, True):
-        est = at_rest(estimate_delta_v_scale=scale_state)
-        for k in range(1, 5):
-            est.step(k * NS_PER_S, shear_at(float(k), [0.0, 0.0]), None, DeltaVCommand(4 * NS_PER_S, np.ones(3) * 1e-3)
-                     if k == 4 else None)
-        est.restore(StateEstimate(3_500_000_000, pos, vel, acc, cov))
-        e, diags = est.step(3_500_000_000, None, None, None)
-        assert diags == []
+        restored = []
+        for first_tick in (3_500_000_000, 6 * NS_PER_S):
+            est = at_rest(estimate_delta_v_scale=scale_state)
+            for k in range(1, 5):
+                est.step(k * NS_PER_S, shear_at(float(k), [0.0, 0.0]), None,
+                         DeltaVCommand(4 * NS_PER_S, np.ones(3) * 1e-3) if k == 4 else None)
+            est.restore(StateEstimate(3_500_000_000, pos, vel, acc, cov))
+            e, diags = est.step(first_tick, None, None, None)
+            assert diags == []
+            restored.append((est, e))
+        (_, e), (est, e6) = restored
         assert np.array_equal(e.position, pos) and np.array_equal(e.velocity, vel)
         assert np.array_equal(e.acceleration, acc)
-        assert np.allclose(e.covariance, 0.5 * (cov + cov.T), rtol=0.0, atol=1e-20)
+        assert np.allclose(e.covariance, sym, rtol=0.0, atol=1e-20)
+        F, _ = van_loan(2.5, 0.0, 0.0)
+        Q = process_noise(2.5, est.config.jerk_psd, est.config.velocity_psd)
+        assert np.allclose(state_of(e6), F @ np.concatenate([pos, vel, acc]), rtol=RTOL, atol=1e-8)
+        assert np.allclose(e6.covariance, F @ sym @ F.T + Q, rtol=RTOL, atol=1e-20)
         assert est.dv_scale == ((1.0, est.config.mass_fraction_sigma) if scale_state else (1.0, 0.0))
-        e, _ = est.step(6 * NS_PER_S, None, None, None)
-        assert np.allclose(e.velocity, vel + acc * 2.5, rtol=0.0, atol=1e-15)
         _, diags = est.step(6 * NS_PER_S, shear_at(3.7, [0.2, -0.1]), None, None)
         assert diags == [] and est.updates['/sensors/shear'] == 5
     with pytest.raises(ValueError, match='non-finite'):
