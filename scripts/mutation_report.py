@@ -14,7 +14,7 @@ otherwise keeps every earlier result). `--fresh-import GLOB` runs the matching m
 fresh pytest process: mutmut forks every mutant from a process that has already imported the code,
 so a function called at import time (e.g. a table built at module level) keeps its unmutated result
 and all its mutants "survive"; the fresh-process verdicts are kept in `fresh_import.json` in the
-work directory and take the place of mutmut's.
+work directory and take the place of mutmut's (`--fresh-tests` narrows the tests they run).
 Runs under `nice -n 19`: it is CPU-heavy and the machine is shared. Prints a Markdown table of
 killed / survived per module and the score; the equivalent
 mutants are listed with their reason in scripts/mutation_equivalent.txt (`name<TAB>reason`).
@@ -152,6 +152,8 @@ def main() -> int:
     ap.add_argument('--deselect', nargs='*', default=[], help='test node ids to leave out (slow statistical tests)')
     ap.add_argument('--rerun-survivors', action='store_true', help='run the surviving mutants again')
     ap.add_argument('--fresh-import', metavar='GLOB', help='run these mutants in fresh processes (import-time code)')
+    ap.add_argument('--fresh-tests', nargs='*', default=[],
+                    help='tests for --fresh-import (default: the run\'s selection), e.g. the ones that call that code')
     ap.add_argument('--max-children', type=int, default=1, help='parallel mutant runs')
     ap.add_argument('--report-only', action='store_true', help='tabulate the results of earlier runs')
     args = ap.parse_args()
@@ -167,7 +169,8 @@ def main() -> int:
         if not args.report_only:
             _refresh_tests(work)
         if args.fresh_import:
-            run_fresh_import(work, mutmut, args.fresh_import, args.tests or [f'tests/{package}'], args.deselect)
+            run_fresh_import(work, mutmut, args.fresh_import, args.fresh_tests or args.tests or [f'tests/{package}'],
+                             [] if args.fresh_tests else args.deselect)
         elif not args.report_only:
             names = []
             if args.rerun_survivors:
