@@ -265,7 +265,7 @@ def test_gate_reopening_resets_the_measured_axes_then_updates(topic, scale_state
     pair = (wrong, None) if topic == '/sensors/shear' else (None, wrong)
     e, diags = est.step(5 * NS_PER_S, *pair, None)
     (d,) = diags
-    assert d.level == Level.WARN and d.message == f'{topic}: gate reopened, axes reset'
+    assert d.level == Level.WARN and d.name == 'estimator' and d.message == f'{topic}: gate reopened, axes reset'
     assert d.values == {'topic': topic, 'consecutive_rejections': '2'}
     init = est.config.initial_covariance
     reset = P_pred.copy()
@@ -297,6 +297,11 @@ def test_gate_counts_only_consecutive_rejections():
         reasons += [d.message for d in diags]
     assert len(reasons) == 2 and all('innovation gate' in r for r in reasons)
     assert est.rejected == {'/sensors/shear': 2, '/sensors/range': 0, '/gnc/delta_v_cmd': 0}
+    # The second rejection in a row reopens; after it the count starts again from zero.
+    for k, xy, expected in ((5, [6.0, 0.0], 'gate reopened'), (6, [-6.0, 0.0], 'innovation gate'),
+                            (7, [-6.0, 0.0], 'gate reopened')):
+        _, diags = est.step(k * NS_PER_S, shear_at(float(k), xy), None, None)
+        assert len(diags) == 1 and expected in diags[0].message and diags[0].name == 'estimator', (k, diags)
 
 
 def test_gate_boundaries_are_the_configured_nis():
@@ -314,6 +319,15 @@ def test_gate_boundaries_are_the_configured_nis():
         d = math.sqrt(nis * (P[2, 2] + RANGE_VAR))
         est.step(1 * NS_PER_S, None, range_at(1.0, D + d), None)
         assert est.updates['/sensors/range'] == used
+
+
+def test_innovation_exactly_at_the_gate_is_used():
+    """Prior variance 0.25 m² (3σ 1.5 m) and sample variance 0.75 m² make S = I exactly: a shear
+    innovation (3, 4) m and a range innovation of 5 m have NIS exactly 25, the gate, and are used."""
+    est = at_rest(**{'initial.lateral_position_3sigma_m': 1.5, 'initial.longitudinal_position_3sigma_m': 1.5})
+    est.step(NS_PER_S, shear_at(1.0, [3.0, 4.0], var=0.75), range_at(1.0, D + 5.0, var=0.75), None)
+    assert est.last_nis == {'/sensors/shear': 25.0, '/sensors/range': 25.0}
+    assert est.updates == {'/sensors/shear': 1, '/sensors/range': 1}
 
 
 def test_plausibility_bounds_are_the_configured_ones():
