@@ -222,14 +222,20 @@ def test_sample_tagged_before_the_pending_burn_is_processed_before_it():
     assert np.allclose(e.covariance, e_ref.covariance, rtol=1e-7, atol=1e-24)
 
 
-def test_first_step_moves_the_initial_state_back_to_the_earliest_tag():
+@pytest.mark.parametrize('scale_state', [False, True])
+@pytest.mark.parametrize('earliest', [8.6, 0.0])
+def test_first_step_moves_the_initial_state_back_to_the_earliest_tag(earliest, scale_state):
     """The initial estimate describes the first tick (10 s); samples delivered with it are tagged
-    9 s and 8.6 s. The filter moves the state back to 8.6 s with the exact inverse transition, so
-    samples that agree with the initial motion have zero innovation and change nothing."""
+    9 s and `earliest` (0 s: exactly `gate.max_age_s` before the tick, still accepted). The filter
+    moves the state back to the earliest tag with the exact inverse transition, so samples that
+    agree with the initial motion have zero innovation and change nothing."""
     v = np.array([0.01, -0.02, 0.3])
-    est = Estimator(config(**{'initial.position_m': [0.0, 0.0, D], 'initial.velocity_mps': v.tolist()}))
+    est = Estimator(config(**{'initial.position_m': [0.0, 0.0, D], 'initial.velocity_mps': v.tolist(),
+                              'estimate_delta_v_scale': scale_state}))
+    assert est.last_nis == {}
     p10 = np.array([0.0, 0.0, D])
-    e, diags = est.step(10 * NS_PER_S, shear_at(9.0, (p10 - v)[:2]), range_at(8.6, (p10 - 1.4 * v)[2]), None)
+    back = 10.0 - earliest
+    e, diags = est.step(10 * NS_PER_S, shear_at(9.0, (p10 - v)[:2]), range_at(earliest, (p10 - back * v)[2]), None)
     assert diags == [] and est.updates == {'/sensors/shear': 1, '/sensors/range': 1}
     assert est.last_nis['/sensors/shear'] == pytest.approx(0.0, abs=1e-12)
     assert est.last_nis['/sensors/range'] == pytest.approx(0.0, abs=1e-12)
