@@ -4,6 +4,7 @@ form, a burn's effect on the mean and covariance against its linearisation, the 
 the first step's move back to an earlier tag, restore and the diagnostics' counters. Every sample
 here is tagged at its tick, so the published estimate is the filter state itself. Unit-level:
 milliseconds each."""
+import dataclasses
 import math
 
 import numpy as np
@@ -526,3 +527,23 @@ def test_a_burn_due_exactly_at_a_processed_tag_stays_pending():
     e, _ = est.step(13 * NS_PER_S, None, None, None)
     r, _ = ref.step(13 * NS_PER_S, None, None, None)
     assert np.allclose(e.velocity - r.velocity, dv_a + dv_b, rtol=0.0, atol=1e-7)
+
+
+def test_a_non_finite_tick_is_undone_and_reported():
+    """Validated inputs cannot make the estimate non-finite, so the guard is exercised with a
+    configuration no parameter file can give (an infinite jerk psd, bypassing validation): the
+    tick's sample makes the state NaN, the filter goes back to the state before the tick and
+    reports one ERROR."""
+    cfg = dataclasses.replace(config(**{'initial.position_m': [0.0, 0.0, D]}), jerk_psd=math.inf)
+    est = Estimator(cfg)
+    e, diags = est.step(NS_PER_S, shear_at(1.0, [0.1, 0.0]), range_at(1.0, D), None)
+    assert diags == [] and np.isfinite(e.covariance).all()
+    x1, P1, t1 = est.x.copy(), est.P.copy(), est.t_ns
+    with np.errstate(invalid='ignore', over='ignore'):      # inf · 0 in the transition, on purpose
+        _, diags = est.step(2 * NS_PER_S, shear_at(2.0, [0.1, 0.0]), None, None)
+    errors = [d for d in diags if d.level == Level.ERROR]
+    assert len(errors) == 1
+    (d,) = errors
+    assert (d.stamp_ns, d.name, d.message, d.values) == (2 * NS_PER_S, 'estimator',
+                                                         'non-finite estimate: tick discarded', {})
+    assert np.array_equal(est.x, x1) and np.array_equal(est.P, P1) and est.t_ns == t1
