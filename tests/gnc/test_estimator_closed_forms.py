@@ -547,3 +547,69 @@ def test_a_non_finite_tick_is_undone_and_reported():
     assert (d.stamp_ns, d.name, d.message, d.values) == (2 * NS_PER_S, 'estimator',
                                                          'non-finite estimate: tick discarded', {})
     assert np.array_equal(est.x, x1) and np.array_equal(est.P, P1) and est.t_ns == t1
+
+
+def embed10(m9: np.ndarray) -> np.ndarray:
+    m = np.zeros((10, 10))
+    m[:9, :9] = m9
+    return m
+
+
+def transition10(dt: float) -> np.ndarray:
+    """Van Loan's F for [p, v, a] with the Δv scale k held constant."""
+    F = embed10(van_loan(dt, 0.0, 0.0)[0])
+    F[9, 9] = 1.0
+    return F
+
+
+def test_burn_with_the_delta_v_scale_state_is_its_linearisation_then_updated():
+    """10 states: a burn acting at 11 s maps (x, P) by x ↦ x + g·k, P ↦ J P Jᵀ with g = ∂[p, v]/∂k
+    = [0, Δv, 0, 0] and J = I + g e_kᵀ, plus the burn noise (magnitude only: the mass error is k's
+    prior). A sample tagged 13 s commits it: the published estimate and k's row of P are that map,
+    carried 2 s, then the textbook update."""
+    est = at_rest(estimate_delta_v_scale=True, **{'initial.longitudinal_position_3sigma_m': 0.3})
+    est.step(10 * NS_PER_S, shear_at(10.0, [0.0, 0.0]), None, None)
+    x0, P0 = est.x.copy(), est.P.copy()
+    dv = np.array([4e-3, -3e-3, 1e-3])
+    est.step(11 * NS_PER_S, None, None, DeltaVCommand(10 * NS_PER_S, dv))
+    z = np.array([0.01, -0.004])
+    e, diags = est.step(13 * NS_PER_S, shear_at(13.0, z), None, None)
+    assert diags == []
+    cfg = est.config
+    F1, F2 = transition10(1.0), transition10(2.0)
+    Q1, Q2 = (embed10(process_noise(dt, cfg.jerk_psd, cfg.velocity_psd)) for dt in (1.0, 2.0))
+    x, P = F1 @ x0, F1 @ P0 @ F1.T + Q1
+    g = np.zeros(10)
+    g[3:6] = dv
+    J = np.eye(10) + np.outer(g, np.eye(10)[9])
+    x, P = x + g * x[9], J @ P @ J.T
+    P[3:6, 3:6] += burn_noise(cfg, dv, with_mass=False)
+    x, P = F2 @ x, F2 @ P @ F2.T + Q2
+    x, P, _ = textbook_update(x, P, selector([0, 1], 10), z, np.eye(2) * SHEAR_VAR)
+    assert np.allclose(state_of(e), x[:9], rtol=RTOL, atol=1e-8)
+    assert np.allclose(e.covariance, P[:9, :9], rtol=1e-8, atol=1e-20)
+    assert np.allclose(est.P[:, 9], P[:, 9], rtol=1e-8, atol=1e-20)
+    assert est.dv_scale[0] == pytest.approx(x[9], rel=1e-12)
+
+
+def test_a_learnt_delta_v_scale_scales_the_next_burn():
+    """After a burn whose velocity change the samples show 20 % larger than commanded, k has
+    moved off 1; the next burn then moves the mean by exactly k·Δv (velocity) and k·Δv·t
+    (position) against the same filter without that burn."""
+    est, ref = at_rest(estimate_delta_v_scale=True), at_rest(estimate_delta_v_scale=True)
+    dv1, dv2 = np.array([5e-3, 0.0, 0.0]), np.array([0.0, 4e-3, 0.0])
+    for k in range(1, 41):
+        burn = DeltaVCommand(4 * NS_PER_S, dv1) if k == 5 else None
+        # Truth: at rest until 5 s, then moving at 1.2·dv1.
+        xy = [1.2 * dv1[0] * max(0.0, k - 5.0), 0.0]
+        for f in (est, ref):
+            f.step(k * NS_PER_S, shear_at(float(k), xy, var=1e-6) if k not in (5, 6) else None, None, burn)
+    k_scale = est.dv_scale[0]
+    assert abs(k_scale - 1.0) > 0.05
+    e0, _ = est.step(41 * NS_PER_S, None, None, DeltaVCommand(40 * NS_PER_S, dv2))
+    r0, _ = ref.step(41 * NS_PER_S, None, None, None)
+    e, _ = est.step(44 * NS_PER_S, None, None, None)
+    r, _ = ref.step(44 * NS_PER_S, None, None, None)
+    assert np.array_equal(e0.velocity, r0.velocity)
+    assert np.allclose(e.velocity - r.velocity, k_scale * dv2, rtol=1e-9, atol=1e-15)
+    assert np.allclose(e.position - r.position, k_scale * dv2 * 3.0, rtol=1e-9, atol=1e-8)
