@@ -233,3 +233,42 @@ def test_error_curve_interpolates_linearly_and_is_scaled_to_its_best():
     assert np.allclose(b.sigma_3_m / a.sigma_3_m, 1.5, rtol=1e-12, atol=0.0)
     model = ConservativeShearModel(ShearConfig.from_params(validate(SHEAR_PARAMS, {'conservative.best_sigma_3_m': 0.45})))
     assert np.array_equal(model.curve.sigma_3_m, b.sigma_3_m)
+
+
+def test_shear_sample_is_the_hermite_interpolant_between_the_bracketing_ticks():
+    """Truth ticks with stepping positions and zero velocities (a motion no constant-acceleration
+    extrapolation reproduces): the sample is p_k + (p_{k+1} − p_k)(3u² − 2u³) at its true
+    instant, so the two ticks around it must still be held when it is delivered (1 to 2 s later)."""
+    cfg = ShearConfig.from_params(validate(SHEAR_PARAMS, {}))
+    sensor = ShearSensor(cfg, np.random.default_rng(3))
+    assert sensor.config is cfg
+    timing_twin, error_twin = np.random.default_rng(3).spawn(2)
+    timer = SampleTimer(cfg.timing, timing_twin)
+    curve = load_conservative_curve(0.30)
+    checked = 0
+    for k in range(8):
+        m = sensor.observe(*tick(k, [0.1 * k, -0.05 * k, 3.88e7], np.zeros(3), np.zeros(3)))
+        s = timer.poll(float(k))
+        if s is None:
+            continue
+        k0 = math.floor(s.true_time_s)
+        u = s.true_time_s - k0
+        true_xy = np.array([0.1, -0.05]) * (k0 + 3 * u * u - 2 * u ** 3)
+        sigma = curve.sigma_3_at(float(np.hypot(*true_xy))) / 3.0
+        assert np.allclose(m.shear, true_xy + sigma * error_twin.standard_normal(2), rtol=0.0, atol=1e-12)
+        checked += 1
+    assert checked == 6
+
+
+def test_image_model_is_built_from_the_sensor_config(monkeypatch):
+    """`sensor_model: image` builds the LOWFS image chain with this sensor's configuration (a
+    stand-in records it here: the real chain builds its image library, which takes minutes)."""
+    import starshade_sensing.lowfs.sensor as lowfs_sensor
+
+    class StandIn:
+        def __init__(self, config):
+            self.config = config
+    monkeypatch.setattr(lowfs_sensor, 'ImageShearModel', StandIn)
+    cfg = ShearConfig.from_params(validate(SHEAR_PARAMS, {'sensor_model': 'image'}))
+    sensor = ShearSensor(cfg, np.random.default_rng(0))
+    assert isinstance(sensor.model, StandIn) and sensor.model.config is cfg
