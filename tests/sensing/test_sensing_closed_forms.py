@@ -272,3 +272,21 @@ def test_image_model_is_built_from_the_sensor_config(monkeypatch):
     cfg = ShearConfig.from_params(validate(SHEAR_PARAMS, {'sensor_model': 'image'}))
     sensor = ShearSensor(cfg, np.random.default_rng(0))
     assert isinstance(sensor.model, StandIn) and sensor.model.config is cfg
+
+
+def test_range_sample_is_the_hermite_interpolant_between_the_bracketing_ticks():
+    """As for the shear: z stepping 10 m per tick with zero velocity, no range noise."""
+    cfg = RangeConfig.from_params(validate(RANGE_PARAMS, {'sigma_3_m': 0.0}))
+    sensor = RangeSensor(cfg, np.random.default_rng(4))
+    timer = SampleTimer(cfg.timing, np.random.default_rng(4).spawn(2)[0])
+    checked = 0
+    for k in range(8):
+        m = sensor.observe(*tick(k, [0.0, 0.0, 3.88e7 + 10.0 * k], np.zeros(3), np.zeros(3)))
+        s = timer.poll(float(k))
+        if s is None:
+            continue
+        k0 = math.floor(s.true_time_s)
+        u = s.true_time_s - k0
+        assert m.range_m == pytest.approx(3.88e7 + 10.0 * (k0 + 3 * u * u - 2 * u ** 3), abs=1e-7)
+        checked += 1
+    assert checked == 6
