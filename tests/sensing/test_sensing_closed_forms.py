@@ -290,3 +290,22 @@ def test_range_sample_is_the_hermite_interpolant_between_the_bracketing_ticks():
         assert m.range_m == pytest.approx(3.88e7 + 10.0 * (k0 + 3 * u * u - 2 * u ** 3), abs=1e-7)
         checked += 1
     assert checked == 6
+
+
+def test_truth_history_is_exact_for_cubic_motion_on_any_tick_spacing():
+    """The cubic Hermite interpolant reproduces a cubic exactly whatever the tick spacing (here
+    0.4 s, so the h factors on the velocities matter), in every interval including the last."""
+    c0, c1, c2, c3 = np.array([0.3, -0.2, 1e3]), np.array([0.5, 0.2, -0.1]), np.array([0.3, -0.2, 0.1]), 0.7
+
+    def pos(t):
+        return c0 + c1 * t + c2 * t ** 2 + c3 * t ** 3
+    hist = TruthHistory(span_s=10.0)
+    for k in range(4):
+        t = 0.4 * k
+        hist.add(*tick(t, pos(t), c1 + 2 * c2 * t + 3 * c3 * t ** 2, 2 * c2 + 6 * c3 * t))
+    for t in (0.1, 0.5, 0.95, 1.1):
+        assert np.allclose(hist.position_at(t), pos(t), rtol=0.0, atol=1e-12), t
+    two = TruthHistory(span_s=10.0)
+    for t in (0.0, 0.4):
+        two.add(*tick(t, pos(t), c1 + 2 * c2 * t + 3 * c3 * t ** 2, 2 * c2 + 6 * c3 * t))
+    assert np.allclose(two.position_at(0.3), pos(0.3), rtol=0.0, atol=1e-12)
