@@ -201,6 +201,13 @@ def test_two_burns_in_one_step_each_book_their_own_share():
         return m0 - ma * (min(tau, 10.6) - 10.1) - mb * max(0.0, min(tau, 10.8) - 10.3)
     want_b = quad(lambda tau: b.forces[8] / mass(tau), 10.3, 10.8, points=[10.6], epsabs=0.0, epsrel=1e-13)[0]
     assert np.linalg.norm(b.delta_v) == pytest.approx(want_b, rel=1e-10)
+    # Δr over the step is the sum over its parts: over [10, 10.5] and [10.5, 11] (each cut into
+    # several intervals by the starts and ends), Δr = Δr₁ + Δv₁·0.5 s + Δr₂.
+    a2, b2 = single_thruster_burn(model, 0, 10.1, 0.5), single_thruster_burn(model, 8, 10.3, 0.5)
+    _, dr, _ = ThrusterModel.integrate([a, b], 10.0, 11.0, still, m0)
+    dv1, dr1, used1 = ThrusterModel.integrate([a2, b2], 10.0, 10.5, still, m0)
+    _, dr2, _ = ThrusterModel.integrate([a2, b2], 10.5, 11.0, still, m0 - used1)
+    assert np.allclose(dr, dr1 + 0.5 * dv1 + dr2, rtol=1e-12, atol=0.0)
 
 
 def test_a_spinning_body_turns_the_impulse():
