@@ -127,7 +127,8 @@ def test_schedule_draws_delay_magnitudes_and_tilts_in_order():
     """The per-burn errors are, in this order, one normal for the delay, 16 for the magnitudes and
     32 for the tilts (rebuilt from a generator with the same seed); commands below the true
     minimum on-time do not fire and use no propellant."""
-    cfg = default_config(**{'thrusters.delay_3sigma_s': 0.15, 'thrusters.magnitude_variation_3sigma': 0.03})
+    cfg = default_config(**{'thrusters.delay_3sigma_s': 0.15, 'thrusters.magnitude_variation_3sigma': 0.03,
+                            'thrusters.angle_variation_3sigma_deg': 0.3})
     model = ThrusterModel(cfg)
     on = np.zeros(N_THRUSTERS)
     on[[0, 5, 9]] = [0.2, 0.004, 0.3]
@@ -144,6 +145,14 @@ def test_schedule_draws_delay_magnitudes_and_tilts_in_order():
     assert burn.mass_flow[5] == 0.0 and burn.mass_flow[0] == pytest.approx(burn.forces[0] / isp_g0, rel=1e-15)
     assert burn.total_propellant_kg == pytest.approx((burn.forces[0] * 0.2 + burn.forces[9] * 0.3) / isp_g0, rel=1e-14)
     assert model.schedule(100.0, np.full(N_THRUSTERS, 0.004), np.random.default_rng(8)) is None
+    # The tilts are the next 32 normals: each direction turned by exactly |tilt| (an exact rotation).
+    tilts = cfg.angle_variation_sigma_rad * twin.standard_normal((N_THRUSTERS, 2))
+    turned = np.degrees(np.arccos(np.clip(np.sum(burn.directions * np.array(cfg.true_directions), axis=1), -1, 1)))
+    assert np.allclose(turned, np.degrees(np.linalg.norm(tilts, axis=1)), rtol=1e-6, atol=1e-9)
+    # The true minimum on-time itself fires.
+    at_min = np.zeros(N_THRUSTERS)
+    at_min[3] = cfg.min_on_time_s
+    assert model.schedule(100.0, at_min, np.random.default_rng(8)).on_times[3] == cfg.min_on_time_s
     # The delay never goes negative: thrust cannot start before the command.
     hasty = ThrusterModel(default_config(**{'thrusters.delay_s': 0.0, 'thrusters.delay_3sigma_s': 0.3}))
     starts = [hasty.schedule(5.0, on, np.random.default_rng(s)).start_s for s in range(20)]
