@@ -230,3 +230,35 @@ def test_a_spinning_body_turns_the_impulse():
     tau = 10.2 + (np.arange(2000) + 0.5) / 2000 * 0.7
     want = burn.forces[2] * (spin.matrices(tau) @ burn.directions[2]).mean(axis=0) * 0.7 / m0
     assert np.allclose(dv, want, rtol=1e-6, atol=0.0)
+
+
+def test_rk4_step_matches_a_tight_integration_of_the_same_field():
+    """Strong, curved field (the Earth at 1000 km: GM/d³ = 4e-4 s⁻², its tidal term over 1 km
+    ~0.4 m/s²) with a velocity along every axis: one RK4 step against DOP853 at rtol 1e-13 on the
+    same acceleration function. RK4's own error here is ~(GM/d³)^{5/2}·|ρ|/120 ≈ 3e-8 m; a wrong
+    stage (e.g. x − ½v instead of x + ½v) errs by ~GM/d³·|v|/6 ≈ 7e-5 m."""
+    from scipy.integrate import solve_ivp
+    d = np.array([[0.0, 0.0, 1.0e6]])
+    row = pack_rows(d[None], np.array([GM_EARTH]), np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]))[0].tolist()
+    accel = RelativeAccel(1, 0, 0.0, 0.0)
+    state = (800.0, -600.0, 300.0, 1.0, -0.7, 0.4)
+
+    def rhs(_, s):
+        return [*s[3:], *accel(row, s[0], s[1], s[2], 0.0)]
+    ref = solve_ivp(rhs, (0.0, 1.0), state, method='DOP853', rtol=1e-13, atol=1e-12).y[:, -1]
+    out = np.array(accel.rk4([row] * 3, state, 0.0))
+    assert np.allclose(out[:3], ref[:3], rtol=0.0, atol=1e-6)
+    assert np.allclose(out[3:], ref[3:], rtol=0.0, atol=1e-6)
+
+
+def test_quaternion_has_a_non_negative_scalar_part_and_the_matrix_rotation():
+    """quaternion(t) is the rotation of matrices(t) (scipy's conversion, a second method), with
+    the sign chosen so that w ≥ 0."""
+    from scipy.spatial.transform import Rotation
+    att = PrescribedAttitude(math.radians(2.0), math.radians(1.0), math.radians(4.0), 0.3, -1.1)
+    for t in np.linspace(0.0, 200.0, 41):
+        q = att.quaternion(float(t))
+        want = Rotation.from_matrix(att.matrices(float(t))).as_quat()
+        want = want if want[3] >= 0.0 else -want
+        assert q[3] >= 0.0
+        assert np.allclose(q, want, rtol=0.0, atol=1e-12), t
