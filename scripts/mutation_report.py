@@ -95,8 +95,13 @@ def _results(work: Path, mutmut: str) -> dict[str, str]:
                           check=True).stdout
     results = {m.group(1): m.group(2) for m in map(RESULT.match, text.splitlines()) if m}
     fresh = work / 'fresh_import.json'
-    if fresh.is_file():
-        results.update(json.loads(fresh.read_text()))
+    verdicts = json.loads(fresh.read_text()) if fresh.is_file() else {}
+    pattern_file = work / 'fresh_import_glob.txt'
+    if pattern_file.is_file():
+        # mutmut's verdicts on import-time code are void: not run until a fresh process ran them.
+        pattern = pattern_file.read_text().strip()
+        results.update({n: 'not checked' for n in results if fnmatch.fnmatch(n, pattern)})
+    results.update(verdicts)
     return results
 
 
@@ -105,6 +110,7 @@ def run_fresh_import(work: Path, mutmut: str, pattern: str, tests: list[str], de
     first import on) and record killed / survived in fresh_import.json."""
     fresh = work / 'fresh_import.json'
     verdicts = json.loads(fresh.read_text()) if fresh.is_file() else {}
+    (work / 'fresh_import_glob.txt').write_text(pattern + '\n')
     names = [n for n in _results(work, mutmut) if fnmatch.fnmatch(n, pattern) and n not in verdicts]
     env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
     env['PYTHONPATH'] = 'src'
