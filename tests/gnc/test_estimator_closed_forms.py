@@ -311,6 +311,16 @@ def test_gate_counts_only_consecutive_rejections():
         assert len(diags) == 1 and expected in diags[0].message and diags[0].name == 'estimator', (k, diags)
 
 
+@pytest.mark.parametrize('topic', ['/sensors/shear', '/sensors/range'])
+def test_a_first_sample_beyond_the_gate_is_rejected_not_reopened(topic):
+    """The count of rejections in a row starts at zero: with `gate.reopen_after` 2, the very first
+    sample beyond the gate is rejected."""
+    est = at_rest(**{'gate.reopen_after': 2})
+    pair = (shear_at(1.0, [3.0, 0.0]), None) if topic == '/sensors/shear' else (None, range_at(1.0, D + 9e3))
+    _, diags = est.step(NS_PER_S, *pair, None)
+    assert [d.values['reason'][:15] for d in diags] == ['innovation gate']
+
+
 def test_gate_boundaries_are_the_configured_nis():
     """A shear innovation with NIS just below `gate.nis_shear` is used, just above it rejected;
     likewise for range with `gate.nis_range` (set different from the shear gate)."""
@@ -482,29 +492,31 @@ def test_every_diagnostic_is_stamped_with_its_tick():
 
 
 def test_burn_learnt_after_the_filter_passed_it_is_applied_first_with_its_shift():
-    """A command that reaches the filter late (thrust at 9.5 s, filter already at 10.5 s) is
-    applied at the filter time with the motion it caused since (position Δv·1 s, P_pp += Qb,
-    P_pv += Qb, P_vv += Qb), before the sample processed with it (tagged 10.4 s, within the late
-    tolerance, outside the burn window [9.3, 10.3] s); then the estimate is predicted to 11 s."""
+    """A command that reaches the filter late (thrust at 9.5 s, filter already at 10.7 s) is
+    applied at the filter time with the motion it caused in the 1.2 s since (position Δv·1.2 s,
+    P_pp += 1.44 Qb, P_pv += 1.2 Qb, P_vv += Qb), before the sample processed with it (tagged
+    10.6 s, within the late tolerance, outside the burn window [9.3, 10.3] s); then the estimate
+    is predicted to 11 s."""
     est = at_rest()
     est.step(1 * NS_PER_S, shear_at(1.0, [0.0, 0.0]), range_at(1.0, D), None)
-    est.step(10_500_000_000, None, range_at(10.5, D), None)
+    est.step(10_700_000_000, None, range_at(10.7, D), None)
     x0, P0 = est.x.copy(), est.P.copy()
     dv = np.array([3e-3, 1e-3, 0.0])
     z = np.array([0.01, 0.004])
-    e, diags = est.step(11 * NS_PER_S, shear_at(10.4, z), None, DeltaVCommand(8_500_000_000, dv))
+    e, diags = est.step(11 * NS_PER_S, shear_at(10.6, z), None, DeltaVCommand(8_500_000_000, dv))
     assert diags == [] and est.updates['/sensors/shear'] == 2
     qb = burn_noise(est.config, dv, with_mass=True)
+    since = 1.2
     x, P = x0.copy(), P0.copy()
-    x[0:3] += dv * 1.0
+    x[0:3] += dv * since
     x[3:6] += dv
-    P[0:3, 0:3] += qb
-    P[0:3, 3:6] += qb
-    P[3:6, 0:3] += qb
+    P[0:3, 0:3] += qb * since ** 2
+    P[0:3, 3:6] += qb * since
+    P[3:6, 0:3] += qb * since
     P[3:6, 3:6] += qb
     x, P, _ = textbook_update(x, P, selector([0, 1]), z, np.eye(2) * SHEAR_VAR)
-    F, _ = van_loan(0.5, 0.0, 0.0)
-    Q = process_noise(0.5, est.config.jerk_psd, est.config.velocity_psd)
+    F, _ = van_loan(0.3, 0.0, 0.0)
+    Q = process_noise(0.3, est.config.jerk_psd, est.config.velocity_psd)
     assert np.allclose(state_of(e), F @ x, rtol=RTOL, atol=1e-8)
     assert np.allclose(e.covariance, F @ P @ F.T + Q, rtol=1e-8, atol=1e-20)
 
