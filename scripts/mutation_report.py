@@ -157,6 +157,7 @@ def main() -> int:
     ap.add_argument('--tests', nargs='*', default=[], help='test files to run (default: tests/<package>)')
     ap.add_argument('--deselect', nargs='*', default=[], help='test node ids to leave out (slow statistical tests)')
     ap.add_argument('--rerun-survivors', action='store_true', help='run the surviving mutants again')
+    ap.add_argument('--mutants', nargs='*', default=[], metavar='GLOB', help='run only these mutants (mutmut globs)')
     ap.add_argument('--fresh-import', metavar='GLOB', help='run these mutants in fresh processes (import-time code)')
     ap.add_argument('--fresh-tests', nargs='*', default=[],
                     help='tests for --fresh-import (default: the run\'s selection), e.g. the ones that call that code')
@@ -178,12 +179,12 @@ def main() -> int:
             run_fresh_import(work, mutmut, args.fresh_import, args.fresh_tests or args.tests or [f'tests/{package}'],
                              [] if args.fresh_tests else args.deselect)
         elif not args.report_only:
-            names = []
+            names = list(args.mutants)
             if args.rerun_survivors:
                 names = [name for name, status in _results(work, mutmut).items()
                          if status == 'survived' and name not in equivalent]
             env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
-            if names or not args.rerun_survivors:
+            if names or not (args.rerun_survivors or args.mutants):
                 subprocess.run(['nice', '-n', '19', mutmut, 'run', '--max-children', str(args.max_children), *names],
                                cwd=work, env=env, check=False, stdout=sys.stderr)
         for row in report(package, _results(work, mutmut), equivalent):
