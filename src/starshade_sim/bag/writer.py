@@ -22,8 +22,11 @@ scenario epoch in metadata.yaml's `custom_data` (rosbag2's string map, read from
 from __future__ import annotations
 
 import contextlib
+import itertools
 import shutil
 import sqlite3
+import struct
+from collections import defaultdict
 from io import BytesIO
 from pathlib import Path
 from typing import Any
@@ -32,7 +35,7 @@ import yaml
 from mcap.reader import make_reader
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
+from rosbags.rosbag2.storage_mcap import Channel, McapWriter, PendingChunk, write_channel, write_string
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.typesys import Stores, get_typestore
 
@@ -48,6 +51,18 @@ _INFINITE = QosTime(9223372036, 854775807)
 # QOS_DEPTH, volatile, automatic liveliness.
 GRAPH_QOS = Qos(QosHistory.KEEP_LAST, QOS_DEPTH, QosReliability.RELIABLE, QosDurability.VOLATILE, _INFINITE,
                 _INFINITE, QosLiveliness.AUTOMATIC, _INFINITE, False)
+
+
+# mcap records (opcode, record length, then the fields): a message (channel id, sequence, log time,
+# publish time, then the data), the head of a chunk (start, end, uncompressed size, CRC 0, the
+# compression's name length; then the name, the compressed size and the data) and the head of a
+# message index (channel id, byte length of its (log time, offset) pairs).
+_MESSAGE = struct.Struct('<BQHIQQ')
+_MESSAGE_FIELDS = _MESSAGE.size - 9
+_CHUNK_HEAD = struct.Struct('<BQQQQII')
+_MESSAGE_INDEX_HEAD = struct.Struct('<BQHI')
+_U64 = struct.Struct('<Q')
+_CHUNK_BYTES = 2**20         # rosbags' chunk size: a chunk closes once it holds more
 
 
 def _jazzy_metadata(metadata: str) -> str:
@@ -70,6 +85,57 @@ class _JazzyMcapWriter(McapWriter):
         self.channel_stats[connection.id] = 0
         write_channel(self.chunk.bio, self.channels[-1], self.schemas)
 
+    def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
+        """Append a message record to the open chunk. The bytes are rosbags' own; the record is
+        framed by one `struct` pack instead of six small writes (a 6 h in-process run writes
+        260 000 messages)."""
+        chunk = self.chunk
+        bio = chunk.bio
+        if timestamp < chunk.message_start_time:
+            chunk.message_start_time = timestamp
+            self.message_start_time = min(timestamp, self.message_start_time)
+        if timestamp > chunk.message_end_time:
+            chunk.message_end_time = timestamp
+            self.message_end_time = max(timestamp, self.message_end_time)
+        self.channel_stats[connection.id] += 1
+        chunk.msgs[connection.id].append((timestamp, bio.tell()))
+        bio.write(_MESSAGE.pack(0x05, _MESSAGE_FIELDS + len(data), connection.id, 0, timestamp, timestamp))
+        bio.write(data)
+        if bio.tell() > _CHUNK_BYTES:
+            self.close_chunk()
+
+    def close_chunk(self) -> None:
+        """Write the open chunk, its message indices and (kept for the summary) its chunk index
+        record: the bytes rosbags writes, each message index packed at once rather than two
+        writes per message."""
+        chunk = self.chunk
+        raw = chunk.bio.getvalue()
+        compressed = self.compressor(raw)
+        compression = self.compression.encode()
+        chunk_start = self.bio.tell()
+        self.bio.write(_CHUNK_HEAD.pack(0x06, 40 + len(compression) + len(compressed), chunk.message_start_time,
+                                        chunk.message_end_time, len(raw), 0, len(compression)))
+        self.bio.write(compression)
+        self.bio.write(_U64.pack(len(compressed)))
+        self.bio.write(compressed)
+        chunk_end = self.bio.tell()
+        offsets = []
+        for cid, msgs in chunk.msgs.items():
+            offsets.append((cid, self.bio.tell()))
+            entries = list(itertools.chain.from_iterable(msgs))
+            self.bio.write(_MESSAGE_INDEX_HEAD.pack(0x07, 6 + 8 * len(entries), cid, 8 * len(entries)))
+            self.bio.write(struct.pack(f'<{len(entries)}Q', *entries))
+        index = BytesIO()
+        index.write(struct.pack('<QQQQI', chunk.message_start_time, chunk.message_end_time, chunk_start,
+                                chunk_end - chunk_start, 10 * len(offsets)))
+        for cid, offset in offsets:
+            index.write(struct.pack('<HQ', cid, offset))
+        index.write(struct.pack('<QI', self.bio.tell() - chunk_end, len(compression)))
+        index.write(compression)
+        index.write(struct.pack('<QQ', len(compressed), len(raw)))
+        self.chunks.append(index)
+        self.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+
     def close(self, version: int, metadata: str) -> None:
         """Close, with the distro rosbag2 Jazzy records."""
         super().close(version, _jazzy_metadata(metadata))
@@ -88,6 +154,16 @@ class _JazzyWriter(Writer):
         super().__init__(*args, **kwargs)
         self.STORAGE_PLUGINS = {**self.STORAGE_PLUGINS, StoragePlugin.MCAP: _JazzyMcapWriter,
                                 StoragePlugin.SQLITE3: _JazzySqlite3Writer}
+
+    def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
+        """Hand one message to the storage and count it. rosbags' own `write` first searches the
+        connection list for the connection (BagWriter only passes its own) and compresses per
+        message in a mode BagWriter never sets."""
+        assert self.storage is not None, 'the bag is not open'
+        self.storage.write(connection, timestamp, data)
+        self.counts[connection.id] += 1
+        self.min_timestamp = min(self.min_timestamp, timestamp)
+        self.max_timestamp = max(self.max_timestamp, timestamp)
 
     def close(self) -> None:
         super().close()

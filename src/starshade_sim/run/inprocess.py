@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from starshade_gnc.config import AllocatorConfig, ControllerConfig, EstimatorConfig
-from starshade_msgs_py import jsonio
+from starshade_msgs_py import cdr, jsonio
 from starshade_msgs_py.decode import published_estimate
 from starshade_msgs_py.interfaces import EstimatorCore
 from starshade_msgs_py.params import component_rng
@@ -41,7 +41,7 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
                   observer: Callable[[Truth, StateEstimate, DeltaVCommand, EstimatorCore], None] | None = None,
                   stop: StopRequest | None = None) -> dict[str, Any]:
     """Run the lockstep loop without DDS. With `bag_path`, every message the nodes would publish
-    is serialised with rclpy and written to a rosbag2 bag. `observer(truth, estimate, command,
+    is encoded to CDR and written to a rosbag2 bag. `observer(truth, estimate, command,
     estimator)` is called every tick with the truth at the tick, the published estimate, the
     controller's command and the estimator core (e.g. its `last_nis`), for analyses that need more
     than the summary; it must not change them. Returns the run's statistics. Once `stop` (set by
@@ -141,43 +141,36 @@ def _statistics(stats: RunStats, setup: RunSetup, env, recorder, wall0: float) -
 
 
 class _InProcessRecorder:
-    """Serialises exactly what each node would publish at this tick, in the order they would,
-    stamped in ROS time from `epoch_ns` (the nodes' `epoch_ros_ns`), as the recorder logs it."""
+    """Writes exactly the bytes each node would publish at this tick, in the order they would,
+    stamped in ROS time from `epoch_ns` (the nodes' `epoch_ros_ns`), as the recorder logs it:
+    encoded by `starshade_msgs_py.cdr` (the bytes rclpy's serializer writes for the node shells'
+    messages, without building them), so that a bag needs no ROS either."""
 
     def __init__(self, path: Path, storage: str, epoch_ns: int):
-        # Imported here, not at the top: an in-process run without a bag (every Monte Carlo
-        # run) needs no ROS at all.
-        from rclpy.serialization import serialize_message  # noqa: PLC0415
-
-        from starshade_ros import messages as ros  # noqa: PLC0415
-        self.ros = ros
-        self.serialize = serialize_message
         self.epoch_ns = epoch_ns
         self.writer = BagWriter(path, storage, epoch_ns=epoch_ns)
-
-    def _w(self, topic: str, log_ns: int, msg) -> None:
-        self.writer.write(topic, log_ns, self.serialize(msg))
+        self._write = self.writer.write
 
     def tick(self, t_ns, truth, shear, range_, attitude, estimate, command, thrusters,
              diagnostics: tuple[list[Diagnostic], ...]) -> None:
-        r, epoch = self.ros, self.epoch_ns
+        w, epoch = self._write, self.epoch_ns
         log_ns = to_ros_ns(t_ns, epoch)      # the recorder logs each message at its tick's /clock
-        self._w('/clock', log_ns, r.clock_msg(t_ns, epoch))
-        self._w('/truth/telescope', log_ns, r.telescope_msg(truth.telescope, epoch))
-        self._w('/truth/relative', log_ns, r.relative_msg(truth.relative, epoch))
-        self._w('/truth/relative_accel', log_ns, r.accel_msg(truth.relative_accel, epoch))
-        self._w('/truth/attitude', log_ns, r.attitude_msg(truth.attitude, epoch))
-        self._w('/sensors/shear', log_ns, r.shear_msg(shear, t_ns, epoch))
-        self._w('/sensors/range', log_ns, r.range_msg(range_, t_ns, epoch))
-        self._w('/sensors/attitude', log_ns, r.attitude_msg(attitude, epoch))
-        odom, accel = r.estimate_msgs(estimate, epoch)
-        self._w('/gnc/estimate', log_ns, odom)
-        self._w('/gnc/accel_estimate', log_ns, accel)
-        self._w('/gnc/delta_v_cmd', log_ns, r.delta_v_msg(command, epoch))
-        self._w('/gnc/thruster_cmd', log_ns, r.thruster_msg(thrusters, epoch))
+        w('/clock', log_ns, cdr.clock_cdr(t_ns, epoch))
+        w('/truth/telescope', log_ns, cdr.telescope_cdr(truth.telescope, epoch))
+        w('/truth/relative', log_ns, cdr.relative_cdr(truth.relative, epoch))
+        w('/truth/relative_accel', log_ns, cdr.accel_cdr(truth.relative_accel, epoch))
+        w('/truth/attitude', log_ns, cdr.attitude_cdr(truth.attitude, epoch))
+        w('/sensors/shear', log_ns, cdr.shear_cdr(shear, t_ns, epoch))
+        w('/sensors/range', log_ns, cdr.range_cdr(range_, t_ns, epoch))
+        w('/sensors/attitude', log_ns, cdr.attitude_cdr(attitude, epoch))
+        odometry, accel = cdr.estimate_cdrs(estimate, epoch)
+        w('/gnc/estimate', log_ns, odometry)
+        w('/gnc/accel_estimate', log_ns, accel)
+        w('/gnc/delta_v_cmd', log_ns, cdr.delta_v_cdr(command, epoch))
+        w('/gnc/thruster_cmd', log_ns, cdr.thruster_cdr(thrusters, epoch))
         for diags in diagnostics:
             if diags:
-                self._w('/diagnostics', log_ns, r.diagnostics_msg(diags, t_ns, epoch))
+                w('/diagnostics', log_ns, cdr.diagnostics_cdr(diags, t_ns, epoch))
 
     def close(self) -> None:
         self.writer.close()

@@ -5,9 +5,14 @@ recorded profile."""
 import contextlib
 import sqlite3
 
+import numpy as np
 import yaml
+from mcap.reader import make_reader
+from rosbags.rosbag2 import Writer
+from rosbags.rosbag2.storage_mcap import McapWriter
 
 from starshade_msgs_py.topics import ALL_TOPICS, QOS_DEPTH
+from starshade_sim.bag import writer as bag_writer
 from starshade_sim.bag.reader import mcap_channel_metadata, open_bag
 from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.scenario import load_scenario
@@ -57,3 +62,29 @@ def test_replay_uses_the_recorded_profile(tmp_path):
         qos = recorded_qos(bag.qos['/truth/relative'])
     assert (qos.history, qos.depth, qos.reliability, qos.durability) == (
         HistoryPolicy.KEEP_LAST, QOS_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
+
+
+def test_fast_mcap_writing_writes_rosbags_bytes(tmp_path, monkeypatch):
+    """BagWriter's own message and chunk framing write the very bytes rosbags' writer writes
+    (compared with rosbags' methods put back): several chunks, every topic, log times out of
+    order and repeated, empty and odd-sized payloads."""
+    rng = np.random.default_rng(5)
+    topics = [t.name for t in ALL_TOPICS]
+    messages = [(topics[int(rng.integers(len(topics)))], int(rng.integers(0, 10**12)),
+                 rng.bytes(int(rng.integers(0, 900)))) for _ in range(6000)]
+
+    def write(path):
+        with bag_writer.BagWriter(path) as w:
+            for topic, t_ns, raw in messages:
+                w.write(topic, t_ns, raw)
+        return path
+
+    ours = write(tmp_path / 'ours' / 'bag')
+    monkeypatch.setattr(bag_writer._JazzyMcapWriter, 'write', McapWriter.write)
+    monkeypatch.setattr(bag_writer._JazzyMcapWriter, 'close_chunk', McapWriter.close_chunk)
+    monkeypatch.setattr(bag_writer._JazzyWriter, 'write', Writer.write)
+    theirs = write(tmp_path / 'theirs' / 'bag')
+    with open(ours / 'bag.mcap', 'rb') as f:
+        assert len(make_reader(f).get_summary().chunk_indexes) >= 3
+    assert (ours / 'bag.mcap').read_bytes() == (theirs / 'bag.mcap').read_bytes()
+    assert (ours / 'metadata.yaml').read_text() == (theirs / 'metadata.yaml').read_text()
