@@ -40,8 +40,8 @@ from starshade_msgs_py.types import (
 
 from .attitude import PrescribedAttitude
 from .config import EnvConfig
-from .ephemeris import AU_M, BODIES, EARTH, GM, SUN, EphemerisTable
-from .orbit import TelescopeOrbit, lissajous_initial_state, rotating_frame
+from .ephemeris import AU_M, BODIES, EARTH, GM, SUN, shared_table
+from .orbit import lissajous_initial_state, rotating_frame, shared_orbit
 from .relative_dynamics import ROW_BODY, RelativeAccel, State, differential_gravity, pack_rows
 from .srp import flat_plate_force
 from .thrusters import Burn, ThrusterModel
@@ -74,11 +74,13 @@ class Environment:
         self.config = config
         self._rng = rng
         cfg = config
-        self._table = EphemerisTable(cfg.epoch_tdb_jd, cfg.ephemeris_step_s, span_s=2 * CHUNK_S)
+        # The ephemeris table and the telescope orbit depend on the scenario, not on the run's
+        # dispersions: the process's shared ones (a Monte Carlo worker builds them once).
+        self._table = shared_table(cfg.epoch_tdb_jd, cfg.ephemeris_step_s)
         r0, v0 = lissajous_initial_state(cfg.epoch_tdb_jd, cfg.orbit_ax_m, cfg.orbit_az_m,
                                          cfg.orbit_inplane_phase_rad, cfg.orbit_outofplane_phase_rad)
-        self._orbit = TelescopeOrbit(self._table, r0, v0, cfg.telescope_area_to_mass_m2_kg,
-                                     cfg.telescope_srp_coefficient, cfg.pressure_1au_n_m2, chunk_s=CHUNK_S)
+        self._orbit = shared_orbit(cfg.epoch_tdb_jd, cfg.ephemeris_step_s, r0, v0, cfg.telescope_area_to_mass_m2_kg,
+                                   cfg.telescope_srp_coefficient, cfg.pressure_1au_n_m2, chunk_s=CHUNK_S)
         self._attitude = PrescribedAttitude(cfg.spin_rate_rad_s, cfg.axis_offset_rad, cfg.precession_rate_rad_s,
                                             cfg.spin_phase_rad, cfg.precession_phase_rad)
         self._thrusters = ThrusterModel(cfg)

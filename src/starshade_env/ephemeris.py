@@ -15,6 +15,8 @@ when asked for a later time.
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import de421
 import numpy as np
 from jplephem import Ephemeris
@@ -111,3 +113,14 @@ class EphemerisTable:
         h11 = ((s3 - s2) * h)[:, None, None]
         out: np.ndarray = h00 * self._pos[k] + h10 * self._vel[k] + h01 * self._pos[k + 1] + h11 * self._vel[k + 1]
         return out[0] if scalar else out
+
+
+@lru_cache(maxsize=8)
+def shared_table(epoch_tdb_jd: float, step_s: float = 360.0) -> EphemerisTable:
+    """The table of (`epoch_tdb_jd`, `step_s`) for the whole process, shared by every environment built
+    with them, so that a Monte Carlo worker evaluates each node once for all its runs.
+
+    Sharing cannot change a run: a node's value is jplephem's at its time whichever run first
+    asked for it and however the table grew (tested), and a table is only ever appended to.
+    """
+    return EphemerisTable(epoch_tdb_jd, step_s)

@@ -19,12 +19,22 @@ Propagation: scipy DOP853 (rtol 1e-12) with dense output, in chunks of `chunk_s`
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .ephemeris import GM, GM_EARTH_MOON, GM_SUN, SUN, EphemerisTable, direct_states, earth_moon_barycentre_state
+from .ephemeris import (
+    GM,
+    GM_EARTH_MOON,
+    GM_SUN,
+    SUN,
+    EphemerisTable,
+    direct_states,
+    earth_moon_barycentre_state,
+    shared_table,
+)
 from .srp import cannonball_acceleration
 
 
@@ -132,3 +142,25 @@ class TelescopeOrbit:
         states: np.ndarray = self._chunk(j)(t).T
         return states
 
+
+
+def shared_orbit(epoch_tdb_jd: float, ephemeris_step_s: float, r0: np.ndarray, v0: np.ndarray,
+                 area_to_mass_m2_kg: float, srp_coefficient: float, pressure_1au_n_m2: float,
+                 chunk_s: float = 3600.0) -> TelescopeOrbit:
+    """The telescope orbit for the whole process from (r0, v0) at the epoch in the field of
+    `shared_table(epoch_tdb_jd, ephemeris_step_s)`, shared by every environment built with the
+    same values, so that a Monte Carlo worker integrates each chunk once for all its runs.
+
+    Sharing cannot change a run: chunk j is integrated from chunk j − 1's end state alone,
+    whichever run first needed it.
+    """
+    return _shared_orbit(float(epoch_tdb_jd), float(ephemeris_step_s), tuple(map(float, r0)), tuple(map(float, v0)),
+                         float(area_to_mass_m2_kg), float(srp_coefficient), float(pressure_1au_n_m2), float(chunk_s))
+
+
+@lru_cache(maxsize=8)
+def _shared_orbit(epoch_tdb_jd: float, ephemeris_step_s: float, r0: tuple[float, ...], v0: tuple[float, ...],
+                  area_to_mass_m2_kg: float, srp_coefficient: float, pressure_1au_n_m2: float,
+                  chunk_s: float) -> TelescopeOrbit:
+    return TelescopeOrbit(shared_table(epoch_tdb_jd, ephemeris_step_s), np.array(r0), np.array(v0),
+                          area_to_mass_m2_kg, srp_coefficient, pressure_1au_n_m2, chunk_s)

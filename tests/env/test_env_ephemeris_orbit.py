@@ -71,3 +71,44 @@ def test_telescope_orbit_stays_near_l2_and_matches_a_direct_integration():
     sol = solve_ivp(rhs, (0.0, 3600.0), np.concatenate([np.zeros(3), v0]), method='DOP853', rtol=1e-13,
                     atol=1e-9)
     assert np.linalg.norm(orbit.states([3600.0])[0, :3] - (r0 + sol.y[:3, -1])) < 0.01
+
+
+def _environment(seed, ticks):
+    from starshade_sim.run.scenario import load_scenario
+    from starshade_sim.run.setup import prepare_run
+    return prepare_run(load_scenario(), seed, ticks).environment
+
+
+def _truth_trajectory(seed, ticks):
+    """Telescope and relative truth of a coasting run, one row per tick."""
+    env = _environment(seed, ticks)
+    rows = []
+    for _ in range(ticks):
+        t = env.truth()
+        rows.append(np.concatenate([t.telescope.position, t.telescope.velocity, t.relative.position,
+                                    t.relative.velocity, t.relative_accel.acceleration]))
+        env.step(None)
+    return np.array(rows)
+
+
+def test_shared_table_and_orbit_leave_a_run_bit_identical():
+    """The process's shared ephemeris table and telescope orbit, grown by other runs in other
+    pieces (one jump far past the end, another seed's run across an orbit chunk), give a run
+    the very numbers fresh ones give; and they are shared."""
+    from starshade_env.ephemeris import shared_table
+    from starshade_env.orbit import _shared_orbit
+    ticks = 3700        # crosses an orbit chunk and a table extension
+    config = _environment(5, 1).config
+    shared_table.cache_clear()
+    _shared_orbit.cache_clear()
+    fresh = _truth_trajectory(5, ticks)
+    shared_table.cache_clear()
+    _shared_orbit.cache_clear()
+    grown = shared_table(config.epoch_tdb_jd, config.ephemeris_step_s)
+    grown.positions(40000.0)        # nodes 21.. computed in one batch, not as the run extends
+    _truth_trajectory(6, ticks)
+    orbits = _shared_orbit.cache_info()
+    again = _truth_trajectory(5, ticks)
+    assert _shared_orbit.cache_info().hits > orbits.hits
+    assert shared_table(config.epoch_tdb_jd, config.ephemeris_step_s) is grown
+    np.testing.assert_array_equal(again, fresh)

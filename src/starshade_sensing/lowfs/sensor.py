@@ -10,7 +10,8 @@ library, no minimum), the spot-peak level estimated below `MIN_PEAK_E`, or the e
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -81,13 +82,28 @@ def trustworthy(m: Match | None, reject_sigma_3_m: float) -> bool:
             and 3.0 * np.sqrt(np.linalg.eigvalsh(m.covariance)[-1]) <= reject_sigma_3_m)
 
 
+@lru_cache(maxsize=2)
+def _process_camera(band: str, extent_m: float, step_m: float, cache_dir: Path, exposure_s: float,
+                    star_magnitude: float, spot_snr: float) -> LowfsCamera:
+    return LowfsCamera.create(band, extent_m, step_m, cache_dir, exposure_s, star_magnitude, spot_snr)
+
+
+def shared_camera(config: ShearConfig) -> LowfsCamera:
+    """The camera of `config`, made once per process (a Monte Carlo worker loads or builds its
+    ~90 MB library once for all its runs). Nothing in a camera changes after it is made, so
+    sharing it changes no run; `library_built` is True only for the first caller when the
+    library had to be built."""
+    misses = _process_camera.cache_info().misses
+    camera = _process_camera(config.band, config.library_extent_m, config.library_step_m, config.cache_dir,
+                             config.exposure_s, config.star_magnitude, config.spot_snr)
+    return camera if _process_camera.cache_info().misses > misses else replace(camera, library_built=False)
+
+
 class ImageShearModel:
     """The image-matching shear model behind `ShearSensor` (`sensor_model: image`)."""
 
     def __init__(self, config: ShearConfig):
-        self.camera = LowfsCamera.create(config.band, config.library_extent_m, config.library_step_m,
-                                         config.cache_dir, config.exposure_s, config.star_magnitude,
-                                         config.spot_snr)
+        self.camera = shared_camera(config)
         self._reject_sigma_3_m = config.reject_sigma_3_m
 
     def measure(self, true_xy: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:

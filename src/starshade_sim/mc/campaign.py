@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import dask
 import numpy as np
 import yaml
 from distributed import Client, LocalCluster, as_completed, get_worker
@@ -90,6 +91,26 @@ def scenario_with(path: str | None, overrides: tuple[Override, ...]) -> Scenario
     return load_scenario(path).with_overrides(overrides)
 
 
+def _run_scenario(path: str | None, overrides: tuple[Override, ...]) -> Scenario:
+    """`scenario_with`, parsed and validated once per worker process for each scenario file
+    content and overrides (a run reads its Scenario and never changes it)."""
+    file = Path(path) if path is not None else DEFAULT_SCENARIO
+    try:
+        # the content is part of the key: an edited file is parsed again
+        key = (path, hashlib.sha256(file.read_bytes()).hexdigest(), repr(overrides))
+    except OSError:
+        return scenario_with(path, overrides)       # the loader says what is wrong
+    if key not in _SCENARIOS:
+        if len(_SCENARIOS) >= _MAX_SCENARIOS:
+            _SCENARIOS.clear()
+        _SCENARIOS[key] = scenario_with(path, overrides)
+    return _SCENARIOS[key]
+
+
+_SCENARIOS: dict[tuple[str | None, str, str], Scenario] = {}
+_MAX_SCENARIOS = 32         # a sensitivity study uses ten override sets, a comparison two files
+
+
 def parse_override(text: str) -> Override:
     """`NODE.KEY=VALUE` (VALUE as YAML), as run_formation.py's --set."""
     key, sep, value = text.partition('=')
@@ -110,7 +131,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
         'duration_s': spec.duration_s, 'overrides': [list(o) for o in spec.overrides], 'error': None,
     }
     try:
-        scenario = scenario_with(spec.scenario, spec.overrides)
+        scenario = _run_scenario(spec.scenario, spec.overrides)
         # The initial-estimate error is drawn but only its sum with the true state reaches the
         # estimator; keep the error itself for the sensitivity analysis.
         record['estimate_error'] = dispersions.draw(scenario.dispersions(), spec.seed).estimate_error.tolist()
@@ -288,14 +309,19 @@ def check_resume(config: CampaignConfig, out: Path) -> None:
 @contextlib.contextmanager
 def dask_client(workers: int = 2, scheduler: str | None = None, memory_limit: str = '1GB') -> Iterator[Any]:
     """A Client of an existing scheduler, or of a LocalCluster of single-threaded processes (the
-    cores are single-threaded Python: processes, not threads, give parallelism). The dashboard
-    takes a random free port, so that several campaigns on one machine do not fight over 8787."""
+    cores are single-threaded Python: processes, not threads, give parallelism) without the
+    workers' profiler. The dashboard takes a random free port, so that several campaigns on one
+    machine do not fight over 8787."""
     if scheduler is not None:
         with Client(scheduler) as client:
             yield client
         return
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, memory_limit=memory_limit,
-                      dashboard_address=':0', silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    # The workers' statistical profiler (the dashboard's Profile page) samples every thread's
+    # stack each 10 ms under the GIL: 10-25 % of a run's CPU here. The workers take the config as set
+    # when the cluster starts them.
+    with dask.config.set({'distributed.worker.profile.enabled': False}), \
+            LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, memory_limit=memory_limit,
+                         dashboard_address=':0', silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         yield client
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from domains import free_domain
 
+from starshade_msgs_py import jsonio
 from starshade_sim.mc import campaign as mc
 from starshade_sim.mc.report import SETTLE_S, write_report
 
@@ -122,6 +123,22 @@ def test_a_run_that_raises_inside_returns_its_error():
     record = mc.execute_run(spec)
     assert 'formation.distance_m' in record['error'] and 'summary' not in record
     assert not mc.is_complete(record)
+
+
+def test_a_run_on_a_warm_worker_equals_the_run_in_a_fresh_process():
+    """A worker process keeps what its runs share (the parsed scenario, the ephemeris table, the
+    telescope orbit): a run after another one gives the record, every key and value, that the
+    same run gives alone in a new interpreter."""
+    spec = mc.RunSpec(index=3, seed=mc.run_seed(7, 3), duration_s=200.0, scenario=None)
+    mc.execute_run(replace(spec, index=2, seed=mc.run_seed(7, 2), duration_s=300.0))
+    warm = mc.execute_run(spec)
+    code = ('from starshade_msgs_py import jsonio; from starshade_sim.mc import campaign as mc; '
+            f'print(jsonio.dumps(mc.execute_run(mc.RunSpec(index=3, seed={spec.seed}, duration_s=200.0, '
+            'scenario=None))))')
+    fresh = jsonio.loads(subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                                      check=True).stdout)
+    assert warm['error'] is None and set(warm) == set(fresh) and set(warm['summary']) == set(fresh['summary'])
+    assert _comparable(jsonio.loads(jsonio.dumps(warm))) == _comparable(fresh)
 
 
 def test_report_matches_an_independent_computation_from_the_run_files(campaigns):
