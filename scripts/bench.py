@@ -4,6 +4,7 @@
 per-step timings of the cores. Numbers, not assertions: quote them in notes.
 
     python scripts/bench.py [--duration 21600] [--skip-dds] [--out runs/bench]
+    python scripts/bench.py --campaign [RUNS]      # only a RUNS (60) x --duration campaign, 2 workers
 """
 import argparse
 import os
@@ -122,6 +123,29 @@ def _lowfs_timings(n: int = 200) -> dict[str, float]:
             'one match (ms)': per_match * 1e3}
 
 
+def campaign_benchmark(runs: int = 60, duration_s: float = 21600.0, workers: int = 2) -> dict[str, float]:
+    """A Monte Carlo campaign (in-process runs of the default scenario, campaign seed 1) on a
+    fresh local cluster: wall time from starting the cluster to the last record written, the
+    campaign session's own wall time, and the CPU of the runs (the sum of the records' `cpu_s`:
+    unlike wall time it does not grow with other jobs on the machine)."""
+    import tempfile
+
+    from starshade_sim.mc.campaign import CampaignConfig, collect, dask_client, run_campaign
+
+    config = CampaignConfig(runs=runs, duration_s=duration_s, seed=1)
+    with tempfile.TemporaryDirectory() as folder:
+        t0 = time.perf_counter()
+        with dask_client(workers) as client:
+            started = time.perf_counter()
+            timing = run_campaign(config, Path(folder), client, progress=False)
+        total = time.perf_counter() - t0
+        records = collect(config, Path(folder))['baseline']
+    return {'campaign wall, cluster start to end (s)': total, 'cluster start (s)': started - t0,
+            'runs wall (s)': timing['wall_s'], 'runs failed': float(timing['runs_failed']),
+            'CPU of the runs, sum (s)': sum(r['cpu_s'] for r in records),
+            'CPU per run, mean (s)': sum(r['cpu_s'] for r in records) / len(records)}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--duration', type=float, default=21600.0, help='sim time per run (s)')
@@ -130,7 +154,14 @@ def main() -> int:
     ap.add_argument('--foxglove-overhead', action='store_true',
                     help='only the DDS run, without and with the Foxglove bridge (--foxglove), and the slow-down')
     ap.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '42')))
+    ap.add_argument('--campaign', type=int, nargs='?', const=60, default=None, metavar='RUNS',
+                    help='only a Monte Carlo campaign: RUNS (60) runs of --duration on 2 workers')
     args = ap.parse_args()
+    if args.campaign is not None:
+        print(f'\ncampaign: {args.campaign} x {args.duration:.0f} s in-process runs, 2 workers')
+        for k, v in campaign_benchmark(args.campaign, args.duration).items():
+            print(f'  {k:<42}{v:9.1f}')
+        return 0
     stamp = time.strftime('%H%M%S')
     rows = []
     d = str(int(args.duration))

@@ -3,7 +3,8 @@
 `starshade_ros.messages` builds rclpy messages that `rclpy.serialization.serialize_message` turns
 into bytes; for the in-process loop's bag that cost ~100 µs per message. The functions here write
 the same bytes directly (`clock_cdr(t_ns)` ≡ `serialize_message(clock_msg(t_ns))`, and so on for
-every builder of `starshade_ros.messages`, stamps taken from the dataclasses exactly as there), so
+every builder of `starshade_ros.messages`, stamps taken from the dataclasses exactly as there,
+`epoch_ns` added to each: the ROS time of sim time 0, 0 for stamps in sim time), so
 the in-process bag stays the bag the DDS recorder writes; `tests/ros/test_cdr.py` compares them
 over random inputs. One difference: rmw leaves alignment padding unwritten (whatever its buffer
 held), these functions write zeros.
@@ -174,65 +175,65 @@ _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
 
 
-def clock_cdr(t_ns: int) -> bytes:
+def clock_cdr(t_ns: int, epoch_ns: int = 0) -> bytes:
     """`rosgraph_msgs/Clock` of `t_ns` (≡ `serialize_message(clock_msg(t_ns))`)."""
-    return _CLOCK.pack(ENCAPSULATION, *split_ns(t_ns))
+    return _CLOCK.pack(ENCAPSULATION, *split_ns(epoch_ns + t_ns))
 
 
-def telescope_cdr(s: TelescopeState) -> bytes:
+def telescope_cdr(s: TelescopeState, epoch_ns: int = 0) -> bytes:
     """`nav_msgs/Odometry` of the telescope state (≡ `telescope_msg`)."""
     p, v = s.position, s.velocity
-    return _TRUTH_ODOMETRY_ICRF.pack(ENCAPSULATION, *split_ns(s.stamp_ns), _ICRF, _TELESCOPE,
+    return _TRUTH_ODOMETRY_ICRF.pack(ENCAPSULATION, *split_ns(epoch_ns + s.stamp_ns), _ICRF, _TELESCOPE,
                                      p[0], p[1], p[2], 1.0, v[0], v[1], v[2])
 
 
-def relative_cdr(s: RelativeState) -> bytes:
+def relative_cdr(s: RelativeState, epoch_ns: int = 0) -> bytes:
     """`nav_msgs/Odometry` of the relative state (≡ `relative_msg`)."""
     p, v = s.position, s.velocity
-    return _TRUTH_ODOMETRY_F.pack(ENCAPSULATION, *split_ns(s.stamp_ns), _F, _STARSHADE,
+    return _TRUTH_ODOMETRY_F.pack(ENCAPSULATION, *split_ns(epoch_ns + s.stamp_ns), _F, _STARSHADE,
                                   p[0], p[1], p[2], 1.0, v[0], v[1], v[2])
 
 
-def accel_cdr(a: RelativeAcceleration) -> bytes:
+def accel_cdr(a: RelativeAcceleration, epoch_ns: int = 0) -> bytes:
     """`geometry_msgs/AccelStamped` of the relative acceleration (≡ `accel_msg`)."""
     x = a.acceleration
-    return _ACCEL_STAMPED.pack(ENCAPSULATION, *split_ns(a.stamp_ns), _F, x[0], x[1], x[2])
+    return _ACCEL_STAMPED.pack(ENCAPSULATION, *split_ns(epoch_ns + a.stamp_ns), _F, x[0], x[1], x[2])
 
 
-def attitude_cdr(a: Attitude) -> bytes:
+def attitude_cdr(a: Attitude, epoch_ns: int = 0) -> bytes:
     """`sensor_msgs/Imu` of an attitude (≡ `attitude_msg`)."""
     q, w = a.quaternion, a.body_rate
-    return _IMU.pack(ENCAPSULATION, *split_ns(a.stamp_ns), _F, q[0], q[1], q[2], q[3],
+    return _IMU.pack(ENCAPSULATION, *split_ns(epoch_ns + a.stamp_ns), _F, q[0], q[1], q[2], q[3],
                      *np.asarray(a.quaternion_cov).ravel().tolist(), w[0], w[1], w[2],
                      *np.asarray(a.rate_cov).ravel().tolist(), -1.0)
 
 
-def shear_cdr(s: ShearMeasurement | None, tick_ns: int) -> bytes:
+def shear_cdr(s: ShearMeasurement | None, tick_ns: int, epoch_ns: int = 0) -> bytes:
     """`geometry_msgs/PoseWithCovarianceStamped` of a shear sample, or the no-sample marker
     stamped `tick_ns` (≡ `shear_msg`)."""
     if s is None:
-        return _no_sample_cdr(tick_ns)
+        return _no_sample_cdr(tick_ns, epoch_ns)
     c = s.covariance
-    return _SHEAR.pack(ENCAPSULATION, *split_ns(s.stamp_ns), _F, s.shear[0], s.shear[1], 0.0, 1.0,
+    return _SHEAR.pack(ENCAPSULATION, *split_ns(epoch_ns + s.stamp_ns), _F, s.shear[0], s.shear[1], 0.0, 1.0,
                        c[0][0], c[0][1], c[1][0], c[1][1])
 
 
-def range_cdr(r: RangeMeasurement | None, tick_ns: int) -> bytes:
+def range_cdr(r: RangeMeasurement | None, tick_ns: int, epoch_ns: int = 0) -> bytes:
     """`geometry_msgs/PoseWithCovarianceStamped` of a range sample, or the no-sample marker
     stamped `tick_ns` (≡ `range_msg`)."""
     if r is None:
-        return _no_sample_cdr(tick_ns)
-    return _RANGE.pack(ENCAPSULATION, *split_ns(r.stamp_ns), _F, 0.0, 0.0, r.range_m, 1.0, r.variance)
+        return _no_sample_cdr(tick_ns, epoch_ns)
+    return _RANGE.pack(ENCAPSULATION, *split_ns(epoch_ns + r.stamp_ns), _F, 0.0, 0.0, r.range_m, 1.0, r.variance)
 
 
-def _no_sample_cdr(tick_ns: int) -> bytes:
-    return _NO_SAMPLE.pack(ENCAPSULATION, *split_ns(tick_ns), _F, 0.0, 0.0, 0.0, 1.0, NO_SAMPLE)
+def _no_sample_cdr(tick_ns: int, epoch_ns: int) -> bytes:
+    return _NO_SAMPLE.pack(ENCAPSULATION, *split_ns(epoch_ns + tick_ns), _F, 0.0, 0.0, 0.0, 1.0, NO_SAMPLE)
 
 
-def estimate_cdrs(e: StateEstimate) -> tuple[bytes, bytes]:
+def estimate_cdrs(e: StateEstimate, epoch_ns: int = 0) -> tuple[bytes, bytes]:
     """`nav_msgs/Odometry` and `geometry_msgs/AccelWithCovarianceStamped` of an estimate
     (≡ `estimate_msgs`)."""
-    sec, nanosec = split_ns(e.stamp_ns)
+    sec, nanosec = split_ns(epoch_ns + e.stamp_ns)
     c = np.asarray(e.covariance).tolist()      # one conversion; the rows' blocks are list slices
     p, v, a = e.position, e.velocity, e.acceleration
     odometry = _ESTIMATE_ODOMETRY.pack(ENCAPSULATION, sec, nanosec, _F, _STARSHADE, p[0], p[1], p[2], 1.0,
@@ -243,27 +244,27 @@ def estimate_cdrs(e: StateEstimate) -> tuple[bytes, bytes]:
     return odometry, accel
 
 
-def delta_v_cdr(c: DeltaVCommand) -> bytes:
+def delta_v_cdr(c: DeltaVCommand, epoch_ns: int = 0) -> bytes:
     """`geometry_msgs/Vector3Stamped` of a Δv command (≡ `delta_v_msg`)."""
     d = c.delta_v
-    return _VECTOR3_STAMPED.pack(ENCAPSULATION, *split_ns(c.stamp_ns), _F, d[0], d[1], d[2])
+    return _VECTOR3_STAMPED.pack(ENCAPSULATION, *split_ns(epoch_ns + c.stamp_ns), _F, d[0], d[1], d[2])
 
 
-def thruster_cdr(c: ThrusterCommand) -> bytes:
+def thruster_cdr(c: ThrusterCommand, epoch_ns: int = 0) -> bytes:
     """`std_msgs/Float64MultiArray` of a thruster command, its tick in dim[0]'s label
     (≡ `thruster_msg`)."""
-    label = thruster_tick_label(c.stamp_ns).encode()
+    label = thruster_tick_label(epoch_ns + c.stamp_ns).encode()
     on_times = np.asarray(c.on_times).tolist()
     layout = _thruster_layout(len(label), len(on_times))
     return layout.pack(ENCAPSULATION, 2, _U32.pack(len(label) + 1) + label + b'\0', 1, N_THRUSTERS, _THRUSTER_LABEL,
                        N_THRUSTERS, N_THRUSTERS, 0, len(on_times), *on_times)
 
 
-def diagnostics_cdr(diags: list[Diagnostic], stamp_ns: int) -> bytes:
+def diagnostics_cdr(diags: list[Diagnostic], stamp_ns: int, epoch_ns: int = 0) -> bytes:
     """`diagnostic_msgs/DiagnosticArray` of diagnostics stamped `stamp_ns` (≡ `diagnostics_msg`).
     Variable layout: written field by field, aligning each uint32 to 4."""
     out = bytearray(ENCAPSULATION)
-    out += _STAMP.pack(*split_ns(stamp_ns))
+    out += _STAMP.pack(*split_ns(epoch_ns + stamp_ns))
     out += _EMPTY               # header.frame_id
     _put_u32(out, len(diags))
     for d in diags:

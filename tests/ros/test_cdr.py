@@ -117,3 +117,22 @@ def test_tick_labels_of_other_lengths_keep_the_layout():
     for t in (0, 10**20 + 3, 10**25):
         thrusters = ThrusterCommand(t, _values(16))
         _same(cdr.thruster_cdr(thrusters), ros.thruster_msg(thrusters))
+
+
+def test_epoch_shifts_every_stamp_and_nothing_else():
+    """`epoch_ns` (the ROS time of sim time 0) stamps each message as if its stamps were that much
+    later: the thruster command's tick label included."""
+    epoch = 1_798_761_600 * 10**9 + 123
+    t = int(rng.integers(0, 10**13))
+    later = t + epoch
+    pairs = [
+        (cdr.clock_cdr(t, epoch), cdr.clock_cdr(later)),
+        (cdr.thruster_cdr(ThrusterCommand(t, np.ones(16)), epoch), cdr.thruster_cdr(ThrusterCommand(later, np.ones(16)))),
+        (cdr.shear_cdr(None, t, epoch), cdr.shear_cdr(None, later)),
+        (cdr.diagnostics_cdr([Diagnostic(t, Level.OK, 'a', 'b')], t, epoch),
+         cdr.diagnostics_cdr([Diagnostic(t, Level.OK, 'a', 'b')], later)),
+    ]
+    state = RelativeState(t, _values(3), _values(3))
+    pairs.append((cdr.relative_cdr(state, epoch), cdr.relative_cdr(RelativeState(later, state.position, state.velocity))))
+    for shifted, expected in pairs:
+        assert shifted == expected
