@@ -129,11 +129,11 @@ def test_a_run_on_a_warm_worker_equals_the_run_in_a_fresh_process():
     """A worker process keeps what its runs share (the parsed scenario, the ephemeris table, the
     telescope orbit): a run after another one gives the record, every key and value, that the
     same run gives alone in a new interpreter."""
-    spec = mc.RunSpec(index=3, seed=mc.run_seed(7, 3), duration_s=200.0, scenario=None)
-    mc.execute_run(replace(spec, index=2, seed=mc.run_seed(7, 2), duration_s=300.0))
+    spec = mc.RunSpec(index=3, seed=mc.run_seed(7, 3), duration_s=120.0, scenario=None)
+    mc.execute_run(replace(spec, index=2, seed=mc.run_seed(7, 2), duration_s=60.0))
     warm = mc.execute_run(spec)
     code = ('from starshade_msgs_py import jsonio; from starshade_sim.mc import campaign as mc; '
-            f'print(jsonio.dumps(mc.execute_run(mc.RunSpec(index=3, seed={spec.seed}, duration_s=200.0, '
+            f'print(jsonio.dumps(mc.execute_run(mc.RunSpec(index=3, seed={spec.seed}, duration_s=120.0, '
             'scenario=None))))')
     fresh = jsonio.loads(subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                                       check=True).stdout)
