@@ -33,6 +33,7 @@ from starshade_ros import messages as ros
 
 rng = np.random.default_rng(20261215)
 CASES = 40
+EPOCH = 1_798_761_600 * 10**9 + 17      # a ROS time of sim time 0 (2027): UNIX-epoch-sized stamps
 SPECIALS = np.array([0.0, -0.0, math.nan, math.inf, -math.inf, 5e-324, -1.7976931348623157e308, 1.0])
 
 
@@ -44,9 +45,9 @@ def _values(shape):
 
 
 def _stamp():
-    """Whole ticks, arbitrary nanoseconds and UNIX-epoch-sized stamps up to int32 seconds."""
-    return int(rng.choice([rng.integers(0, 10**6) * 10**9, rng.integers(0, 2**31 - 1) * 10**9 +
-                           rng.integers(0, 10**9), 1_798_761_600 * 10**9 + rng.integers(0, 10**14)]))
+    """Sim times: whole ticks, arbitrary nanoseconds, up to ~10 years after EPOCH."""
+    return int(rng.choice([rng.integers(0, 10**6) * 10**9, rng.integers(0, 3 * 10**8) * 10**9 +
+                           rng.integers(0, 10**9), rng.integers(0, 10**14)]))
 
 
 def _text():
@@ -74,14 +75,14 @@ def test_truth_and_attitude_bytes_equal_rclpy(case):
     relative = RelativeState(t, _values(3), _values(3))
     accel = RelativeAcceleration(t, _values(3))
     attitude = Attitude(t, _values(4), _values(3), _values((3, 3)), _values((3, 3)))
-    _same(cdr.clock_cdr(t), ros.clock_msg(t))
-    _same(cdr.telescope_cdr(telescope), ros.telescope_msg(telescope))
-    _same(cdr.relative_cdr(relative), ros.relative_msg(relative))
-    _same(cdr.accel_cdr(accel), ros.accel_msg(accel))
-    _same(cdr.attitude_cdr(attitude), ros.attitude_msg(attitude))
+    _same(cdr.clock_cdr(t, EPOCH), ros.clock_msg(t, EPOCH))
+    _same(cdr.telescope_cdr(telescope, EPOCH), ros.telescope_msg(telescope, EPOCH))
+    _same(cdr.relative_cdr(relative, EPOCH), ros.relative_msg(relative, EPOCH))
+    _same(cdr.accel_cdr(accel, EPOCH), ros.accel_msg(accel, EPOCH))
+    _same(cdr.attitude_cdr(attitude, EPOCH), ros.attitude_msg(attitude, EPOCH))
     if case == 0:       # the attitude sensor's default covariances
         plain = Attitude(t, _values(4), _values(3))
-        _same(cdr.attitude_cdr(plain), ros.attitude_msg(plain))
+        _same(cdr.attitude_cdr(plain, EPOCH), ros.attitude_msg(plain, EPOCH))
 
 
 @pytest.mark.parametrize('case', range(CASES))
@@ -90,15 +91,15 @@ def test_measurement_and_gnc_bytes_equal_rclpy(case):
     shear = ShearMeasurement(t, _values(2), _values((2, 2)))
     range_ = RangeMeasurement(t, float(_values(())), float(_values(())))
     for measurement, to_cdr, to_msg in ((shear, cdr.shear_cdr, ros.shear_msg), (range_, cdr.range_cdr, ros.range_msg)):
-        _same(to_cdr(measurement, tick), to_msg(measurement, tick))
-        _same(to_cdr(None, tick), to_msg(None, tick))
+        _same(to_cdr(measurement, tick, EPOCH), to_msg(measurement, tick, EPOCH))
+        _same(to_cdr(None, tick, EPOCH), to_msg(None, tick, EPOCH))
     estimate = StateEstimate(t, _values(3), _values(3), _values(3), _values((9, 9)))
-    for raw, msg in zip(cdr.estimate_cdrs(estimate), ros.estimate_msgs(estimate), strict=True):
+    for raw, msg in zip(cdr.estimate_cdrs(estimate, EPOCH), ros.estimate_msgs(estimate, EPOCH), strict=True):
         _same(raw, msg)
     delta_v = DeltaVCommand(t, _values(3) if case % 2 else np.zeros(3))
-    _same(cdr.delta_v_cdr(delta_v), ros.delta_v_msg(delta_v))
+    _same(cdr.delta_v_cdr(delta_v, EPOCH), ros.delta_v_msg(delta_v, EPOCH))
     thrusters = ThrusterCommand(t, _values(16) if case % 2 else np.zeros(16))
-    _same(cdr.thruster_cdr(thrusters), ros.thruster_msg(thrusters))
+    _same(cdr.thruster_cdr(thrusters, EPOCH), ros.thruster_msg(thrusters, EPOCH))
 
 
 @pytest.mark.parametrize('case', range(CASES))
@@ -108,7 +109,7 @@ def test_diagnostics_bytes_equal_rclpy(case):
                         {_text(): rng.choice([_text(), float(_values(())), int(rng.integers(-9, 99))])
                          for _ in range(int(rng.integers(0, 4)))})
              for _ in range(case % 4)]      # case 0, 4, ...: an array without statuses
-    _same(cdr.diagnostics_cdr(diags, t), ros.diagnostics_msg(diags, t))
+    _same(cdr.diagnostics_cdr(diags, t, EPOCH), ros.diagnostics_msg(diags, t, EPOCH))
 
 
 def test_tick_labels_of_other_lengths_keep_the_layout():
@@ -116,7 +117,7 @@ def test_tick_labels_of_other_lengths_keep_the_layout():
     it realign (checked against rclpy, not assumed)."""
     for t in (0, 10**20 + 3, 10**25):
         thrusters = ThrusterCommand(t, _values(16))
-        _same(cdr.thruster_cdr(thrusters), ros.thruster_msg(thrusters))
+        _same(cdr.thruster_cdr(thrusters, EPOCH), ros.thruster_msg(thrusters, EPOCH))
 
 
 def test_epoch_shifts_every_stamp_and_nothing_else():

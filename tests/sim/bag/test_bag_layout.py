@@ -74,7 +74,7 @@ def test_fast_mcap_writing_writes_rosbags_bytes(tmp_path, monkeypatch):
                  rng.bytes(int(rng.integers(0, 900)))) for _ in range(6000)]
 
     def write(path):
-        with bag_writer.BagWriter(path) as w:
+        with bag_writer.BagWriter(path, epoch_ns=0) as w:
             for topic, t_ns, raw in messages:
                 w.write(topic, t_ns, raw)
         return path
