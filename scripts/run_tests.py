@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """Run the checks (sets up .venv on first use): `ruff check`, then `mypy`, then pytest.
 
-Extra arguments go to pytest, e.g. `-m "not slow"` or a test path. A lint or type failure stops
-before pytest with a non-zero exit code.
+Extra arguments go to pytest, e.g. `-m "not slow"`, or test paths (which then replace `tests/`).
+A lint or type failure stops before pytest with a non-zero exit code.
 """
 import subprocess
 import sys
+from pathlib import Path
 
 import _bootstrap
 
@@ -27,4 +28,7 @@ if __name__ == '__main__':
 
     import pytest
 
-    sys.exit(pytest.main(['-q', '-rfE', str(_bootstrap.ROOT / 'tests'), *sys.argv[1:]]))
+    # A test path among the arguments narrows the run to it; without one, every test runs.
+    extra = sys.argv[1:]
+    narrowed = any(not a.startswith('-') and Path(a.split('::')[0]).exists() for a in extra)
+    sys.exit(pytest.main(['-q', '-rfE', *([] if narrowed else [str(_bootstrap.ROOT / 'tests')]), *extra]))
