@@ -1,9 +1,16 @@
 #!/usr/bin/env python3
-"""Benchmark: the default scenario through the full DDS graph with recording, and in-process
-(with and without a bag), printing wall time, real-time factor, peak memory and bag size; plus
-per-step timings of the cores. Numbers, not assertions: quote them in notes.
+"""Benchmark of every way to run the default scenario (6 h of sim time, seed 1, by default):
+in-process without and with a bag, composed (every node in one process over DDS) with a bag,
+process-per-node over DDS with a bag, and a bare 6-process rclpy ring of as many cycles as the run
+has ticks (scripts/bench_ring.py: the in-run floor of a process-per-node graph), measured in the
+same sitting. Prints a table to paste into the README (wall, real-time factor, ratio to the ring,
+CPU of every process, peak memory, bag size, the per-tick split between the cores and the rest),
+then the cores' own timings. Numbers, not assertions: quote them in notes. On a loaded machine
+compare ratios to the ring and CPU time, not wall time.
 
-    python scripts/bench.py [--duration 21600] [--skip-dds] [--out runs/bench]
+    python scripts/bench.py [--duration 21600] [--modes inprocess,inprocess-bag,composed,dds,ring]
+                            [--skip-dds] [--out runs/bench] [--domain-id 42]
+    python scripts/bench.py --foxglove-overhead [--duration S]   # the DDS run without and with the bridge
     python scripts/bench.py --campaign [RUNS]      # only a RUNS (60) x --duration campaign, 2 workers
 """
 import argparse
@@ -18,23 +25,40 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
+from bench_ring import run_ring
 from starshade_msgs_py import jsonio
+
+# label, run_formation.py flags; the ring is its own row
+MODES = {
+    'inprocess': ('in-process, no bag', ['--in-process', '--no-bag']),
+    'inprocess-bag': ('in-process + bag', ['--in-process']),
+    'composed': ('composed DDS + bag', ['--composed']),
+    'dds': ('process-per-node DDS + bag', []),
+}
+RING = 'ring'
+DDS_MODES = ('composed', 'dds')
 
 
 def _dir_mb(path: Path) -> float:
     return sum(f.stat().st_size for f in path.rglob('*') if f.is_file()) / 1e6 if path.exists() else 0.0
 
 
-def _run_formation(args: list[str]) -> tuple[dict, float, float]:
-    """Run the orchestrator as a child; return its summary, wall time and the largest peak RSS
-    (MB) of any process it waited for."""
-    t0 = time.perf_counter()
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _run_formation(args: list[str]) -> tuple[dict, float, float, float]:
+    """Run the orchestrator as a child; return its summary, its wall time, the CPU time of it
+    and every process it started (start-up included), and the largest peak RSS (MB) of any
+    process waited for so far."""
+    t0, cpu0 = time.perf_counter(), _children_cpu_s()
     subprocess.run([sys.executable, str(_bootstrap.ROOT / 'scripts' / 'run_formation.py'), '--no-progress', *args],
                    check=True, stdout=subprocess.DEVNULL)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _children_cpu_s() - cpu0
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     out = Path(args[args.index('--out') + 1])
-    return jsonio.loads((out / 'summary.json').read_text()), wall, peak / 1024.0
+    return jsonio.loads((out / 'summary.json').read_text()), wall, cpu, peak / 1024.0
 
 
 def _core_timings(n: int = 3000) -> dict[str, float]:
@@ -146,14 +170,33 @@ def campaign_benchmark(runs: int = 60, duration_s: float = 21600.0, workers: int
             'CPU per run, mean (s)': sum(r['cpu_s'] for r in records) / len(records)}
 
 
+def _table(rows: list[dict], ticks: int, cores_us: float, ring: dict | None) -> list[str]:
+    """The benchmark as Markdown table lines (README-ready)."""
+    lines = ['| run | loop wall (s) | start-up (s) | real-time factor | × ring (wall) | CPU, all processes (s) '
+             '| × ring (CPU) | µs per tick: all / cores / rest | peak RSS (MB) | bag (MB) |',
+             '|---|---|---|---|---|---|---|---|---|---|']
+    for r in rows:
+        per_tick = r['loop_s'] / ticks * 1e6
+        wall_x = f"{r['loop_s'] / ring['wall_s']:.2f}" if ring else '–'
+        cpu_x = f"{r['cpu_s'] / ring['cpu_total_s']:.2f}" if ring else '–'
+        split = f'{per_tick:,.0f} / {cores_us:.0f} / {per_tick - cores_us:,.0f}' if r['cores'] else f'{per_tick:,.0f}'
+        bag = f"{r['bag_mb']:.1f}" if r['bag_mb'] else '–'
+        lines.append(f"| {r['label']} | {r['loop_s']:.1f} | {r['startup_s']:.1f} | {ticks / r['loop_s']:,.0f}× "
+                     f"| {wall_x} | {r['cpu_s']:.1f} | {cpu_x} | {split} | {r['peak_mb']:.0f} | {bag} |")
+    return lines
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--duration', type=float, default=21600.0, help='sim time per run (s)')
     ap.add_argument('--out', type=Path, default=Path('runs/bench'))
-    ap.add_argument('--skip-dds', action='store_true')
+    ap.add_argument('--modes', default=','.join([*MODES, RING]),
+                    help=f'comma-separated, in the order to run: {", ".join([*MODES, RING])}')
+    ap.add_argument('--skip-dds', action='store_true', help='leave out the DDS modes and the ring')
     ap.add_argument('--foxglove-overhead', action='store_true',
                     help='only the DDS run, without and with the Foxglove bridge (--foxglove), and the slow-down')
-    ap.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '42')))
+    ap.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '42')),
+                    help='ROS domain of the DDS runs (the ring uses the next one)')
     ap.add_argument('--campaign', type=int, nargs='?', const=60, default=None, metavar='RUNS',
                     help='only a Monte Carlo campaign: RUNS (60) runs of --duration on 2 workers')
     args = ap.parse_args()
@@ -165,31 +208,54 @@ def main() -> int:
     stamp = time.strftime('%H%M%S')
     rows = []
     d = str(int(args.duration))
-    runs = [('in-process, no bag', ['--in-process', '--no-bag']), ('in-process + bag', ['--in-process'])]
-    if not args.skip_dds:
-        runs.append(('DDS graph + bag', ['--domain-id', str(args.domain_id)]))
+    ticks = int(args.duration)
+    modes = [m.strip() for m in args.modes.split(',') if m.strip()]
+    unknown = sorted(set(modes) - {*MODES, RING})
+    if unknown:
+        ap.error(f'--modes: unknown {", ".join(unknown)}')
+    if args.skip_dds:
+        modes = [m for m in modes if m not in (*DDS_MODES, RING)]
+    runs = [(m, *MODES[m]) for m in modes if m != RING]
     if args.foxglove_overhead:
         # port 0: any free port; the bridge is one more reliable reader of every topic
-        runs = [('DDS graph + bag', ['--domain-id', str(args.domain_id)]),
-                ('DDS + bag + Foxglove', ['--domain-id', str(args.domain_id), '--foxglove', '0'])]
-    for label, extra in runs:
-        out = args.out / f'{stamp}-{label.split()[0].strip(",")}-{len(rows)}'
-        summary, wall, peak = _run_formation(['--duration', d, '--seed', '1', '--out', str(out), *extra])
-        peak = summary.get('peak_rss_total_mb', peak)
-        rows.append((label, summary['wall_s'], summary['realtime_factor'], wall, peak, _dir_mb(out / 'bag')))
-    print(f'\nscenario: default worst case, {args.duration:.0f} s of sim time, seed 1')
-    print(f'{"run":<22}{"loop wall s":>12}{"RT factor":>11}{"total wall s":>13}{"peak RSS MB":>13}{"bag MB":>9}')
-    for label, loop_wall, rtf, wall, peak, bag in rows:
-        print(f'{label:<22}{loop_wall:>12.1f}{rtf:>11.0f}{wall:>13.1f}{peak:>13.0f}{bag:>9.1f}')
-    print('(peak RSS: in-process = the run process; DDS = all node processes together, sampled each 0.5 s)')
+        runs = [('dds', 'DDS graph + bag', []), ('dds', 'DDS + bag + Foxglove', ['--foxglove', '0'])]
+        modes = [m for m, _, _ in runs]
+    cores = _core_timings()
+    cores_us = sum(cores.values())
+    ring = None
+    for mode in modes:
+        if mode == RING:
+            cpu0 = _children_cpu_s()
+            t0 = time.perf_counter()
+            ring = run_ring(ticks, domain=args.domain_id + 1)
+            rows.append({'label': 'bare 6-process rclpy ring', 'loop_s': ring['wall_s'],
+                         'startup_s': time.perf_counter() - t0 - ring['wall_s'], 'cpu_s': _children_cpu_s() - cpu0,
+                         'peak_mb': ring['peak_rss_mb'], 'bag_mb': 0.0, 'cores': False})
+            continue
+        _, label, extra = next(r for r in runs if r[0] == mode and not any(x['label'] == r[1] for x in rows))
+        if mode in DDS_MODES:
+            extra = ['--domain-id', str(args.domain_id), *extra]
+        out = args.out / f'{stamp}-{mode}-{len(rows)}'
+        summary, wall, cpu, peak = _run_formation(['--duration', d, '--seed', '1', '--out', str(out), *extra])
+        rows.append({'label': label, 'loop_s': summary['wall_s'], 'startup_s': wall - summary['wall_s'], 'cpu_s': cpu,
+                     'peak_mb': summary.get('peak_rss_total_mb', summary.get('peak_rss_mb', peak)),
+                     'bag_mb': _dir_mb(out / 'bag'), 'cores': True})
+    if ring is not None:     # the ring's CPU as the table compares it: start-up included, as the runs'
+        ring = {**ring, 'cpu_total_s': next(r['cpu_s'] for r in rows if r['label'].startswith('bare'))}
+    print(f'\nscenario: default worst case, {args.duration:.0f} s of sim time ({ticks} ticks), seed 1; '
+          f'{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the end')
+    print('\n'.join(_table(rows, ticks, cores_us, ring)))
+    print('(loop wall: tick 0 to the last tick; start-up: the rest of the command. CPU: user + system of every '
+          'process of the run, start-up included. peak RSS: in-process and composed = the one process; '
+          'process-per-node = all node processes together, sampled each 0.5 s; the ring: its members together. '
+          'cores: the cores\' own work per tick, below; rest = everything else: messages, executors, glue)')
     if args.foxglove_overhead:
-        print(f'Foxglove bridge slow-down of the loop: {100.0 * (rows[1][1] / rows[0][1] - 1.0):+.1f} %')
+        print(f"Foxglove bridge slow-down of the loop: {100.0 * (rows[1]['loop_s'] / rows[0]['loop_s'] - 1.0):+.1f} %")
         return 0
-    timings = _core_timings()
     print('\ncore step timings (µs per 1 s tick, mean over 3000 ticks):')
-    for k, v in timings.items():
-        if not k.startswith('_'):
-            print(f'  {k:<26}{v:8.1f}')
+    for k, v in cores.items():
+        print(f'  {k:<26}{v:8.1f}')
+    print(f'  {"sum (the cores per tick)":<26}{cores_us:8.1f}')
     for k, v in _allocation_timing().items():
         print(f'  {k:<34}{v:8.2f}')
     print('\nLOWFS image sensor (blue band, ±1.5 m at 2 cm):')

@@ -18,7 +18,7 @@ from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import NODE_ENV
 from starshade_msgs_py.types import Diagnostic, Level
 from starshade_ros import messages as ros
-from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
+from starshade_ros.node import GraphNode, run_node, wall_time
 
 from .config import PARAMS, EnvConfig
 from .environment import Environment
@@ -67,7 +67,7 @@ class EnvironmentNode(GraphNode):
         self._held: tuple[int, list[_ScheduledSet]] | None = None     # a tick waiting for its sets
         self.hold_path = p['lockstep.hold_path']
         self._held_for: tuple[int, str, float] | None = None    # (tick, node, since): held by the orchestrator
-        self._poll = self.create_timer(0.01, self._tick_timer, clock=STEADY)
+        self._poll = self.wall_timer(0.01, self._tick_timer)
 
     # ----------------------------------------------------------------- inputs
     def _on_diagnostics(self, msg) -> None:

@@ -21,7 +21,7 @@ from starshade_msgs_py.types import (
     StateEstimate,
 )
 from starshade_ros import messages as ros
-from starshade_ros.node import STEADY, GraphNode, run_node, wall_time
+from starshade_ros.node import GraphNode, run_node, wall_time
 
 from .config import (
     ALLOCATOR_PARAMS,
@@ -114,7 +114,7 @@ class EstimatorNode(GraphNode):
         # before opening its own inputs, and a command alone never makes us publish.
         self.sub('/gnc/delta_v_cmd', self._on_command, defer=False)
         self.first_tick = True
-        self.create_timer(0.01, self._process, clock=STEADY)
+        self.wall_timer(0.01, self._process)
 
     def _on_clock(self, msg) -> None:
         t_ns = ros.from_time(msg.clock, self.epoch_ns)

@@ -30,7 +30,6 @@ from starshade_ros import messages as ros
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
-STEADY = Clock(clock_type=ClockType.STEADY_TIME)
 READY_REPORT_PERIOD_S = 0.5
 HEARTBEAT_PERIOD_S = 1.0     # diagnostic_updater's default rate
 # Event statuses that are routine bookkeeping: logged at DEBUG, not INFO.
@@ -82,10 +81,12 @@ class GraphNode(Node):
         self._last_ready_report = -READY_REPORT_PERIOD_S
         self.diagnostics_pub = self.pub('/diagnostics')
         self.health = NodeHealth(name)
+        # One steady clock per node: rclpy's EventsExecutor warns (and slows) past 8 timers on one
+        # clock, which the nodes of a composed run would otherwise share.
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         # Wall clock, not sim time: a monitor must hear a node whether or not sim time advances.
-        self._heartbeat_timer = self.create_timer(HEARTBEAT_PERIOD_S, self.publish_heartbeat, clock=STEADY)
-        self._ready_timer = self.create_timer(self.params.get('ready_period_s', 0.2), self._report_ready,
-                                              clock=STEADY)
+        self._heartbeat_timer = self.wall_timer(HEARTBEAT_PERIOD_S, self.publish_heartbeat)
+        self._ready_timer = self.wall_timer(self.params.get('ready_period_s', 0.2), self._report_ready)
 
     # --------------------------------------------------------------------- parameters
     def _declare(self, specs: Sequence[ParamSpec]) -> dict[str, Any]:
@@ -124,6 +125,10 @@ class GraphNode(Node):
             if config is not None:
                 self.core.config = config
         return diags
+
+    def wall_timer(self, period_s: float, callback: Callable[[], None]) -> Any:
+        """A timer on the node's steady (wall) clock, which runs whether or not sim time advances."""
+        return self.create_timer(period_s, callback, clock=self._steady)
 
     # --------------------------------------------------------------------- topics
     def pub(self, topic: str) -> Any:

@@ -20,6 +20,15 @@ class NeverBurn:
         return ControlStep(DeltaVCommand(estimate.stamp_ns, np.zeros(3)), BurnReason.NONE, [])
 
 
+class RaisesAtStep20(NeverBurn):
+    """A controller whose 20th step raises (a core fault the node shell does not catch)."""
+
+    def step(self, estimate: StateEstimate) -> ControlStep:
+        if self.steps == 19:
+            raise RuntimeError('controller fault at step 20')
+        return super().step(estimate)
+
+
 class NoStep:
     """Not a controller: no `step`."""
 

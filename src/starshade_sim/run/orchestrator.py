@@ -1,5 +1,6 @@
 """`run_formation.py`: validate the scenario, draw the run's dispersions, then run the graph —
-every node as its own process over DDS (default) or the same cores in-process — and write
+every node as its own process over DDS (default), every node in this one process over DDS
+(`--composed`), or the same cores in-process — and write
 `DIR/params.yaml`, `DIR/bag/`, `DIR/summary.json`.
 
 Exit codes: 0 run completed (every tick ran), 1 run failed (never reached tick 0, stalled, a node
@@ -26,6 +27,7 @@ from tqdm import tqdm
 
 from starshade_msgs_py.params import ParameterError
 from starshade_sim.bag.writer import BagWriter
+from starshade_sim.run.composed import ComposedRun
 from starshade_sim.run.graph import DomainBusy, GraphRun, Interrupted, StopRequest, recorded_or_listed, unrecorded_ticks
 from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.scenario import Scenario, ScenarioError, load_scenario, write_params_file
@@ -48,6 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--realtime', action='store_true', help='pace ticks at 1 Hz of wall time (DDS mode)')
     p.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or 0)')
     p.add_argument('--in-process', action='store_true', help='run the same cores without DDS')
+    p.add_argument('--composed', action='store_true',
+                   help='every node and the recorder in this one process on one executor, over DDS '
+                        '(faster; no crash restart)')
     p.add_argument('--no-bag', action='store_true', help='do not write a bag')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap', help='bag storage')
     p.add_argument('--set', action='append', default=[], metavar='NODE.KEY=VALUE',
@@ -95,6 +100,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.foxglove is not None and args.in_process:
         print('error: --foxglove serves a live DDS graph; it cannot be combined with --in-process', file=sys.stderr)
         return EXIT_USAGE
+    if args.composed and args.in_process:
+        print('error: --composed runs the DDS graph in one process; it cannot be combined with --in-process',
+              file=sys.stderr)
+        return EXIT_USAGE
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         print(f'error: --domain-id {args.domain_id}: must be 0..232', file=sys.stderr)
         return EXIT_USAGE
@@ -138,8 +147,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             domain = args.domain_id if args.domain_id is not None else int(os.environ.get('ROS_DOMAIN_ID', '0'))
             bridge_name = f'starshade_foxglove_bridge_{os.getpid()}'
-            graph = GraphRun(setup, out, bag_path, args.storage, args.realtime, domain,
-                             companions=frozenset({bridge_name}) if args.foxglove is not None else frozenset())
+            run_class = ComposedRun if args.composed else GraphRun
+            graph = run_class(setup, out, bag_path, args.storage, args.realtime, domain,
+                              companions=frozenset({bridge_name}) if args.foxglove is not None else frozenset())
             with _foxglove_bridge(args.foxglove, domain, out, bridge_name):
                 stats, completed, interrupted = graph.run(progress, stop)
             end_reason = graph.end_reason

@@ -19,7 +19,7 @@ from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.stamps import TickSequence, ns_to_s, to_ros_ns, to_sim_ns
 from starshade_msgs_py.topics import ALL_TOPICS, DIAGNOSTICS, NODE_ENV, NODE_RECORDER, SUBSCRIBERS
 from starshade_ros import messages as ros
-from starshade_ros.node import STEADY, GraphNode, message_class, run_node, wall_time
+from starshade_ros.node import GraphNode, message_class, run_node, wall_time
 from starshade_sim.bag.reader import iter_mcap
 from starshade_sim.bag.writer import BagWriter, continue_bag, sealed_splits
 from starshade_sim.run.summary import RunStats, write_summary
@@ -57,7 +57,7 @@ class RecorderNode(GraphNode):
         self.ticks = TickSequence(-1 if self._resumed_after_ns is None else self._resumed_after_ns)
         for topic in ALL_TOPICS:
             self.sub(topic.name, self._callback(topic.name, self.classes[topic.name]), raw=True)
-        self.create_timer(0.05, self._check_complete, clock=STEADY)
+        self.wall_timer(0.05, self._check_complete)
 
     def _callback(self, topic: str, cls):
         def on_message(raw: bytes) -> None:

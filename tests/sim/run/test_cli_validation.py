@@ -30,6 +30,7 @@ RUN_CASES = [
     (['--seed', str(2 ** 63)], '--seed'),
     (['--duration', 'nan'], '--duration'),
     (['--duration', 'inf'], '--duration'),
+    (['--composed', '--in-process'], '--composed'),
 ]
 
 

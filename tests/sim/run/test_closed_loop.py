@@ -1,5 +1,6 @@
-"""Closed loop with the real cores: in-process, as rclpy nodes spun in this process, and through
-the orchestrator as separate processes; DDS and in-process give the same truth trajectory."""
+"""Closed loop with the real cores: in-process, composed (every node in one process, one
+executor) and through the orchestrator as separate processes; the graph runs give the bag,
+statistics and truth trajectory of the in-process run."""
 import json
 import subprocess
 import sys
@@ -43,6 +44,30 @@ SET_AT = ['--set-at', '150', 'deadband_controller.inner_threshold_m=0.3', '--set
           '--set-at', '200', 'range_sensor.sigma_3_m=300.0']
 
 
+# Keys a graph run's summary adds to an in-process run's (process-per-node and composed alike).
+GRAPH_ONLY_KEYS = {'startup_s', 'domain_id', 'peak_rss_total_mb', 'cpu_s_by_node', 'restarts'}
+
+
+def _assert_same_run(graph: Path, inp: Path, ticks: int) -> tuple[dict, dict]:
+    """A graph run and an in-process run of one seed: same bag (per-topic counts, event
+    diagnostics, truth trajectory bit for bit) and the same statistics; returns both summaries."""
+    counts_g, truth_g = read_bag(graph / 'bag')
+    counts_i, truth_i = read_bag(inp / 'bag')
+    assert {t: counts_g[t] for t in PER_TICK} == {t: counts_i[t] for t in PER_TICK}
+    # the graph adds only its start-up handshake and end-of-run reports to /diagnostics
+    shell = ('ready', 'run complete')
+    assert [d for d in read_diagnostics(graph / 'bag') if d[2] not in shell] == read_diagnostics(inp / 'bag')
+    assert truth_g.shape == truth_i.shape == (ticks, 4)
+    np.testing.assert_array_equal(truth_g, truth_i)
+    sg = json.loads((graph / 'summary.json').read_text())
+    si = json.loads((inp / 'summary.json').read_text())
+    for key in ('max_lateral_m', 'burns', 'correction_burns', 'delta_v_total_mps', 'propellant_used_kg',
+                'parameter_changes'):
+        assert sg[key] == si[key], key
+    assert set(sg) - set(si) == GRAPH_ONLY_KEYS
+    return sg, si
+
+
 @pytest.mark.slow
 def test_dds_run_equals_inprocess_run(tmp_path, domain_id):
     duration = '300'
@@ -51,21 +76,7 @@ def test_dds_run_equals_inprocess_run(tmp_path, domain_id):
     assert dds.returncode == 0, dds.stderr[-3000:]
     inp = _run(['--duration', duration, '--seed', '9', '--out', str(tmp_path / 'inp'), '--in-process', *SET_AT])
     assert inp.returncode == 0, inp.stderr[-3000:]
-    counts_d, truth_d = read_bag(tmp_path / 'dds' / 'bag')
-    counts_i, truth_i = read_bag(tmp_path / 'inp' / 'bag')
-    assert {t: counts_d[t] for t in PER_TICK} == {t: counts_i[t] for t in PER_TICK}
-    # the DDS graph adds only its start-up handshake and end-of-run reports to /diagnostics
-    shell = ('ready', 'run complete')
-    assert [d for d in read_diagnostics(tmp_path / 'dds' / 'bag') if d[2] not in shell] \
-        == read_diagnostics(tmp_path / 'inp' / 'bag')
-    assert truth_d.shape == truth_i.shape == (300, 4)
-    np.testing.assert_array_equal(truth_d[:, 0], truth_i[:, 0])
-    assert np.max(np.abs(truth_d[:, 1:] - truth_i[:, 1:])) <= 1e-9
-    sd = json.loads((tmp_path / 'dds' / 'summary.json').read_text())
-    si = json.loads((tmp_path / 'inp' / 'summary.json').read_text())
-    for key in ('max_lateral_m', 'burns', 'correction_burns', 'delta_v_total_mps', 'propellant_used_kg',
-                'parameter_changes'):
-        assert sd[key] == si[key], key
+    sd, si = _assert_same_run(tmp_path / 'dds', tmp_path / 'inp', 300)
     assert [(c['t_s'], c['node']) for c in sd['parameter_changes']] == [(150.0, 'deadband_controller')] * 3 \
         + [(200.0, 'range_sensor')]
     assert sd['mode'] == 'dds' and si['mode'] == 'inprocess'
@@ -82,44 +93,36 @@ def test_dds_run_equals_inprocess_run(tmp_path, domain_id):
         assert sorted(stamps[topic]) == clock, topic
 
 
-def test_real_nodes_spun_in_one_process(tmp_path, domain_id, monkeypatch):
-    """The node classes themselves, on one rclpy executor in this process, close the loop."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+def test_composed_run_equals_inprocess_run(tmp_path, domain_id):
+    """Every node and the recorder in one process on one executor (--composed) fly the run of the
+    in-process loop, a live parameter set included (its service call served by the same executor)."""
+    flags = ['--duration', '120', '--seed', '9', '--set-at', '60', 'deadband_controller.targeting_radius_m=0.3']
+    composed = _run([*flags, '--out', str(tmp_path / 'composed'), '--composed', '--domain-id', str(domain_id)])
+    assert composed.returncode == 0, composed.stderr[-3000:]
+    inp = _run([*flags, '--out', str(tmp_path / 'inp'), '--in-process'])
+    assert inp.returncode == 0, inp.stderr[-3000:]
+    sc, _ = _assert_same_run(tmp_path / 'composed', tmp_path / 'inp', 120)
+    assert [(c['t_s'], c['node']) for c in sc['parameter_changes']] == [(60.0, 'deadband_controller')]
+    assert sc['mode'] == 'composed' and list(sc['cpu_s_by_node']) == ['composed'] and sc['restarts'] == {}
+    assert (tmp_path / 'composed' / 'logs' / 'composed.log').is_file()
 
-    from starshade_env.node import EnvironmentNode
-    from starshade_gnc.nodes import AllocatorNode, ControllerNode, EstimatorNode
-    from starshade_sensing.nodes import AttitudeSensorNode, RangeSensorNode, ShearSensorNode
-    from starshade_sim.run.graph import graph_params
-    from starshade_sim.run.recorder import RecorderNode
-    from starshade_sim.run.scenario import write_params_file
 
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
-    duration = 240
-    setup = prepare_run(load_scenario(), seed=4, duration_s=duration)
-    params_file = tmp_path / 'params.yaml'
-    write_params_file(params_file, graph_params(setup, tmp_path / 'bag', 'mcap', tmp_path / 'stats.json'))
-    rclpy.init(args=['--ros-args', '--params-file', str(params_file)])
+def test_a_node_that_raises_ends_a_composed_run(tmp_path, domain_id):
+    """One process has no crash restart: a callback that raises ends the run (not completed, the
+    reason names it), with the bag closed and the statistics of the ticks that ran."""
+    from starshade_sim.run.composed import ComposedRun
+
+    helpers = str(ROOT / 'tests' / 'helpers')
+    sys.path.insert(0, helpers)
     try:
-        nodes = [cls() for cls in (EnvironmentNode, ShearSensorNode, RangeSensorNode, AttitudeSensorNode,
-                                   EstimatorNode, ControllerNode, AllocatorNode, RecorderNode)]
-        executor = SingleThreadedExecutor()
-        for n in nodes:
-            executor.add_node(n)
-        env, recorder = nodes[0], nodes[-1]
-        import time
-        deadline = time.monotonic() + 120
-        while not (env.finished and recorder.finished) and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        assert env.finished and recorder.finished, 'the loop did not finish in 120 s'
-        assert env.timeouts == 0
-        for n in nodes:
-            n.destroy_node()
+        scenario = load_scenario().with_params('deadband_controller', plugin='plugin_fixtures:RaisesAtStep20')
+        setup = prepare_run(scenario, seed=4, duration_s=60)
+        run = ComposedRun(setup, tmp_path, tmp_path / 'bag', 'mcap', False, domain_id)
+        stats, completed, interrupted = run.run()
     finally:
-        rclpy.try_shutdown()
-    stats = json.loads((tmp_path / 'stats.json').read_text())
-    counts, truth = read_bag(tmp_path / 'bag')
-    for topic in PER_TICK:
-        assert counts[topic] == duration, topic
-    assert np.hypot(truth[:, 1], truth[:, 2]).max() < 1.0
-    assert stats['max_lateral_m'] < 1.0
+        sys.path.remove(helpers)
+    assert not completed and not interrupted
+    assert 'RuntimeError in a node callback' in run.end_reason and 'no crash restart' in run.end_reason
+    assert 'controller fault at step 20' in (tmp_path / 'logs' / 'composed.log').read_text()
+    counts, _ = read_bag(tmp_path / 'bag')
+    assert stats['ticks'] == counts['/clock'] and 20 <= stats['ticks'] < 60
