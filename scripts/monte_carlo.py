@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--memory-limit', default='1GB', help='per-worker memory limit of the local cluster')
     p.add_argument('--mode', choices=MODES, default='inprocess',
                    help='inprocess: the cores without DDS (throughput); dds: the node graph per run')
+    p.add_argument('--composed', action='store_true',
+                   help='DDS mode: every node of a run in the worker process on one executor (faster; '
+                        'no crash restart) instead of a process per node')
     p.add_argument('--domain-base', type=int, default=40,
                    help='DDS mode: worker k uses ROS_DOMAIN_ID base + k')
     p.add_argument('--scheduler', default=None, metavar='ADDRESS',
@@ -88,6 +91,9 @@ def main(argv: list[str]) -> int:
         print(f'error: --domain-base {args.domain_base}: domains base..base+workers-1 must lie in 0..232',
               file=sys.stderr)
         return 2
+    if args.composed and args.mode != 'dds':
+        print('error: --composed needs --mode dds', file=sys.stderr)
+        return 2
     if not 1 <= args.duration <= 30 * 86400:
         print(f'error: --duration {args.duration}: must be between 1 s and 30 days', file=sys.stderr)
         return 2
@@ -110,7 +116,8 @@ def main(argv: list[str]) -> int:
         prepare_run(scenario_with(scenario, tuple(overrides)), run_seed(args.seed, 0), args.duration)
         config = CampaignConfig(runs=args.runs, duration_s=args.duration, seed=args.seed, scenario=scenario,
                                 mode=args.mode, overrides=overrides, sensitivity=args.sensitivity,
-                                sensitivity_runs=args.sensitivity_runs, domain_base=args.domain_base)
+                                sensitivity_runs=args.sensitivity_runs, domain_base=args.domain_base,
+                                composed=args.composed)
         timing = None
         if args.report_only:
             config = load_config(out)
@@ -150,7 +157,7 @@ def compare(args: argparse.Namespace, argv: list[str]) -> int:
             scenario_with(scenario, tuple(overrides))     # fail here, not in every run
             configs[side] = CampaignConfig(runs=args.runs, duration_s=args.duration, seed=args.seed,
                                            scenario=scenario, mode=args.mode, overrides=overrides,
-                                           domain_base=args.domain_base)
+                                           domain_base=args.domain_base, composed=args.composed)
         timings = None
         if args.report_only:
             configs = {side: load_config(out / side) for side in configs}

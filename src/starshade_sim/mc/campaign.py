@@ -37,6 +37,7 @@ from tqdm import tqdm
 
 from starshade_msgs_py import jsonio
 from starshade_sim.run import dispersions
+from starshade_sim.run.composed import ComposedRun
 from starshade_sim.run.graph import DomainBusy, GraphRun
 from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.orchestrator import run_summary
@@ -84,6 +85,7 @@ class RunSpec:
     mode: str = 'inprocess'
     dds_dir: str | None = None              # DDS mode: run_formation.py's --out (shared filesystem)
     domain_base: int = 40
+    composed: bool = False                  # DDS mode: every node in the worker process (ComposedRun)
 
 
 def scenario_with(path: str | None, overrides: tuple[Override, ...]) -> Scenario:
@@ -167,7 +169,8 @@ def _run_dds(scenario: Scenario, spec: RunSpec) -> tuple[dict, dict]:
     for attempt in range(3):
         domain = (spec.domain_base + slot + 64 * attempt) % 233
         try:
-            stats, completed, interrupted = GraphRun(setup, out, None, 'mcap', False, domain).run()
+            run_class = ComposedRun if spec.composed else GraphRun
+            stats, completed, interrupted = run_class(setup, out, None, 'mcap', False, domain).run()
             break
         except DomainBusy as e:
             busy = e
@@ -210,6 +213,8 @@ class CampaignConfig:
     sensitivity: bool = False
     sensitivity_runs: int = 10
     domain_base: int = 40
+    # DDS mode: ComposedRun instead of GraphRun. Not part of identity(): both fly the same runs.
+    composed: bool = False
 
     def scenario_sha256(self) -> str:
         """SHA-256 of the scenario file (the packaged default when none is given)."""
@@ -251,7 +256,8 @@ def plan(config: CampaignConfig, out: Path) -> list[RunSpec]:
         for i in indices:
             spec = RunSpec(index=i, seed=run_seed(config.seed, i), duration_s=float(config.duration_s),
                            scenario=config.scenario, overrides=(*map(tuple, config.overrides), *extra),
-                           variant=variant, mode=config.mode, domain_base=config.domain_base)
+                           variant=variant, mode=config.mode, domain_base=config.domain_base,
+                           composed=config.composed)
             if config.mode == 'dds':
                 spec = replace(spec, dds_dir=str(run_path(out, spec).with_suffix('.dds').resolve()))
             specs.append(spec)
