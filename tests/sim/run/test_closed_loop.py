@@ -45,7 +45,7 @@ SET_AT = ['--set-at', '150', 'deadband_controller.inner_threshold_m=0.3', '--set
 
 
 # Keys a graph run's summary adds to an in-process run's (process-per-node and composed alike).
-GRAPH_ONLY_KEYS = {'startup_s', 'domain_id', 'peak_rss_total_mb', 'cpu_s_by_node', 'restarts'}
+GRAPH_ONLY_KEYS = {'startup_s', 'domain_id', 'peak_rss_total_mb', 'cpu_s_by_node', 'restarts', 'recording_gaps'}
 
 
 def _assert_same_run(graph: Path, inp: Path, ticks: int) -> tuple[dict, dict]:
