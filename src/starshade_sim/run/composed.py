@@ -19,31 +19,10 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from starshade_msgs_py import jsonio
 from starshade_msgs_py.stamps import ns_to_s
-from starshade_msgs_py.topics import (
-    NODE_ALLOCATOR,
-    NODE_ATTITUDE,
-    NODE_CONTROLLER,
-    NODE_ENV,
-    NODE_ESTIMATOR,
-    NODE_RANGE,
-    NODE_RECORDER,
-    NODE_SHEAR,
-)
-from starshade_sim.run.graph import DomainBusy, GraphRun, Interrupted, StopRequest
+from starshade_msgs_py.topics import NODE_ENV, NODE_RECORDER
+from starshade_sim.run.graph import NODE_CODE, DomainBusy, GraphRun, Interrupted, StopRequest
 
-# The node classes behind the entry points of graph.ENTRY_POINTS, in the same start order.
-NODE_CLASSES = {
-    NODE_ENV: ('starshade_env.node', 'EnvironmentNode'),
-    NODE_SHEAR: ('starshade_sensing.nodes', 'ShearSensorNode'),
-    NODE_RANGE: ('starshade_sensing.nodes', 'RangeSensorNode'),
-    NODE_ATTITUDE: ('starshade_sensing.nodes', 'AttitudeSensorNode'),
-    NODE_ESTIMATOR: ('starshade_gnc.nodes', 'EstimatorNode'),
-    NODE_CONTROLLER: ('starshade_gnc.nodes', 'ControllerNode'),
-    NODE_ALLOCATOR: ('starshade_gnc.nodes', 'AllocatorNode'),
-    NODE_RECORDER: ('starshade_sim.run.recorder', 'RecorderNode'),
-}
 SUPERVISOR_PERIOD_S = 0.1   # wall clock: how often the run is checked for its end, a stop, progress
 RECORDER_WAIT_S = 30.0      # after the environment ended the run, as GraphRun waits for the recorder
 LOG_NAME = 'composed'       # logs/composed.log: the process's node logs and any traceback
@@ -107,10 +86,11 @@ class ComposedRun(GraphRun):
             busy = self._domain_in_use(supervisor, executor)
             if busy:
                 raise DomainBusy(f'{busy}; use another --domain-id')
-            for name, (module, cls) in NODE_CLASSES.items():
+            for name, (module, _, cls) in NODE_CODE.items():    # in the process-per-node start order
                 self.nodes[name] = getattr(importlib.import_module(module), cls)()
                 executor.add_node(self.nodes[name])
             wall0 = time.perf_counter()
+            self._env_seen_wall = wall0     # the environment node is up: its start timeout runs
             done = Future()
             ended_at: list[float] = []
 
@@ -160,18 +140,8 @@ class ComposedRun(GraphRun):
             self._close_nodes(supervisor, executor)
             rclpy.try_shutdown()
             self._collect_logs(log)
-        cpu = {LOG_NAME: time.process_time() - cpu0}
-        stats = jsonio.loads(self.stats_path.read_text()) if self.stats_path.is_file() else {}
-        if stats:
-            startup = (self._first_tick_wall or wall0) - wall0
-            loop = wall - startup
-            stats.update(wall_s=loop, startup_s=startup, realtime_factor=stats['ticks'] / loop if loop > 0 else 0.0,
-                         mode='composed', domain_id=self.domain, peak_rss_total_mb=self.peak_rss_mb,
-                         cpu_s_by_node=cpu, restarts={})
-        if completed and stats.get('ticks') != self.setup.ticks:
-            completed = False
-            self.end_reason = (f'the recorder saw {stats.get("ticks", 0)} of {self.setup.ticks} ticks'
-                               if stats else 'the recorder wrote no statistics')
+        stats, completed = self._run_statistics(wall0, wall, completed, 'composed',
+                                                {LOG_NAME: time.process_time() - cpu0})
         return stats, completed, interrupted
 
     def _follow(self, now: float) -> None:

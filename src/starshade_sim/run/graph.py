@@ -34,16 +34,17 @@ from starshade_msgs_py.topics import (
 from starshade_sim.run.scenario import write_params_file
 from starshade_sim.run.setup import RunSetup
 
-# Same entry points as the console scripts in pyproject.toml.
-ENTRY_POINTS = {
-    NODE_ENV: ('starshade_env.node', 'main'),
-    NODE_SHEAR: ('starshade_sensing.nodes', 'shear_main'),
-    NODE_RANGE: ('starshade_sensing.nodes', 'range_main'),
-    NODE_ATTITUDE: ('starshade_sensing.nodes', 'attitude_main'),
-    NODE_ESTIMATOR: ('starshade_gnc.nodes', 'estimator_main'),
-    NODE_CONTROLLER: ('starshade_gnc.nodes', 'controller_main'),
-    NODE_ALLOCATOR: ('starshade_gnc.nodes', 'allocator_main'),
-    NODE_RECORDER: ('starshade_sim.run.recorder', 'main'),
+# Each node's module, its entry point (as the console scripts in pyproject.toml: a process of its
+# own) and its node class (what a composed run instantiates in one process).
+NODE_CODE = {
+    NODE_ENV: ('starshade_env.node', 'main', 'EnvironmentNode'),
+    NODE_SHEAR: ('starshade_sensing.nodes', 'shear_main', 'ShearSensorNode'),
+    NODE_RANGE: ('starshade_sensing.nodes', 'range_main', 'RangeSensorNode'),
+    NODE_ATTITUDE: ('starshade_sensing.nodes', 'attitude_main', 'AttitudeSensorNode'),
+    NODE_ESTIMATOR: ('starshade_gnc.nodes', 'estimator_main', 'EstimatorNode'),
+    NODE_CONTROLLER: ('starshade_gnc.nodes', 'controller_main', 'ControllerNode'),
+    NODE_ALLOCATOR: ('starshade_gnc.nodes', 'allocator_main', 'AllocatorNode'),
+    NODE_RECORDER: ('starshade_sim.run.recorder', 'main', 'RecorderNode'),
 }
 MAX_RESTARTS = 3        # per node and run
 STOP_TIMEOUT_S = 10.0   # SIGINT, then SIGKILL after this
@@ -93,7 +94,7 @@ class DomainBusy(Exception):
 
 def node_command(node: str, params_file: Path) -> list[str]:
     """The command line that starts `node` with `params_file`."""
-    module, func = ENTRY_POINTS[node]
+    module, func, _ = NODE_CODE[node]
     # An interrupt while the node still imports (stop_all of a run that is just starting) ends it
     # with the interrupt's exit code and no traceback.
     body = (f'try:\n    from {module} import {func}\n    code = {func}()\n'
@@ -134,7 +135,7 @@ class GraphRun:
         self.logs.mkdir(exist_ok=True)
         self.child_env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
         self.procs: dict[str, subprocess.Popen] = {}
-        self.restarts: dict[str, list[dict]] = {n: [] for n in ENTRY_POINTS}
+        self.restarts: dict[str, list[dict]] = {n: [] for n in NODE_CODE}
         self.peak_rss_mb = 0.0
         self.sim_time_s = 0.0
         self.lateral_m = 0.0
@@ -257,7 +258,7 @@ class GraphRun:
         return f'ROS_DOMAIN_ID {self.domain} already has nodes of a formation run'
 
     def _domain_users(self, node) -> str | None:
-        ours = sorted(set(ENTRY_POINTS) & set(node.get_node_names()))
+        ours = sorted(set(NODE_CODE) & set(node.get_node_names()))
         if ours:
             return f'{self._formation_prefix} ({", ".join(ours)})'
         me = node.get_name()
@@ -427,18 +428,25 @@ class GraphRun:
             executor.shutdown()
             monitor.destroy_node()
             rclpy.try_shutdown()
+        stats, completed = self._run_statistics(wall0, wall, completed, 'dds', cpu)
+        return stats, completed, interrupted
+
+    def _run_statistics(self, wall0: float, wall: float, completed: bool, mode: str,
+                        cpu: dict[str, float]) -> tuple[dict[str, Any], bool]:
+        """The recorder's statistics with the run's timings, mode, memory, CPU and restarts, and
+        whether the run completed: not when the recorder neither saw nor listed as a gap every tick."""
         stats = jsonio.loads(self.stats_path.read_text()) if self.stats_path.is_file() else {}
         if stats:
             startup = (self._first_tick_wall or wall0) - wall0
             loop = wall - startup
             stats.update(wall_s=loop, startup_s=startup, realtime_factor=stats['ticks'] / loop if loop > 0 else 0.0,
-                         mode='dds', domain_id=self.domain, peak_rss_total_mb=self.peak_rss_mb,
+                         mode=mode, domain_id=self.domain, peak_rss_total_mb=self.peak_rss_mb,
                          cpu_s_by_node=cpu, restarts={n: r for n, r in self.restarts.items() if r})
         if completed and recorded_or_listed(stats) != self.setup.ticks:
             completed = False
             self.end_reason = (f'the recorder saw {stats.get("ticks", 0)} of {self.setup.ticks} ticks'
                                if stats else 'the recorder wrote no statistics')
-        return stats, completed, interrupted
+        return stats, completed
 
 
 def unrecorded_ticks(stats: dict[str, Any]) -> int:
