@@ -29,7 +29,7 @@ from functools import lru_cache
 import numpy as np
 
 from .decode import NO_SAMPLE, thruster_tick_label
-from .stamps import split_ns
+from .stamps import split_ns, to_ros_ns
 from .topics import FRAME_BODY, FRAME_FORMATION, FRAME_ICRF
 from .types import (
     N_THRUSTERS,
@@ -175,35 +175,40 @@ _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
 
 
+def _ros_stamp(t_ns: int, epoch_ns: int) -> tuple[int, int]:
+    """(`sec`, `nanosec`) of the ROS time of sim time `t_ns`."""
+    return split_ns(to_ros_ns(t_ns, epoch_ns))
+
+
 def clock_cdr(t_ns: int, epoch_ns: int = 0) -> bytes:
     """`rosgraph_msgs/Clock` of `t_ns` (≡ `serialize_message(clock_msg(t_ns))`)."""
-    return _CLOCK.pack(ENCAPSULATION, *split_ns(epoch_ns + t_ns))
+    return _CLOCK.pack(ENCAPSULATION, *_ros_stamp(t_ns, epoch_ns))
 
 
 def telescope_cdr(s: TelescopeState, epoch_ns: int = 0) -> bytes:
     """`nav_msgs/Odometry` of the telescope state (≡ `telescope_msg`)."""
     p, v = s.position, s.velocity
-    return _TRUTH_ODOMETRY_ICRF.pack(ENCAPSULATION, *split_ns(epoch_ns + s.stamp_ns), _ICRF, _TELESCOPE,
+    return _TRUTH_ODOMETRY_ICRF.pack(ENCAPSULATION, *_ros_stamp(s.stamp_ns, epoch_ns), _ICRF, _TELESCOPE,
                                      p[0], p[1], p[2], 1.0, v[0], v[1], v[2])
 
 
 def relative_cdr(s: RelativeState, epoch_ns: int = 0) -> bytes:
     """`nav_msgs/Odometry` of the relative state (≡ `relative_msg`)."""
     p, v = s.position, s.velocity
-    return _TRUTH_ODOMETRY_F.pack(ENCAPSULATION, *split_ns(epoch_ns + s.stamp_ns), _F, _STARSHADE,
+    return _TRUTH_ODOMETRY_F.pack(ENCAPSULATION, *_ros_stamp(s.stamp_ns, epoch_ns), _F, _STARSHADE,
                                   p[0], p[1], p[2], 1.0, v[0], v[1], v[2])
 
 
 def accel_cdr(a: RelativeAcceleration, epoch_ns: int = 0) -> bytes:
     """`geometry_msgs/AccelStamped` of the relative acceleration (≡ `accel_msg`)."""
     x = a.acceleration
-    return _ACCEL_STAMPED.pack(ENCAPSULATION, *split_ns(epoch_ns + a.stamp_ns), _F, x[0], x[1], x[2])
+    return _ACCEL_STAMPED.pack(ENCAPSULATION, *_ros_stamp(a.stamp_ns, epoch_ns), _F, x[0], x[1], x[2])
 
 
 def attitude_cdr(a: Attitude, epoch_ns: int = 0) -> bytes:
     """`sensor_msgs/Imu` of an attitude (≡ `attitude_msg`)."""
     q, w = a.quaternion, a.body_rate
-    return _IMU.pack(ENCAPSULATION, *split_ns(epoch_ns + a.stamp_ns), _F, q[0], q[1], q[2], q[3],
+    return _IMU.pack(ENCAPSULATION, *_ros_stamp(a.stamp_ns, epoch_ns), _F, q[0], q[1], q[2], q[3],
                      *np.asarray(a.quaternion_cov).ravel().tolist(), w[0], w[1], w[2],
                      *np.asarray(a.rate_cov).ravel().tolist(), -1.0)
 
@@ -214,7 +219,7 @@ def shear_cdr(s: ShearMeasurement | None, tick_ns: int, epoch_ns: int = 0) -> by
     if s is None:
         return _no_sample_cdr(tick_ns, epoch_ns)
     c = s.covariance
-    return _SHEAR.pack(ENCAPSULATION, *split_ns(epoch_ns + s.stamp_ns), _F, s.shear[0], s.shear[1], 0.0, 1.0,
+    return _SHEAR.pack(ENCAPSULATION, *_ros_stamp(s.stamp_ns, epoch_ns), _F, s.shear[0], s.shear[1], 0.0, 1.0,
                        c[0][0], c[0][1], c[1][0], c[1][1])
 
 
@@ -223,17 +228,17 @@ def range_cdr(r: RangeMeasurement | None, tick_ns: int, epoch_ns: int = 0) -> by
     stamped `tick_ns` (≡ `range_msg`)."""
     if r is None:
         return _no_sample_cdr(tick_ns, epoch_ns)
-    return _RANGE.pack(ENCAPSULATION, *split_ns(epoch_ns + r.stamp_ns), _F, 0.0, 0.0, r.range_m, 1.0, r.variance)
+    return _RANGE.pack(ENCAPSULATION, *_ros_stamp(r.stamp_ns, epoch_ns), _F, 0.0, 0.0, r.range_m, 1.0, r.variance)
 
 
 def _no_sample_cdr(tick_ns: int, epoch_ns: int) -> bytes:
-    return _NO_SAMPLE.pack(ENCAPSULATION, *split_ns(epoch_ns + tick_ns), _F, 0.0, 0.0, 0.0, 1.0, NO_SAMPLE)
+    return _NO_SAMPLE.pack(ENCAPSULATION, *_ros_stamp(tick_ns, epoch_ns), _F, 0.0, 0.0, 0.0, 1.0, NO_SAMPLE)
 
 
 def estimate_cdrs(e: StateEstimate, epoch_ns: int = 0) -> tuple[bytes, bytes]:
     """`nav_msgs/Odometry` and `geometry_msgs/AccelWithCovarianceStamped` of an estimate
     (≡ `estimate_msgs`)."""
-    sec, nanosec = split_ns(epoch_ns + e.stamp_ns)
+    sec, nanosec = _ros_stamp(e.stamp_ns, epoch_ns)
     c = np.asarray(e.covariance).tolist()      # one conversion; the rows' blocks are list slices
     p, v, a = e.position, e.velocity, e.acceleration
     odometry = _ESTIMATE_ODOMETRY.pack(ENCAPSULATION, sec, nanosec, _F, _STARSHADE, p[0], p[1], p[2], 1.0,
@@ -247,13 +252,13 @@ def estimate_cdrs(e: StateEstimate, epoch_ns: int = 0) -> tuple[bytes, bytes]:
 def delta_v_cdr(c: DeltaVCommand, epoch_ns: int = 0) -> bytes:
     """`geometry_msgs/Vector3Stamped` of a Δv command (≡ `delta_v_msg`)."""
     d = c.delta_v
-    return _VECTOR3_STAMPED.pack(ENCAPSULATION, *split_ns(epoch_ns + c.stamp_ns), _F, d[0], d[1], d[2])
+    return _VECTOR3_STAMPED.pack(ENCAPSULATION, *_ros_stamp(c.stamp_ns, epoch_ns), _F, d[0], d[1], d[2])
 
 
 def thruster_cdr(c: ThrusterCommand, epoch_ns: int = 0) -> bytes:
     """`std_msgs/Float64MultiArray` of a thruster command, its tick in dim[0]'s label
     (≡ `thruster_msg`)."""
-    label = thruster_tick_label(epoch_ns + c.stamp_ns).encode()
+    label = thruster_tick_label(to_ros_ns(c.stamp_ns, epoch_ns)).encode()
     on_times = np.asarray(c.on_times).tolist()
     layout = _thruster_layout(len(label), len(on_times))
     return layout.pack(ENCAPSULATION, 2, _U32.pack(len(label) + 1) + label + b'\0', 1, N_THRUSTERS, _THRUSTER_LABEL,
@@ -264,7 +269,7 @@ def diagnostics_cdr(diags: list[Diagnostic], stamp_ns: int, epoch_ns: int = 0) -
     """`diagnostic_msgs/DiagnosticArray` of diagnostics stamped `stamp_ns` (≡ `diagnostics_msg`).
     Variable layout: written field by field, aligning each uint32 to 4."""
     out = bytearray(ENCAPSULATION)
-    out += _STAMP.pack(*split_ns(epoch_ns + stamp_ns))
+    out += _STAMP.pack(*_ros_stamp(stamp_ns, epoch_ns))
     out += _EMPTY               # header.frame_id
     _put_u32(out, len(diags))
     for d in diags:
