@@ -18,6 +18,7 @@ from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.stamps import TickSequence, ns_to_s, to_ros_ns, to_sim_ns
 from starshade_msgs_py.topics import ALL_TOPICS, DIAGNOSTICS, NODE_ENV, NODE_RECORDER, SUBSCRIBERS
+from starshade_msgs_py.types import RelativeAcceleration, RelativeState
 from starshade_ros import messages as ros
 from starshade_ros.node import GraphNode, message_class, run_node, wall_time
 from starshade_sim.bag.reader import iter_mcap
@@ -38,8 +39,10 @@ class RecorderNode(GraphNode):
         self.stats = RunStats(p['formation_distance_m'], p['targeting_radius_m'])
         self.counts = {t.name: 0 for t in ALL_TOPICS}
         self.t_ns = 0        # sim time of the latest tick
-        self._pending_relative = None
-        self._pending_accel = None
+        # A tick's truth pair by stamp: a recorder working off a backlog (after its restart) may
+        # take two ticks of one topic before the other topic's first.
+        self._pending_relative: dict[int, RelativeState] = {}
+        self._pending_accel: dict[int, RelativeAcceleration] = {}
         self._complete_ticks: int | None = None
         self._complete_since = 0.0
         self.finished = False
@@ -102,9 +105,13 @@ class RecorderNode(GraphNode):
 
     def _feed(self, topic: str, raw: bytes, cls) -> None:
         if topic == '/truth/relative':
-            self._pending_relative = ros.relative_from_msg(deserialize_message(raw, cls), self.epoch_ns)
+            relative = ros.relative_from_msg(deserialize_message(raw, cls), self.epoch_ns)
+            self._pending_relative[relative.stamp_ns] = relative
+            self._pair_truth(relative.stamp_ns)
         elif topic == '/truth/relative_accel':
-            self._pending_accel = ros.accel_from_msg(deserialize_message(raw, cls), self.epoch_ns)
+            accel = ros.accel_from_msg(deserialize_message(raw, cls), self.epoch_ns)
+            self._pending_accel[accel.stamp_ns] = accel
+            self._pair_truth(accel.stamp_ns)
         elif topic == '/gnc/thruster_cmd':
             self.stats.add_thruster_command(ros.thruster_from_msg(deserialize_message(raw, cls), self.t_ns,
                                                                   self.epoch_ns))
@@ -115,9 +122,10 @@ class RecorderNode(GraphNode):
                 if d.name == NODE_ENV and d.message == DiagMessage.RUN_COMPLETE:
                     self._complete_ticks = int(d.values.get('ticks', '0'))
                     self._complete_since = wall_time()
-        if self._pending_relative is not None and self._pending_accel is not None:
-            self.stats.add_truth(self._pending_relative, self._pending_accel)
-            self._pending_relative = self._pending_accel = None
+
+    def _pair_truth(self, stamp_ns: int) -> None:
+        if stamp_ns in self._pending_relative and stamp_ns in self._pending_accel:
+            self.stats.add_truth(self._pending_relative.pop(stamp_ns), self._pending_accel.pop(stamp_ns))
 
     def extra_ready_condition(self) -> bool:
         """A node-specific condition for reporting ready (True by default)."""
