@@ -9,7 +9,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from reliability_helpers import Bag, all_finite, finish, next_domain, script, start_run, summary, wait_graph_started
+from reliability_helpers import Bag, all_finite, finish, next_domain, script, start_run, summary
 
 from starshade_sim.live.faults import MEASUREMENT_REASON
 
@@ -27,6 +27,10 @@ PATIENT = ('--set', 'starshade_env.lockstep.timeout_s=30', '--set', 'estimator.i
 
 
 def _inject(domain, topic, kinds, start, count=1, every=3, seed=None):
+    """Start an injector before its run: it waits for the environment, so it is on the graph long
+    before the run's first ticks, and a run as short as 50 ticks cannot end before it joins. (Until
+    the environment exists it has no endpoint on the contract's topics: the run's domain check
+    passes.)"""
     extra = ['--seed', str(seed)] if seed is not None else []
     return subprocess.Popen([*script('inject_fault.py'), '--topic', topic, '--kind', ','.join(kinds),
                              '--count', str(count), '--every', str(every), '--start-tick', str(start),
@@ -42,10 +46,9 @@ def _sent(proc):
 
 def _measurement_body(out):
     domain = next_domain()
-    run = start_run(out / 'dds', domain, MEAS_DURATION, *PATIENT)
-    wait_graph_started(run)         # injectors join once the run has checked its domain
     shear = _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND, every=6, seed=FAULT_SEED)
     range_ = _inject(domain, '/sensors/range', MEAS_KINDS, 100, PER_KIND, every=6, seed=FAULT_SEED + 1)
+    run = start_run(out / 'dds', domain, MEAS_DURATION, *PATIENT)
     sent = {'/sensors/shear': _sent(shear), '/sensors/range': _sent(range_)}
     code, _, err = finish(run)
     twin = subprocess.run([*script('run_formation.py'), '--in-process', '--no-progress', '--duration',
@@ -116,10 +119,9 @@ DURATION = 250
 
 def _command_body(out):
     domain = next_domain()
-    run = start_run(out, domain, DURATION)     # seed 3: first burn at tick 91
-    wait_graph_started(run)         # injectors join once the run has checked its domain
     dv = _inject(domain, '/gnc/delta_v_cmd', DV_KINDS, 20)
     thr = _inject(domain, '/gnc/thruster_cmd', THR_KINDS, 40)
+    run = start_run(out, domain, DURATION)     # seed 3: first burn at tick 91
     sent = {'dv': _sent(dv), 'thr': _sent(thr)}
     code, _, err = finish(run)
     return code, err, out, sent, Bag(out / 'bag')
@@ -189,9 +191,8 @@ def _future_dv_body(out):
     domain = next_domain()
     # 30 s: a loaded machine never times out; a stalled estimator (the bug) still shows, as timeouts
     # or as a run that does not finish
-    run = start_run(out, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=30')
-    wait_graph_started(run)         # injectors join once the run has checked its domain
     rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], 25)
+    run = start_run(out, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=30')
     _sent(rogue)
     code, _, err = finish(run)
     return code, err, Bag(out / 'bag')

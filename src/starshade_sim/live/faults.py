@@ -192,8 +192,10 @@ class RoguePublisher:
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
         cls = message_type(self.topic)
-        pub = node.create_publisher(cls, self.topic, RELIABLE)
+        # The run's epoch first: until a run's environment answers, the injector has no endpoint on
+        # the contract's topics, so it may be started before the run without failing its domain check.
         listener = _Listener(_run_epoch(node, executor, time.monotonic() + wait_s, self.domain_id))
+        pub = node.create_publisher(cls, self.topic, RELIABLE)
         node.create_subscription(Clock, '/clock', listener.on_clock, RELIABLE)
         if self.topic in MEASUREMENT_TOPICS:
             node.create_subscription(cls, self.topic, listener.on_real, RELIABLE)

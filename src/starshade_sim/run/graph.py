@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +58,9 @@ STALL_MARGIN_S = 30.0
 # The environment's start timeout runs from its own start, which on a loaded machine can come long
 # after the launch (importing rclpy in 8 processes at once); if it never shows up in the graph:
 ENV_APPEARANCE_TIMEOUT_S = 120.0
+# A restarted recorder is a process start of the same kind (plus reading the bag so far): while the
+# environment holds the lockstep for it, no tick is expected, and the run is stalled only after this.
+HOLD_TIMEOUT_S = ENV_APPEARANCE_TIMEOUT_S
 HOLD_FILE = 'lockstep.hold'     # in the run directory: its presence holds the environment's next tick
 
 
@@ -147,6 +151,10 @@ class GraphRun:
         self._accel = None
         self._commands: dict[int, Any] = {}     # the last few /gnc/delta_v_cmd messages by stamp (ns)
         self._states: dict[str, dict[str, str]] = {}    # node -> values of its last `state` event
+        # The estimator's last few state events: the monitor may hear the event of a tick before
+        # that tick's estimate, and a restart resumes from the newest event the estimate includes.
+        self._estimator_states: deque[dict[str, str]] = deque(maxlen=3)
+        self._hold_since: float | None = None   # wall time the lockstep hold for a restart began
         self._last_burn_s: float | None = None          # the controller's last burn decision (sim s)
         self._callbacks = 0
 
@@ -198,6 +206,8 @@ class GraphRun:
             for status in msg.status:
                 if status.message == DiagMessage.STATE:
                     self._states[status.name] = {kv.key: kv.value for kv in status.values}
+                    if status.name == NODE_ESTIMATOR:
+                        self._estimator_states.append(self._states[status.name])
                 elif status.name == NODE_CONTROLLER and status.message == DiagMessage.BURN:
                     self._last_burn_s = ns_to_s(stamp_ns(msg, self.epoch_ns))
         node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, RELIABLE)
@@ -293,17 +303,15 @@ class GraphRun:
         node_params = {node: dict(self.params[node])}
         estimate = self._last_estimate() if node == NODE_ESTIMATOR else None
         if estimate is not None:
-            state = self._states.get(NODE_ESTIMATOR)
-            if state is not None and int(state['stamp_ns']) > estimate.stamp_ns:
-                state = None        # the monitor heard the state event of a tick whose estimate it has not yet
-            node_params[node].update(restore_params(estimate, self._unapplied_burn(estimate), state))
+            included = [s for s in self._estimator_states if int(s['stamp_ns']) <= estimate.stamp_ns]
+            node_params[node].update(restore_params(estimate, self._unapplied_burn(estimate),
+                                                    included[-1] if included else None))
         if node == NODE_CONTROLLER:
             node_params[node]['restore.state'] = jsonio.dumps(self._controller_state())
         if node == NODE_RECORDER:
             (self.out / HOLD_FILE).write_text(NODE_RECORDER)
             node_params[node]['resume'] = True
-            # the hold (a restart and the bag's seal) is no stall
-            self._last_tick_wall = time.perf_counter()
+            self._hold_since = time.perf_counter()
         restart_file = self.out / f'params.restart-{node}-{len(self.restarts[node])}.yaml'
         write_params_file(restart_file, node_params)
         print(f'\nwarning: node {node} died (code {code}) at sim time {self.sim_time_s:.0f} s; restarting it',
@@ -354,6 +362,10 @@ class GraphRun:
                     return f'the graph did not reach tick 0: no environment node in {now - started:.0f} s'
             elif now - self._env_seen_wall > env['lockstep.start_timeout_s'] + STALL_MARGIN_S:
                 return f'the graph did not reach tick 0 in {now - started:.0f} s'
+        elif self._hold_since is not None:
+            if now - self._hold_since > HOLD_TIMEOUT_S:
+                return (f'stalled at sim time {self.sim_time_s:.0f} s: the lockstep was held {now - self._hold_since:.0f} s '
+                        f'for the restarted {NODE_RECORDER}, which never became ready')
         elif now - self._last_tick_wall > 3 * env['lockstep.timeout_s'] + STALL_MARGIN_S:
             return f'stalled at sim time {self.sim_time_s:.0f} s (no tick for {now - self._last_tick_wall:.0f} s)'
         return None
@@ -406,6 +418,9 @@ class GraphRun:
                     break
                 if self._env_seen_wall is None and NODE_ENV in monitor.get_node_names():
                     self._env_seen_wall = time.perf_counter()
+                if self._hold_since is not None and not (self.out / HOLD_FILE).exists():
+                    self._hold_since = None     # released: the held tick is out, the stall watch runs again
+                    self._last_tick_wall = time.perf_counter()
                 stalled = self._stalled(time.perf_counter(), wall0)
                 if stalled:
                     self.end_reason = stalled
