@@ -31,7 +31,6 @@ from typing import Any
 
 import dask
 import numpy as np
-import yaml
 from distributed import Client, LocalCluster, as_completed, get_worker
 from tqdm import tqdm
 
@@ -41,7 +40,7 @@ from starshade_sim.run.composed import ComposedRun
 from starshade_sim.run.graph import DomainBusy, GraphRun
 from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.orchestrator import run_summary
-from starshade_sim.run.scenario import DEFAULT_SCENARIO, DISPERSIONS, Scenario, load_scenario
+from starshade_sim.run.scenario import DEFAULT_SCENARIO, DISPERSIONS, Scenario, ScenarioError, load_scenario, parse_set
 from starshade_sim.run.setup import prepare_run
 from starshade_sim.run.summary import write_summary
 
@@ -114,12 +113,11 @@ _MAX_SCENARIOS = 32         # a sensitivity study uses ten override sets, a comp
 
 
 def parse_override(text: str) -> Override:
-    """`NODE.KEY=VALUE` (VALUE as YAML), as run_formation.py's --set."""
-    key, sep, value = text.partition('=')
-    node, dot, name = key.partition('.')
-    if not sep or not dot or not name:
-        raise CampaignError(f'--set {text}: expected NODE.KEY=VALUE')
-    return node, name, yaml.safe_load(value)
+    """`NODE.KEY=VALUE` (VALUE as scenario YAML), as run_formation.py's --set (`scenario.parse_set`)."""
+    try:
+        return parse_set(text)
+    except ScenarioError as e:
+        raise CampaignError(str(e)) from None
 
 
 # ----------------------------------------------------------------------------- one run (on a worker)

@@ -22,7 +22,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import yaml
 from tqdm import tqdm
 
 from starshade_msgs_py.params import ParameterError
@@ -30,7 +29,7 @@ from starshade_sim.bag.writer import BagWriter
 from starshade_sim.run.composed import ComposedRun
 from starshade_sim.run.graph import DomainBusy, GraphRun, Interrupted, StopRequest, recorded_or_listed, unrecorded_ticks
 from starshade_sim.run.inprocess import run_inprocess
-from starshade_sim.run.scenario import Scenario, ScenarioError, load_scenario, write_params_file
+from starshade_sim.run.scenario import Scenario, ScenarioError, load_scenario, parse_set, write_params_file
 from starshade_sim.run.setup import RunSetup, prepare_run
 from starshade_sim.run.summary import write_summary
 
@@ -56,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--no-bag', action='store_true', help='do not write a bag')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap', help='bag storage')
     p.add_argument('--set', action='append', default=[], metavar='NODE.KEY=VALUE',
-                   help='override one scenario parameter (VALUE parsed as YAML), e.g. '
+                   help='override one scenario parameter (VALUE parsed as YAML, 1e-18 a number), e.g. '
                         'deadband_controller.enabled=false; repeatable')
     p.add_argument('--set-at', action='append', nargs=2, default=[], metavar=('T', 'NODE.KEY=VALUE'),
                    help='set a live parameter at sim time T s (a whole second), e.g. --set-at 600 '
@@ -67,25 +66,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _parse_set(item: str) -> tuple[str, str, Any]:
-    key, sep, value = item.partition('=')
-    node, dot, name = key.partition('.')
-    if not sep or not dot or not name:
-        raise ScenarioError(f'--set {item}: expected NODE.KEY=VALUE')
-    return node, name, yaml.safe_load(value)
-
-
 def _parse_set_at(t: str, item: str) -> tuple[float, str, str, Any]:
     try:
         t_s = float(t)
     except ValueError:
         raise ScenarioError(f'--set-at {t} {item}: T must be a time in seconds') from None
-    return (t_s, *_parse_set(item))
+    return (t_s, *parse_set(item))
 
 
 def _apply_sets(scenario: Scenario, sets: list[str]) -> Scenario:
     """All --set overrides applied together, then the scenario validated once (order-free)."""
-    return scenario.with_overrides([_parse_set(item) for item in sets])
+    return scenario.with_overrides([parse_set(item) for item in sets])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,6 +9,7 @@ dispersions, read by the orchestrator only).
 from __future__ import annotations
 
 import copy
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -179,13 +180,46 @@ def parse_scenario(data: Any, source: str = '<scenario>') -> Scenario:
     return _checked(Scenario(source, raw))
 
 
+class _YamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader reading exponent floats without a dot (`1e-18`) as numbers, as YAML 1.2
+    and ROS's own parameter-file parser do; PyYAML's YAML 1.1 resolver makes them strings."""
+
+
+_YamlLoader.add_implicit_resolver('tag:yaml.org,2002:float',
+                                  re.compile(r'^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$'),
+                                  list('-+.0123456789'))
+
+
+def load_yaml(text: str) -> Any:
+    """Parse scenario YAML (a file, or a `--set` value): safe YAML with `1e-18` read as a number."""
+    return yaml.load(text, Loader=_YamlLoader)
+
+
+def parse_set(item: str) -> tuple[str, str, Any]:
+    """A `--set NODE.KEY=VALUE` override as (node, key, value), VALUE parsed as scenario YAML.
+
+    Raises
+    ------
+    ScenarioError
+        When `item` is not of the form NODE.KEY=VALUE.
+    """
+    key, sep, value = item.partition('=')
+    node, dot, name = key.partition('.')
+    if not sep or not dot or not name:
+        raise ScenarioError(f'--set {item}: expected NODE.KEY=VALUE')
+    try:
+        return node, name, load_yaml(value)
+    except yaml.YAMLError:
+        raise ScenarioError(f'--set {item}: the value is not valid YAML') from None
+
+
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Load and validate a scenario file (default: the packaged worst-case scenario)."""
     path = Path(path) if path is not None else DEFAULT_SCENARIO
     if not path.is_file():
         raise ScenarioError(f'{path}: no such scenario file')
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml(path.read_text())
     except yaml.YAMLError as e:
         mark = getattr(e, 'problem_mark', None)
         where = f' (line {mark.line + 1})' if mark is not None else ''

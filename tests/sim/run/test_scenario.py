@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from starshade_sim.mc.campaign import parse_override
 from starshade_sim.run.orchestrator import _apply_sets, main
 from starshade_sim.run.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, parse_scenario
 from starshade_sim.run.setup import prepare_run
@@ -118,3 +119,19 @@ def test_set_overrides_apply_together_then_validate_once():
         assert (params['inner_threshold_m'], params['outer_threshold_m'], params['targeting_radius_m']) == (0.25, 0.3, 0.25)
     with pytest.raises(ScenarioError, match='targeting_radius_m'):
         _apply_sets(load_scenario(), sets[:2])
+
+
+def test_exponent_floats_without_a_dot_are_numbers_in_sets_and_files(tmp_path):
+    # PyYAML (YAML 1.1) reads `1e-18` as a string; a user writes it so (the ROS CLI and YAML 1.2
+    # read it as a number), for a --set on the command line and in a scenario file alike.
+    params = _apply_sets(load_scenario(), ['estimator.process.jerk_psd=3e-19']).params('estimator')
+    assert params['process.jerk_psd'] == 3e-19 and isinstance(params['process.jerk_psd'], float)
+    assert parse_override('estimator.process.jerk_psd=-2E+1') == ('estimator', 'process.jerk_psd', -20.0)
+    doc = _default()
+    doc.setdefault('estimator', {}).setdefault('ros__parameters', {})['process.jerk_psd'] = 'EXP'
+    path = tmp_path / 'exp.yaml'
+    path.write_text(yaml.safe_dump(doc).replace("EXP", '1e-17'))
+    assert load_scenario(path).params('estimator')['process.jerk_psd'] == 1e-17
+    # what stays a string: a number's look-alikes, which the parameter's type check then refuses
+    with pytest.raises(ScenarioError, match='expected a number'):
+        _apply_sets(load_scenario(), ['estimator.process.jerk_psd=1e'])
