@@ -141,6 +141,9 @@ class GraphRun:
         self.procs: dict[str, subprocess.Popen] = {}
         self.restarts: dict[str, list[dict]] = {n: [] for n in NODE_CODE}
         self.peak_rss_mb = 0.0
+        # (node, pid) -> its CPU seconds at the last sample: /proc forgets a process once it is
+        # reaped, and the environment and the recorder end by themselves before the run's end.
+        self._cpu_seen: dict[tuple[str, int], float] = {}
         self.sim_time_s = 0.0
         self.lateral_m = 0.0
         self._first_tick_wall: float | None = None
@@ -370,6 +373,14 @@ class GraphRun:
             return f'stalled at sim time {self.sim_time_s:.0f} s (no tick for {now - self._last_tick_wall:.0f} s)'
         return None
 
+    def _sample_cpu(self) -> None:
+        """Note each live node process's CPU time (a node's total sums its restarts; one that exited
+        since the last sample, every 0.5 s, misses what it used after it)."""
+        for node, p in self.procs.items():
+            cpu = _cpu_s(p.pid)
+            if cpu > 0.0:
+                self._cpu_seen[(node, p.pid)] = cpu
+
     def _env_failure(self, code: int) -> str:
         log = self.logs / f'{NODE_ENV}.log'
         if self._first_tick_wall is None:
@@ -403,6 +414,7 @@ class GraphRun:
                 if time.monotonic() >= next_sample:
                     next_sample = time.monotonic() + 0.5
                     self.peak_rss_mb = max(self.peak_rss_mb, sum(_rss_mb(p.pid) for p in self.procs.values()))
+                    self._sample_cpu()
                 env_code = self.procs[NODE_ENV].poll()
                 if env_code is not None:
                     completed = env_code == 0
@@ -437,7 +449,8 @@ class GraphRun:
             self.end_reason = f'interrupted by {e} at sim time {self.sim_time_s:.0f} s'
         finally:
             wall = time.perf_counter() - wall0
-            cpu = {n: _cpu_s(p.pid) for n, p in self.procs.items()}
+            self._sample_cpu()
+            cpu = {n: round(sum(c for (node, _), c in self._cpu_seen.items() if node == n), 2) for n in self.procs}
             self.stop_all()
             (self.out / HOLD_FILE).unlink(missing_ok=True)      # a run that ended while held
             executor.shutdown()

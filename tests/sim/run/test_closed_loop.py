@@ -80,6 +80,9 @@ def test_dds_run_equals_inprocess_run(tmp_path, domain_id):
     assert [(c['t_s'], c['node']) for c in sd['parameter_changes']] == [(150.0, 'deadband_controller')] * 3 \
         + [(200.0, 'range_sensor')]
     assert sd['mode'] == 'dds' and si['mode'] == 'inprocess'
+    # every node's CPU, the environment's and the recorder's too (they exit by themselves, before
+    # the orchestrator's last look at /proc)
+    assert len(sd['cpu_s_by_node']) == 8 and min(sd['cpu_s_by_node'].values()) > 0.0, sd['cpu_s_by_node']
     # `ros2 topic delay` style: /clock is ROS time on the scenario's UTC date (the summary's
     # epoch_utc plus the tick), and every header of a tick carries its /clock (the sensors'
     # time tags are their own)
