@@ -124,15 +124,18 @@ def test_controller_death_costs_only_a_few_ticks(background):
     # the controller's restart (a few seconds) costs 1-5 lockstep timeouts of 2 s; the estimator
     # goes on without its command ('no /gnc/delta_v_cmd message this tick') and the loop resumes
     # How many ticks coast depends on how long the restart takes on this machine (printed, not
-    # bounded); what must hold: one gap, from the kill on, with every timeout and every missing
-    # estimate inside it, and commands again after it.
+    # bounded); what must hold: one gap, from the kill on, with every missing estimate inside it,
+    # commands again after it, and every timeout inside it or at its first tick after (the restarted
+    # controller's first command, published for that tick, can reach the environment after the
+    # 2 s timeout on a loaded machine: measured at load 38).
     timeouts = [d[0] // 10**9 for d in bag.messages('starshade_env', 'lockstep timeout')]
     missing = bag.missing_ticks('/gnc/estimate', CONTROLLER_RUN_S)
     no_cmd = bag.missing_ticks('/gnc/delta_v_cmd', CONTROLLER_RUN_S)
     assert timeouts and no_cmd, (timeouts, no_cmd)
     assert no_cmd == list(range(no_cmd[0], no_cmd[-1] + 1)) and no_cmd[0] >= 30, no_cmd
     assert no_cmd[-1] < CONTROLLER_RUN_S - 1, f'no command after the kill: {no_cmd}'
-    assert set(timeouts) <= set(no_cmd) and set(missing) <= set(no_cmd), (timeouts, missing, no_cmd)
+    assert set(missing) <= set(no_cmd), (missing, no_cmd)
+    assert set(timeouts) <= set(range(no_cmd[0], no_cmd[-1] + 2)), (timeouts, no_cmd)
     assert bag.messages('estimator', 'no /gnc/delta_v_cmd message this tick')
     print(f'controller killed at tick {no_cmd[0]}: {len(no_cmd)} ticks without a command, '
           f'{len(timeouts)} lockstep timeouts, {len(missing)} estimates missing')

@@ -47,8 +47,12 @@ def _prefix_bag(bag: Bag, expect_metadata: bool = True) -> int:
 def test_signal_mid_run_stops_everything_and_closes_the_bag(tmp_path, sig):
     domain = next_domain()
     tick = RNG.randint(5, 550)
+    # far more ticks than are interrupted: on a loaded machine the graph runs hundreds of ticks
+    # while the orchestrator stops it, and must not reach the end first (the run stops early, so
+    # the length costs nothing)
+    duration = 3600
     with ClockProbe(domain) as probe:
-        run = start_run(tmp_path, domain, 600)
+        run = start_run(tmp_path, domain, duration)
         probe.wait_tick(tick, proc=run)
         time.sleep(RNG.uniform(0.0, 0.05))
         pids = run_pids(tmp_path)
@@ -62,11 +66,11 @@ def test_signal_mid_run_stops_everything_and_closes_the_bag(tmp_path, sig):
     assert not [p for p in pids if os.path.exists(f'/proc/{p}')], where
     assert (tmp_path / 'bag' / 'metadata.yaml').is_file(), where
     n = _prefix_bag(Bag(tmp_path / 'bag'))
-    assert tick <= n < 600, (where, n)
+    assert tick <= n < duration, (where, n)
     s = summary(tmp_path)
     # the statistics count a tick once both its truth messages are in: the last one may miss one
     assert s['interrupted'] and not s['completed'] and n - 1 <= s['ticks'] <= n
-    assert s['partial'] and s['requirement_met'] is False and s['ticks_planned'] == 600
+    assert s['partial'] and s['requirement_met'] is False and s['ticks_planned'] == duration
     print(f'{where}: {n} ticks in the bag')
 
 
