@@ -311,7 +311,9 @@ class Environment:
         self._mass -= used
         self._propellant_used += used
         x, y, z, vx, vy, vz = state
-        state = (x + dr[0], y + dr[1], z + dr[2], vx + dv[0], vy + dv[1], vz + dv[2])
+        # plain floats: numpy scalars in the state would make every later RK4 step ~4× slower
+        (dx, dy, dz), (dvx, dvy, dvz) = dr.tolist(), dv.tolist()
+        state = (x + dx, y + dy, z + dz, vx + dvx, vy + dvy, vz + dvz)
         for b in active:
             if b.end_s <= t1:
                 self._burns.remove(b)
