@@ -79,45 +79,48 @@ RANGE_TOPIC = '/sensors/range'
 COMMAND_TOPIC = '/gnc/delta_v_cmd'
 
 _I3 = np.eye(3)
+_HALF_MAX = 0.5 * float(np.finfo(float).max)     # x + x overflows from here on
 _N9 = 9          # the seeds' states: p, v, a (F)
 _K = 9           # index of the Δv scale k when it is estimated (10 states)
 _SHEAR_AXES = slice(0, 2)
 _RANGE_AXES = slice(2, 3)
 
 
-def _transition_stack(n: int) -> np.ndarray:
-    """(11, 2n²) basis B such that c @ B = [F(dt).ravel(), Q(dt).ravel()] with
-    c = [1, dt, ½dt², J·dt, J·dt², J·dt³, J·dt⁴, J·dt⁵, W·dt, W·dt², W·dt³]: one small product
-    instead of building F and Q element by element (numpy call overhead dominates the
-    estimator's 50 µs budget). F is the constant-acceleration transition (k, if present,
-    constant); Q the discrete noise of white jerk (psd J) and white acceleration (psd W), per axis
-    Q = J[dt⁵/20, dt⁴/8, dt³/6; ·, dt³/3, dt²/2; ·, ·, dt] + W[dt³/3, dt²/2, 0; ·, dt, 0; ·, ·, 0]."""
-    def embed(m9: np.ndarray) -> np.ndarray:
-        m = np.zeros((n, n))
-        m[:_N9, :_N9] = m9
-        return m.ravel()
-
-    n2 = n * n
-    stack = np.zeros((11, 2 * n2))
-    stack[0, :n2] = np.eye(n).ravel()
-    stack[1, :n2] = embed(np.kron(np.eye(3, k=1), _I3))
-    stack[2, :n2] = embed(np.kron(np.eye(3, k=2), _I3))
-    # (row of c, block entry (i, j) of the per-axis 3×3, coefficient)
-    terms = [(3, (2, 2), 1.0), (4, (1, 2), 0.5), (5, (0, 2), 1 / 6), (5, (1, 1), 1 / 3),
-             (6, (0, 1), 1 / 8), (7, (0, 0), 1 / 20),
-             (8, (1, 1), 1.0), (9, (0, 1), 0.5), (10, (0, 0), 1 / 3)]
-    for row, (i, j), coef in terms:
-        block = np.zeros((3, 3))
-        block[i, j] = block[j, i] = coef
-        stack[row, n2:] += embed(np.kron(block, _I3))
-    return stack
+# Entries of F and Q as indices into the value vector `transition` builds,
+# [0, 1, dt, ½dt², Q22, Q12, Q02, Q11, Q01, Q00] (Qij the per-axis entry between the
+# derivatives i and j: 0 position, 1 velocity, 2 acceleration), per state count n.
+_VALUE_ONE, _VALUE_DT, _VALUE_HALF_DT2 = 1, 2, 3
+_VALUE_Q = {(2, 2): 4, (1, 2): 5, (0, 2): 6, (1, 1): 7, (0, 1): 8, (0, 0): 9}
 
 
-_STACKS = {n: _transition_stack(n) for n in (_N9, _N9 + 1)}
+def _transition_index(n: int) -> np.ndarray:
+    """(2, n, n) indices such that `values[index]` is [F(dt), Q(dt)] for the value vector of
+    `transition`: F the constant-acceleration transition (k, if present, held constant), Q the
+    per-axis block of the discrete process noise on each of the three axes."""
+    index = np.zeros((2, n, n), dtype=np.intp)
+    index[0][np.arange(n), np.arange(n)] = _VALUE_ONE
+    for axis in range(3):
+        for i in range(3):
+            for j in range(i, 3):
+                row, col = 3 * i + axis, 3 * j + axis
+                if j == i + 1:
+                    index[0, row, col] = _VALUE_DT
+                elif j == i + 2:
+                    index[0, row, col] = _VALUE_HALF_DT2
+                index[1, row, col] = index[1, col, row] = _VALUE_Q[(i, j)]
+    return index
+
+
+_TRANSITION_INDEX = {n: _transition_index(n) for n in (_N9, _N9 + 1)}
 
 
 def transition(dt: float, jerk_psd: float, vel_psd: float, n: int = _N9) -> tuple[np.ndarray, np.ndarray]:
     """Transition and process noise of the filter model over dt.
+
+    Q is the discrete noise of white jerk (psd J) and white acceleration (psd W), per axis
+    Q = J[dt⁵/20, dt⁴/8, dt³/6; ·, dt³/3, dt²/2; ·, ·, dt] + W[dt³/3, dt²/2, 0; ·, dt, 0; ·, ·, 0].
+    The ten distinct values are computed as plain floats and spread over F and Q by one index
+    lookup: numpy's call overhead, not arithmetic, is the cost at this size.
 
     Parameters
     ----------
@@ -136,9 +139,12 @@ def transition(dt: float, jerk_psd: float, vel_psd: float, n: int = _N9) -> tupl
     dt2 = dt * dt
     dt3 = dt2 * dt
     j, w = jerk_psd, vel_psd
-    c = np.array([1.0, dt, 0.5 * dt2, j * dt, j * dt2, j * dt3, j * dt2 * dt2, j * dt2 * dt3,
-                  w * dt, w * dt2, w * dt3])
-    F, Q = (c @ _STACKS[n]).reshape(2, n, n)
+    jdt3 = j * dt3
+    values = np.array([0.0, 1.0, dt, 0.5 * dt2,
+                       j * dt, j * dt2 * 0.5, jdt3 * (1 / 6),
+                       jdt3 * (1 / 3) + w * dt, j * dt2 * dt2 * (1 / 8) + w * dt2 * 0.5,
+                       j * dt2 * dt3 * (1 / 20) + w * dt3 * (1 / 3)])
+    F, Q = values[_TRANSITION_INDEX[n]]
     return F, Q
 
 
@@ -150,6 +156,8 @@ class _Sample(NamedTuple):
     z: np.ndarray           # (d,) m
     R: np.ndarray           # (d, d) m²
     tag_ns: int
+    z_values: list[float]   # z and R (row-major) as plain floats, for the checks
+    R_values: list[float]
 
 
 class Estimator:
@@ -234,7 +242,9 @@ class Estimator:
             self._windows = [w for w in self._windows if w[1] >= t_ns - self._max_age_ns]
         if self._state_period_ns and t_ns % self._state_period_ns == 0:
             diags.append(state_diagnostic(t_ns, x, P))
-        return EstimatorStep(StateEstimate(t_ns, x[0:3].copy(), x[3:6].copy(), x[6:9].copy(), P[:9, :9].copy()), diags)
+        # one copy of the state, shared by the three vectors: the filter's own arrays stay private
+        out = x[:9].copy()
+        return EstimatorStep(StateEstimate(t_ns, out[0:3], out[3:6], out[6:9], P[:9, :9].copy()), diags)
 
     @property
     def dv_scale(self) -> tuple[float, float]:
@@ -457,17 +467,23 @@ class Estimator:
         compensated sensor delay."""
         tag = int(m.stamp_ns) - self._tag_shift_ns
         if isinstance(m, ShearMeasurement):
+            z = np.asarray(m.shear, dtype=float)[:2]
             c = np.asarray(m.covariance, dtype=float)
-            return _Sample(SHEAR_TOPIC, _SHEAR_AXES, np.asarray(m.shear, dtype=float)[:2],
-                           0.5 * (c + c.T), tag)
-        return _Sample(RANGE_TOPIC, _RANGE_AXES, np.array([float(m.range_m)]),
-                       np.array([[float(m.variance)]]), tag)
+            r = c.ravel().tolist()
+            # A symmetric R is its own symmetrisation, ½(c + cᵀ) = c exactly, unless c + c
+            # overflows: then the symmetrised (infinite) one is kept, as the checks must see it.
+            if not (len(r) == 4 and r[1] == r[2] and max(map(abs, r)) < _HALF_MAX):
+                c = 0.5 * (c + c.T)
+                r = c.ravel().tolist()
+            return _Sample(SHEAR_TOPIC, _SHEAR_AXES, z, c, tag, z.tolist(), r)
+        z_m, var = float(m.range_m), float(m.variance)
+        return _Sample(RANGE_TOPIC, _RANGE_AXES, np.array([z_m]), np.array([[var]]), tag, [z_m], [var])
 
     def _implausible(self, s: _Sample) -> str | None:
         """Why the sample itself cannot be used (None if it can). Checked on plain floats: numpy's
         per-call overhead on a 2-vector and a 2×2 costs more than the whole filter update."""
         cfg = self.config
-        z, r = s.z.tolist(), s.R.ravel().tolist()
+        z, r = s.z_values, s.R_values
         if not (all(map(math.isfinite, z)) and all(map(math.isfinite, r))):
             return 'non-finite'
         r00 = r[0]

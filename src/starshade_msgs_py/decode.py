@@ -103,14 +103,29 @@ def range_from_msg(m: Msg, epoch_ns: int) -> RangeMeasurement | None:
     return RangeMeasurement(stamp_ns(m, epoch_ns), float(m.pose.pose.position.z), float(m.pose.covariance[14]))
 
 
-def published_estimate(e: StateEstimate) -> StateEstimate:
+def published_estimate(e: StateEstimate, share_vectors: bool = False) -> StateEstimate:
     """What a consumer of /gnc/estimate + /gnc/accel_estimate can know of an estimate.
 
     Odometry and AccelWithCovariance carry the position, velocity and acceleration covariance
     blocks but not their cross-covariances. The in-process loop hands consumers this view, so
     both modes agree.
+
+    Parameters
+    ----------
+    e : StateEstimate
+        The estimate as the estimator made it.
+    share_vectors : bool
+        Reuse `e`'s position, velocity and acceleration arrays instead of copying them, for a
+        caller that drops `e` (the in-process loop); the covariance is always a new array.
+
+    Returns
+    -------
+    StateEstimate
+        The estimate with the cross-covariances between the blocks zeroed.
     """
     c = np.where(_PUBLISHED_BLOCKS, e.covariance, 0.0)
+    if share_vectors:
+        return StateEstimate(e.stamp_ns, e.position, e.velocity, e.acceleration, c)
     return StateEstimate(e.stamp_ns, e.position.copy(), e.velocity.copy(), e.acceleration.copy(), c)
 
 

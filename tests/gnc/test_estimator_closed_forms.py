@@ -103,6 +103,39 @@ def test_transition_with_the_delta_v_scale_holds_it_constant():
     assert not Q[9].any() and not Q[:, 9].any()
 
 
+def basis_product_transition(dt, j, w):
+    """The estimator's former F and Q: the coefficient vector
+    c = [1, dt, ½dt², J·dt, J·dt², J·dt³, J·dt⁴, J·dt⁵, W·dt, W·dt², W·dt³] times a basis of the
+    entries' coefficients, summed by numpy's matrix product."""
+    basis = np.zeros((11, 2, 9, 9))
+    for row, power in ((0, 0), (1, 1), (2, 2)):
+        basis[row, 0] = np.kron(np.eye(3, k=power), np.eye(3))
+    terms = [(3, (2, 2), 1.0), (4, (1, 2), 0.5), (5, (0, 2), 1 / 6), (5, (1, 1), 1 / 3),
+             (6, (0, 1), 1 / 8), (7, (0, 0), 1 / 20), (8, (1, 1), 1.0), (9, (0, 1), 0.5), (10, (0, 0), 1 / 3)]
+    for row, (a, b), coef in terms:
+        block = np.zeros((3, 3))
+        block[a, b] = block[b, a] = coef
+        basis[row, 1] += np.kron(block, np.eye(3))
+    dt2 = dt * dt
+    dt3 = dt2 * dt
+    c = np.array([1.0, dt, 0.5 * dt2, j * dt, j * dt2, j * dt3, j * dt2 * dt2, j * dt2 * dt3,
+                  w * dt, w * dt2, w * dt3])
+    return (c @ basis.reshape(11, -1)).reshape(2, 9, 9)
+
+
+def test_transition_keeps_the_bits_of_the_basis_product_it_replaced():
+    """The plain-float transition against the matrix product it replaced (which runs stored per-tick
+    trajectories were made with): each entry of F is one coefficient, and each of Q the sum of at
+    most two products in the same order, so the two agree to the bit, unless a BLAS fuses a
+    multiply-add in a two-term entry (one rounding fewer): at most 1 unit in the last place then."""
+    rng = np.random.default_rng(3)
+    for dt in [*rng.uniform(-2.0, 2.0, 300), *rng.uniform(0.0, 0.01, 100), 1.0, 0.0]:
+        F, Q = transition(float(dt), 1e-18, 1e-14)
+        F_ref, Q_ref = basis_product_transition(float(dt), 1e-18, 1e-14)
+        np.testing.assert_array_max_ulp(F, F_ref, maxulp=0)
+        np.testing.assert_array_max_ulp(Q, Q_ref, maxulp=1)
+
+
 def test_one_shear_and_one_range_update_are_the_textbook_kalman_update():
     """First step, both samples tagged at the tick: the estimate is the prior updated by the shear
     (2 axes) and then the range (1 axis), and `last_nis` holds each innovation's NIS."""

@@ -35,6 +35,8 @@ from starshade_sim.run.graph import Interrupted, StopRequest
 from starshade_sim.run.setup import SCHEDULE_KEY, RunSetup, live_parameters
 from starshade_sim.run.summary import RunStats
 
+_NONE: list[Diagnostic] = []        # a tick's diagnostics of a node that has none (never appended to)
+
 
 def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 'mcap',
                   progress: Callable[[float, float], None] | None = None,
@@ -91,30 +93,29 @@ def run_inprocess(setup: RunSetup, bag_path: Path | None = None, storage: str = 
             # Only a node with a set due this tick has anything to put in force. Each node's
             # changes depend on its own queue alone, so applying them all here, before any core
             # steps, is what the node shells do at the start of their ticks.
-            new = {node: changes(node, t_ns) for node in due} if due else {}
-            d_env = new.get(NODE_ENV, [])
-            d_sensors = new.get(NODE_SHEAR, []) + new.get(NODE_RANGE, []) + new.get(NODE_ATTITUDE, [])
-            shear = shear_sensor.observe(truth.relative, truth.relative_accel)
-            range_ = range_sensor.observe(truth.relative, truth.relative_accel)
+            new = {node: changes(node, t_ns) for node in due} if due else None
+            relative, relative_accel = truth.relative, truth.relative_accel
+            shear = shear_sensor.observe(relative, relative_accel)
+            range_ = range_sensor.observe(relative, relative_accel)
             attitude = attitude_sensor.observe(truth.attitude)
             est = estimator.step(t_ns, shear, range_, previous_command)
-            d_est = new.get(NODE_ESTIMATOR, []) + est.diagnostics
-            estimate = published_estimate(est.estimate)
+            estimate = published_estimate(est.estimate, share_vectors=True)    # est.estimate is not used again
             ctl = controller.step(estimate)     # its reason reaches the summary in its 'burn' diagnostic
-            d_ctl = new.get(NODE_CONTROLLER, []) + ctl.diagnostics
             command = ctl.command
             if observer is not None:
                 observer(truth, estimate, command, estimator)
             alloc = allocator.step(command, attitude)
-            d_alloc = new.get(NODE_ALLOCATOR, []) + alloc.diagnostics
             thrusters = alloc.thrusters
-            d_env += env.step(thrusters)
-            stats.add_truth(truth.relative, truth.relative_accel)
-            stats.add_thruster_command(thrusters)
-            diagnostics = (d_sensors, d_est, d_ctl, d_alloc, d_env)
-            for diags in diagnostics:
-                if diags:
-                    stats.add_diagnostics(diags)
+            env_diags = env.step(thrusters)
+            if new is not None:
+                diagnostics = (new.get(NODE_SHEAR, []) + new.get(NODE_RANGE, []) + new.get(NODE_ATTITUDE, []),
+                               new.get(NODE_ESTIMATOR, []) + est.diagnostics,
+                               new.get(NODE_CONTROLLER, []) + ctl.diagnostics,
+                               new.get(NODE_ALLOCATOR, []) + alloc.diagnostics,
+                               new.get(NODE_ENV, []) + env_diags)
+            else:
+                diagnostics = (_NONE, est.diagnostics, ctl.diagnostics, alloc.diagnostics, env_diags)
+            stats.add_tick(relative, relative_accel, thrusters, diagnostics)
             if recorder is not None:
                 recorder.tick(t_ns, truth, shear, range_, attitude, estimate, command, thrusters, diagnostics)
             previous_command = command

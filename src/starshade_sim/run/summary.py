@@ -56,6 +56,17 @@ class RunStats:
         self.max_abs_longitudinal_m = max(self.max_abs_longitudinal_m, abs(z - self.distance_m))
         self.lateral_accel_sum += math.hypot(ax, ay)
 
+    def add_tick(self, relative: RelativeState, accel: RelativeAcceleration, cmd: ThrusterCommand,
+                 diagnostics: tuple[list[Diagnostic], ...]) -> None:
+        """Account one whole tick: its truth, its thruster command and its diagnostics (one
+        list per node, in the order they are reported; most are empty)."""
+        self.add_truth(relative, accel)
+        if cmd.is_burn:
+            self.thruster_burns += 1
+        for diags in diagnostics:
+            if diags:
+                self.add_diagnostics(diags)
+
     def add_thruster_command(self, cmd: ThrusterCommand) -> None:
         """Account one thruster command."""
         if cmd.is_burn:
