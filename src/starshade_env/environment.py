@@ -214,12 +214,15 @@ class Environment:
         c = k // CHUNK_S
         if c != self._chunk:
             self._load_chunk(c)
-        tel = self._tel[k - c * CHUNK_S]
+        tel = self._tel[k - c * CHUNK_S].copy()
+        state = np.array(self._state)
         t = float(k)
+        # one new array per state, its halves handed out as views: the tables and the
+        # integrator's floats stay private
         return Truth(
             stamp_ns=stamp,
-            telescope=TelescopeState(stamp, tel[:3].copy(), tel[3:].copy()),
-            relative=RelativeState(stamp, np.array(self._state[:3]), np.array(self._state[3:])),
+            telescope=TelescopeState(stamp, tel[:3], tel[3:]),
+            relative=RelativeState(stamp, state[:3], state[3:]),
             relative_accel=RelativeAcceleration(stamp, np.array(self._current_accel())),
             attitude=Attitude(stamp, self._attitude.quaternion(t), self._attitude.body_rate(t)),
             mass_kg=self._mass,

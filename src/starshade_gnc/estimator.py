@@ -221,8 +221,13 @@ class Estimator:
             self._start(t_ns, [m.stamp_ns - self._tag_shift_ns for m in (shear, range_) if m is not None])
         if burn is not None and burn.is_burn:
             self._register_burn(t_ns, burn, diags)
-        samples = [s for s in (shear, range_) if s is not None]
-        samples.sort(key=lambda m: m.stamp_ns)
+        # in tag order, the shear first on equal tags (a stable sort of [shear, range])
+        if shear is None or range_ is None:
+            samples: list[ShearMeasurement | RangeMeasurement] = [m for m in (shear, range_) if m is not None]
+        elif range_.stamp_ns < shear.stamp_ns:
+            samples = [range_, shear]
+        else:
+            samples = [shear, range_]
         saved = (self.x, self.P, self.t_ns, self._pending[:])
         updated = False
         for m in samples:
