@@ -523,9 +523,17 @@ class Estimator:
             return 'older than filter time'
         return None
 
-    def _innovation(self, s: _Sample) -> tuple[np.ndarray, np.ndarray, float]:
+    def _innovation(self, s: _Sample) -> tuple[np.ndarray | float, np.ndarray | float, float]:
         """Innovation e, its inverse covariance S⁻¹ (explicit 1×1 / 2×2 inverse: numpy's generic
-        one costs more than the whole update at this size) and the NIS eᵀS⁻¹e."""
+        one costs more than the whole update at this size) and the NIS eᵀS⁻¹e. For a 1-d
+        sample (range) e and S⁻¹ are plain floats: every product of its update is then a single
+        multiplication, the rounding of the 1-term matrix products they replace."""
+        if len(s.z_values) == 1:
+            k = s.axes.start
+            e1 = s.z_values[0] - float(self.x[k])
+            S1 = float(self.P[k, k]) + s.R_values[0]
+            S1_inv = 1.0 / S1 if S1 != 0.0 else math.inf      # numpy's 1 / 0
+            return e1, S1_inv, e1 * S1_inv * e1
         e = s.z - self.x[s.axes]
         S = self.P[s.axes, s.axes] + s.R
         if S.shape[0] == 1:
@@ -537,7 +545,7 @@ class Estimator:
         return e, S_inv, float(e @ S_inv @ e)
 
     def _gated_innovation(self, t_ns: int, s: _Sample,
-                          diags: list[Diagnostic]) -> tuple[np.ndarray, np.ndarray, float] | None:
+                          diags: list[Diagnostic]) -> tuple[np.ndarray | float, np.ndarray | float, float] | None:
         """The sample's innovation if it passes the χ² gate, else None (rejected and reported).
         After `reopen_after` consecutive rejections of one sensor the filter resets that sensor's
         axes and lets the sample through, with the innovation against the reset covariance."""
@@ -557,13 +565,19 @@ class Estimator:
         self._consecutive_gate[s.topic] = 0
         return self._innovation(s)
 
-    def _update(self, s: _Sample, e: np.ndarray, S_inv: np.ndarray, nis: float) -> None:
+    def _update(self, s: _Sample, e: np.ndarray | float, S_inv: np.ndarray | float, nis: float) -> None:
         """Kalman update in covariance form P − K H P (symmetrised once per tick in step), with
         the innovation e and its inverse covariance S⁻¹ from `_innovation`."""
-        PHt = self.P[:, s.axes]
-        K = PHt @ S_inv
-        self.x = self.x + K @ e
-        self.P = self.P - K @ PHt.T
+        if isinstance(e, float):
+            Pk = self.P[:, s.axes.start]
+            K1 = Pk * S_inv
+            self.x = self.x + K1 * e
+            self.P = self.P - np.multiply.outer(K1, Pk)
+        else:
+            PHt = self.P[:, s.axes]
+            K = PHt @ S_inv
+            self.x = self.x + K @ e
+            self.P = self.P - K @ PHt.T
         self.updates[s.topic] += 1
         self.last_nis[s.topic] = nis
 
