@@ -62,12 +62,26 @@ def _run_formation(args: list[str]) -> tuple[dict, float, float, float]:
 
 
 def _core_timings(n: int = 3000) -> dict[str, float]:
-    from starshade_gnc.config import ControllerConfig, EstimatorConfig
+    """Every core's step, µs per tick (mean over `n` ticks of the default scenario, open loop, no
+    burn): what the in-process loop calls each tick; the rest of its tick is glue."""
+    import numpy as np
+
+    from starshade_gnc.allocator import ThrustAllocator
+    from starshade_gnc.config import AllocatorConfig, ControllerConfig, EstimatorConfig
     from starshade_gnc.deadband import DeadbandController
     from starshade_gnc.estimator import Estimator
     from starshade_msgs_py.params import component_rng
-    from starshade_msgs_py.topics import NODE_CONTROLLER, NODE_ESTIMATOR, NODE_RANGE, NODE_SHEAR
-    from starshade_sensing.config import RangeConfig, ShearConfig
+    from starshade_msgs_py.topics import (
+        NODE_ALLOCATOR,
+        NODE_ATTITUDE,
+        NODE_CONTROLLER,
+        NODE_ESTIMATOR,
+        NODE_RANGE,
+        NODE_SHEAR,
+    )
+    from starshade_msgs_py.types import DeltaVCommand
+    from starshade_sensing.attitude import AttitudeSensor
+    from starshade_sensing.config import AttitudeSensorConfig, RangeConfig, ShearConfig
     from starshade_sensing.range import RangeSensor
     from starshade_sensing.shear import ShearSensor
     from starshade_sim.run.scenario import load_scenario
@@ -78,24 +92,36 @@ def _core_timings(n: int = 3000) -> dict[str, float]:
     env = setup.environment
     shear = ShearSensor(ShearConfig.from_params(p[NODE_SHEAR]), component_rng(1, NODE_SHEAR))
     rng_s = RangeSensor(RangeConfig.from_params(p[NODE_RANGE]), component_rng(1, NODE_RANGE))
+    att = AttitudeSensor(AttitudeSensorConfig.from_params(p[NODE_ATTITUDE]), component_rng(1, NODE_ATTITUDE))
     est = Estimator(EstimatorConfig.from_params(p[NODE_ESTIMATOR]))
     ctl = DeadbandController(ControllerConfig.from_params(p[NODE_CONTROLLER]))
-    t = {'environment_step': 0.0, 'shear_and_range_observe': 0.0, 'estimator_step': 0.0, 'controller_step': 0.0}
+    alloc = ThrustAllocator(AllocatorConfig.from_params(p[NODE_ALLOCATOR]))
+    t = {'environment_truth_and_step': 0.0, 'shear_and_range_observe': 0.0, 'attitude_observe': 0.0,
+         'estimator_step': 0.0, 'controller_step': 0.0, 'allocator_step (no burn)': 0.0}
     for _ in range(n):
-        truth = env.truth()
         a = time.perf_counter()
-        s, r = shear.observe(truth.relative, truth.relative_accel), rng_s.observe(truth.relative, truth.relative_accel)
+        truth = env.truth()
         b = time.perf_counter()
-        e, _ = est.step(truth.stamp_ns, s, r, None)
+        s, r = shear.observe(truth.relative, truth.relative_accel), rng_s.observe(truth.relative, truth.relative_accel)
         c = time.perf_counter()
-        ctl.step(e)
+        measured = att.observe(truth.attitude)
         d = time.perf_counter()
-        env.step(None)
+        e, _ = est.step(truth.stamp_ns, s, r, None)
         f = time.perf_counter()
-        t['shear_and_range_observe'] += b - a
-        t['estimator_step'] += c - b
-        t['controller_step'] += d - c
-        t['environment_step'] += f - d
+        ctl.step(e)
+        g = time.perf_counter()
+        # open loop, as every tick without a burn: the zero command, the allocator's and the
+        # environment's path of nearly every tick (a burn's allocation is timed below)
+        thrusters, _ = alloc.step(DeltaVCommand(truth.stamp_ns, np.zeros(3)), measured)
+        h = time.perf_counter()
+        env.step(thrusters)
+        i = time.perf_counter()
+        t['environment_truth_and_step'] += (b - a) + (i - h)
+        t['shear_and_range_observe'] += c - b
+        t['attitude_observe'] += d - c
+        t['estimator_step'] += f - d
+        t['controller_step'] += g - f
+        t['allocator_step (no burn)'] += h - g
     return {k: v / n * 1e6 for k, v in t.items()}
 
 
@@ -254,8 +280,8 @@ def main() -> int:
         return 0
     print('\ncore step timings (µs per 1 s tick, mean over 3000 ticks):')
     for k, v in cores.items():
-        print(f'  {k:<26}{v:8.1f}')
-    print(f'  {"sum (the cores per tick)":<26}{cores_us:8.1f}')
+        print(f'  {k:<28}{v:8.1f}')
+    print(f'  {"sum (the cores per tick)":<28}{cores_us:8.1f}')
     for k, v in _allocation_timing().items():
         print(f'  {k:<34}{v:8.2f}')
     print('\nLOWFS image sensor (blue band, ±1.5 m at 2 cm):')
