@@ -95,6 +95,8 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
         ParamSpec('stats_path', '', 'JSON file for the run statistics the orchestrator summarises'),
         ParamSpec('resume', False, 'restarted after a crash: continue the bag in a new split file and the '
                   'statistics from the files already written'),
+        ParamSpec('foxglove_port', -1, 'serve every topic live to Foxglove on ws://localhost:PORT from this node '
+                  '(0: any free port, logged); -1 = off', minimum=-1, maximum=65535),
         _READY,
     ),
 }

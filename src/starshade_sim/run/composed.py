@@ -2,7 +2,8 @@
 rclpy nodes of this one process, on one executor — the ROS 2 composition pattern. They are the
 same node classes the process-per-node graph starts, with the same parameters, talking over the
 same DDS topics (delivered inside the process by the DDS participant they share), so `ros2 topic
-echo`, `topic_echo.py` and the Foxglove bridge see every message, and the bag, the summary and the
+echo` and `topic_echo.py` see every message, the recorder serves Foxglove from this process
+(`--foxglove`) as it does from its own in a process-per-node run, and the bag, the summary and the
 trajectory are those of the other two modes.
 
 Nothing in a node blocks: the environment publishes tick k+1 from the callback that took the
@@ -35,7 +36,7 @@ class ComposedRun(GraphRun):
 
     Parameters
     ----------
-    setup, out, bag_path, storage, realtime, domain, companions
+    setup, out, bag_path, storage, realtime, domain, foxglove_port
         As for `GraphRun`.
     executor : {'events', 'single'}
         rclpy's `EventsExecutor` (the default, as every node of a process-per-node run) or its

@@ -107,8 +107,9 @@ def node_command(node: str, params_file: Path) -> list[str]:
 
 
 def graph_params(setup: RunSetup, bag_path: Path | None, storage: str, stats_path: Path,
-                 realtime: bool = False) -> dict[str, dict[str, Any]]:
-    """Every node's parameters for a DDS run, the recorder's included."""
+                 realtime: bool = False, foxglove_port: int | None = None) -> dict[str, dict[str, Any]]:
+    """Every node's parameters for a DDS run, the recorder's included (it serves Foxglove on
+    `foxglove_port` if given)."""
     params = {**setup.node_params}
     params[NODE_ENV] = {**params[NODE_ENV], 'realtime': bool(realtime),
                         'lockstep.hold_path': str(stats_path.with_name(HOLD_FILE))}
@@ -117,6 +118,7 @@ def graph_params(setup: RunSetup, bag_path: Path | None, storage: str, stats_pat
         'bag_path': str(bag_path) if bag_path else '', 'storage': storage, 'stats_path': str(stats_path), 'resume': False,
         'formation_distance_m': params[NODE_ENV]['formation.distance_m'],
         'targeting_radius_m': params[NODE_CONTROLLER]['targeting_radius_m'],
+        'foxglove_port': -1 if foxglove_port is None else foxglove_port,
     }
     return params
 
@@ -125,14 +127,11 @@ class GraphRun:
     """Start the graph, follow it until the environment ends the run, stop everything."""
 
     def __init__(self, setup: RunSetup, out: Path, bag_path: Path | None, storage: str, realtime: bool,
-                 domain: int, companions: frozenset[str] = frozenset()):
+                 domain: int, foxglove_port: int | None = None):
         self.setup, self.out, self.domain = setup, out, domain
         self.epoch_ns = setup.epoch_ros_ns      # what the monitor's decoders remove from the stamps
-        # Node names of this run's own readers beside the graph (its Foxglove bridge): the
-        # domain check counts them as ours, not as outsiders.
-        self.companions = companions
         self.stats_path = out / 'recorder_stats.json'
-        self.params = graph_params(setup, bag_path, storage, self.stats_path, realtime)
+        self.params = graph_params(setup, bag_path, storage, self.stats_path, realtime, foxglove_port)
         self.params_file = out / 'params.yaml'
         write_params_file(self.params_file, self.params)
         self.logs = out / 'logs'
@@ -278,8 +277,7 @@ class GraphRun:
         for topic in ALL_TOPICS:
             for role, endpoints in (('published', node.get_publishers_info_by_topic(topic.name)),
                                     ('subscribed', node.get_subscriptions_info_by_topic(topic.name))):
-                others = sorted({e.node_name for e in endpoints
-                                 if e.node_name != me and e.node_name not in self.companions})
+                others = sorted({e.node_name for e in endpoints if e.node_name != me})
                 if others:
                     return (f'ROS_DOMAIN_ID {self.domain} is in use: {topic.name} is {role} by '
                             f'{", ".join(others)}')

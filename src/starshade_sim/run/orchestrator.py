@@ -12,13 +12,11 @@ summary has `completed: false`, `requirement_met: false`.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import signal
-import subprocess
+import socket
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='set a live parameter at sim time T s (a whole second), e.g. --set-at 600 '
                         'deadband_controller.targeting_radius_m=0.5; repeatable; same tick in both modes')
     p.add_argument('--foxglove', type=int, nargs='?', const=8765, default=None, metavar='PORT',
-                   help='serve every topic live to Foxglove on ws://localhost:PORT (DDS mode; default 8765)')
+                   help='serve every topic live to Foxglove on ws://localhost:PORT from the recorder (DDS mode; '
+                        'default 8765; 0: any free port, named in the recorder\'s log)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p
 
@@ -94,6 +93,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.composed and args.in_process:
         print('error: --composed runs the DDS graph in one process; it cannot be combined with --in-process',
               file=sys.stderr)
+        return EXIT_USAGE
+    if args.foxglove is not None and not 0 <= args.foxglove <= 65535:
+        print(f'error: --foxglove {args.foxglove}: must be a TCP port 0..65535 (0: any free one)', file=sys.stderr)
+        return EXIT_USAGE
+    if args.foxglove is not None and _port_taken(args.foxglove):
+        print(f'error: --foxglove {args.foxglove}: the port is in use; choose another', file=sys.stderr)
         return EXIT_USAGE
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         print(f'error: --domain-id {args.domain_id}: must be 0..232', file=sys.stderr)
@@ -137,12 +142,12 @@ def main(argv: list[str] | None = None) -> int:
                 end_reason = f'interrupted by {e} at sim time {stats.get("ticks", 0)} s'
         else:
             domain = args.domain_id if args.domain_id is not None else int(os.environ.get('ROS_DOMAIN_ID', '0'))
-            bridge_name = f'starshade_foxglove_bridge_{os.getpid()}'
+            if args.foxglove:
+                print(f'Foxglove: ws://localhost:{args.foxglove} (served by the recorder once the graph is up)',
+                      file=sys.stderr, flush=True)
             run_class = ComposedRun if args.composed else GraphRun
-            graph = run_class(setup, out, bag_path, args.storage, args.realtime, domain,
-                              companions=frozenset({bridge_name}) if args.foxglove is not None else frozenset())
-            with _foxglove_bridge(args.foxglove, domain, out, bridge_name):
-                stats, completed, interrupted = graph.run(progress, stop)
+            graph = run_class(setup, out, bag_path, args.storage, args.realtime, domain, foxglove_port=args.foxglove)
+            stats, completed, interrupted = graph.run(progress, stop)
             end_reason = graph.end_reason
     except DomainBusy as e:
         print(f'error: {e}', file=sys.stderr)
@@ -226,25 +231,12 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
     print(f'  output: {out}/summary.json' + (f', {out}/bag' if s.get('bag') else ''))
 
 
-@contextlib.contextmanager
-def _foxglove_bridge(port: int | None, domain: int, out: Path, node_name: str) -> Iterator[None]:
-    """The Foxglove bridge process beside the graph (starshade_sim.live.foxglove_bridge), if asked."""
-    if port is None:
-        yield
-        return
-    log = open(out / 'foxglove_bridge.log', 'w')  # noqa: SIM115  (closed below, after the process)
-    bridge = subprocess.Popen([sys.executable, '-m', 'starshade_sim.live.foxglove_bridge', '--port', str(port),
-                               '--domain-id', str(domain), '--node-name', node_name], stdout=log, stderr=subprocess.STDOUT)
-    try:
-        yield
-    finally:
-        bridge.terminate()
-        try:
-            bridge.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            bridge.kill()
-            bridge.wait()
-        log.close()
+def _port_taken(port: int) -> bool:
+    """Whether another program listens on `port` of localhost already (0: any free port, never)."""
+    if port == 0:
+        return False
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        return probe.connect_ex(('127.0.0.1', port)) == 0
 
 
 def _seconds(value: float | None) -> str:

@@ -7,10 +7,18 @@ the statistics from the files already written, continues the bag in a new split 
 the ticks that reached no file as `recording_gaps` (the orchestrator holds the lockstep until this
 recorder is ready, so what is lost is the dead one's unflushed chunk and the ticks run before the
 hold).
+
+With `foxglove_port` set (`run_formation.py --foxglove`), the recorder is also the run's live
+Foxglove server (starshade_sim.live.foxglove_bridge): it hands each message's CDR bytes, as it
+received them for the bag, to the channel of its topic with the bag's log time (the message's ROS
+time) whenever a client is subscribed to that channel. The server runs in this process, so a
+watched run has no extra DDS reader and no extra process.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rclpy.serialization import deserialize_message
 
@@ -24,6 +32,9 @@ from starshade_ros.node import GraphNode, message_class, run_node, wall_time
 from starshade_sim.bag.reader import iter_mcap
 from starshade_sim.bag.writer import BagWriter, continue_bag, sealed_splits
 from starshade_sim.run.summary import RunStats, write_summary
+
+if TYPE_CHECKING:
+    from starshade_sim.live.foxglove_bridge import FoxgloveBridge
 
 PER_TICK = tuple(t.name for t in ALL_TOPICS if t.name != DIAGNOSTICS.name)
 _DRAIN_TIMEOUT_S = 5.0
@@ -58,8 +69,10 @@ class RecorderNode(GraphNode):
         self.writer = (BagWriter(p['bag_path'], p['storage'], epoch_ns=self.epoch_ns, split_index=split)
                        if p['bag_path'] else None)
         self.ticks = TickSequence(-1 if self._resumed_after_ns is None else self._resumed_after_ns)
+        self.foxglove = self._start_foxglove(p['foxglove_port'])
         for topic in ALL_TOPICS:
-            self.sub(topic.name, self._callback(topic.name, self.classes[topic.name]), raw=True)
+            self.sub(topic.name, self._served(topic.name, self._callback(topic.name, self.classes[topic.name])),
+                     raw=True)
         self.wall_timer(0.05, self._check_complete)
 
     def _callback(self, topic: str, cls):
@@ -81,6 +94,37 @@ class RecorderNode(GraphNode):
                 self.writer.write(topic, to_ros_ns(self.t_ns, self.epoch_ns), raw)
             self._feed(topic, raw, cls)
         return on_message
+
+    def _start_foxglove(self, port: int) -> FoxgloveBridge | None:
+        """The Foxglove server on `port` (None when off, -1, or when the port cannot be had: a live
+        view never stops the recording)."""
+        if port < 0:
+            return None
+        from starshade_sim.live.foxglove_bridge import FoxgloveBridge  # noqa: PLC0415  (only runs that serve it)
+        try:
+            bridge = FoxgloveBridge(port)
+        except Exception as e:     # the SDK raises its own error types for a port in use
+            self.get_logger().error(f'Foxglove server not started on port {port}: {e}')
+            return None
+        self.get_logger().info(f'Foxglove: ws://localhost:{bridge.port}')
+        return bridge
+
+    def _served(self, topic: str, on_message: Callable[[bytes], None]) -> Callable[[bytes], None]:
+        """`on_message`, then (a Foxglove server running) the same bytes to the clients watching
+        `topic`, at the log time the bag gives them."""
+        if self.foxglove is None:
+            return on_message
+
+        def serve(raw: bytes) -> None:
+            on_message(raw)
+            if self.foxglove is not None:
+                self.foxglove.log(topic, raw, to_ros_ns(self.t_ns, self.epoch_ns))
+        return serve
+
+    def _stop_foxglove(self) -> None:
+        if self.foxglove is not None:
+            self.foxglove.close()
+            self.foxglove = None
 
     def _resume_from(self, files: list[Path]) -> None:
         """The statistics, counts and time of the bag files a dead predecessor wrote, as if this
@@ -147,6 +191,7 @@ class RecorderNode(GraphNode):
         if self._closed:
             return
         self._closed = True
+        self._stop_foxglove()
         if self.writer is not None:
             self.writer.close()
         if self.params['stats_path']:

@@ -1,18 +1,25 @@
-"""The Foxglove bridge speaks the Foxglove WebSocket protocol: a plain WebSocket client (the
+"""The live Foxglove view speaks the Foxglove WebSocket protocol: a plain WebSocket client (the
 `websockets` package, not the SDK) sees every topic advertised with its ros2msg schema and cdr
 encoding, subscribes to /truth/relative, and decodes the binary message frames with the advertised
-schema text alone (rosbags parses it) back into the truth the bag holds. The bridge knows which
-topics a client watches (its DDS side subscribes to those alone) and forwards nothing else."""
+schema text alone (rosbags parses it) back into the truth the bag holds — from the server alone,
+and from a run's recorder, which serves the run from its own process. Nothing is forwarded to a
+client before it subscribes."""
 import asyncio
+import contextlib
 import json
+import socket
 import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import websockets
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from starshade_msgs_py.topics import ALL_TOPICS
 from starshade_sim.bag.reader import open_bag
-from starshade_sim.live.foxglove_bridge import FoxgloveBridge, _LiveSubscriptions
+from starshade_sim.live.foxglove_bridge import FoxgloveBridge
 from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.scenario import load_scenario
 from starshade_sim.run.setup import prepare_run
@@ -20,44 +27,9 @@ from starshade_sim.run.setup import prepare_run
 SEPARATOR = '=' * 80 + '\n'
 MESSAGE_DATA = 0x01     # server → client binary opcode
 UNWATCHED_LOG_TIME = 999
-
-
-class _FakeBridge:
-    def __init__(self):
-        self.topics = frozenset()
-
-    def watched(self):
-        return self.topics
-
-
-class _FakeNode:
-    """What the bridge's DDS side asks of an rclpy node: subscriptions made and destroyed."""
-
-    def __init__(self):
-        self.live = {}
-
-    def create_subscription(self, cls, topic, callback, qos, raw=False):
-        assert raw and topic not in self.live
-        self.live[topic] = (cls, qos)
-        return topic
-
-    def destroy_subscription(self, handle):
-        del self.live[handle]
-
-
-def test_the_dds_side_subscribes_to_watched_topics_only():
-    bridge, node = _FakeBridge(), _FakeNode()
-    subs = _LiveSubscriptions(node, bridge, 'best effort', lambda type_name: type_name)
-    seen = []
-    for watched in ({'/truth/relative', '/diagnostics'}, {'/truth/relative', '/gnc/estimate'}, set()):
-        bridge.topics = frozenset(watched)
-        subs.sync()
-        seen.append(dict(node.live))
-    assert seen == [{'/truth/relative': ('nav_msgs/msg/Odometry', 'best effort'),
-                     '/diagnostics': ('diagnostic_msgs/msg/DiagnosticArray', 'best effort')},
-                    {'/truth/relative': ('nav_msgs/msg/Odometry', 'best effort'),
-                     '/gnc/estimate': ('nav_msgs/msg/Odometry', 'best effort')},
-                    {}]
+ROOT = Path(__file__).resolve().parents[3]
+SERVER_START_TIMEOUT_S = 120.0      # generous: a loaded machine starts the composed graph slowly
+RUN_TIMEOUT_S = 120.0
 
 
 def _typestore_from_schema(name: str, text: str):
@@ -124,56 +96,64 @@ def test_bridge_serves_cdr_with_ros2msg_schemas(tmp_path):
         assert got.pose.pose.position.z == want.pose.pose.position.z
 
 
-def test_a_graph_publisher_has_no_extra_reader_until_a_client_watches(tmp_path):
-    """The bridge process beside a publisher: no DDS reader of its topic until a client subscribes,
-    one while it watches (the messages arrive), none once it unsubscribes; SIGTERM ends it."""
-    import signal
-    import subprocess
-    import sys
-    import time
+async def _watch_live_run(port: int, topic: str, run: subprocess.Popen) -> tuple[dict, list]:
+    """Connect to a starting run's server (retrying until it is up), subscribe to `topic` and
+    collect its message frames (subscription id, log time, payload) until the server closes."""
+    deadline = time.monotonic() + SERVER_START_TIMEOUT_S
+    while True:
+        try:
+            ws = await websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=['foxglove.sdk.v1'])
+            break
+        except OSError:
+            assert run.poll() is None and time.monotonic() < deadline, 'the run never served Foxglove'
+            await asyncio.sleep(0.1)
+    channels, frames = {}, []
+    async with ws:
+        while topic not in channels:
+            msg = json.loads(await ws.recv())
+            if msg['op'] == 'advertise':
+                channels.update({c['topic']: c for c in msg['channels']})
+        await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [{'id': 3, 'channelId': channels[topic]['id']}]}))
+        with contextlib.suppress(websockets.ConnectionClosed):
+            while True:     # the recorder stops its server when it closes the bag
+                frame = await asyncio.wait_for(ws.recv(), timeout=RUN_TIMEOUT_S)
+                if isinstance(frame, bytes) and frame[0] == MESSAGE_DATA:
+                    sub_id, log_time = struct.unpack_from('<IQ', frame, 1)
+                    frames.append((sub_id, log_time, frame[13:]))
+    return channels, frames
 
+
+def test_the_recorder_of_a_composed_run_serves_it_live(tmp_path):
+    """`run_formation.py --composed --foxglove PORT`: the recorder's server (no bridge process)
+    advertises every topic, and a client watching /truth/relative gets the bytes the bag holds, at
+    the bag's log times (ROS time), decodable with the advertised schema alone. Real-time pacing
+    only gives the client the time to subscribe before the run ends."""
     from domains import free_domain
-    from nav_msgs.msg import Odometry
-    from ros_helpers import ros_node
 
-    from starshade_ros.node import RELIABLE
-    domain = free_domain()
-    bridge = subprocess.Popen([sys.executable, '-m', 'starshade_sim.live.foxglove_bridge', '--port', '0',
-                               '--domain-id', str(domain)], stderr=subprocess.PIPE, text=True)
+    with socket.socket() as probe:      # a free port for the run's server
+        probe.bind(('127.0.0.1', 0))
+        port = probe.getsockname()[1]
+    run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--composed', '--realtime',
+                            '--no-progress', '--duration', '6', '--seed', '3', '--out', str(tmp_path / 'run'),
+                            '--domain-id', str(free_domain()), '--foxglove', str(port)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        port = int(bridge.stderr.readline().rsplit(':', 1)[1])
-        with ros_node('truth_publisher', domain) as (node, executor):
-            pub = node.create_publisher(Odometry, '/truth/relative', RELIABLE)
-
-            def readers_after(wait_s, want):
-                deadline = time.monotonic() + wait_s
-                while pub.get_subscription_count() != want and time.monotonic() < deadline:
-                    pub.publish(Odometry())
-                    executor.spin_once(timeout_sec=0.05)
-                return pub.get_subscription_count()
-
-            async def watch():
-                async with websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=['foxglove.sdk.v1']) as ws:
-                    channels = {}
-                    while '/truth/relative' not in channels:
-                        msg = json.loads(await ws.recv())
-                        if msg['op'] == 'advertise':
-                            channels.update({c['topic']: c for c in msg['channels']})
-                    counts = [readers_after(2.0, 1)]       # connected, nothing watched: must stay 0
-                    await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
-                        {'id': 1, 'channelId': channels['/truth/relative']['id']}]}))
-                    counts.append(readers_after(20.0, 1))
-                    pub.publish(Odometry())
-                    frame = await asyncio.wait_for(ws.recv(), timeout=10)
-                    await ws.send(json.dumps({'op': 'unsubscribe', 'subscriptionIds': [1]}))
-                    counts.append(readers_after(20.0, 0))
-                    return counts, frame
-            counts, frame = asyncio.run(watch())
-        assert counts == [0, 1, 0]
-        assert isinstance(frame, bytes) and frame[0] == MESSAGE_DATA
-        bridge.send_signal(signal.SIGTERM)
-        assert bridge.wait(timeout=10) == 0
+        channels, frames = asyncio.run(_watch_live_run(port, '/truth/relative', run))
+        _, err = run.communicate(timeout=RUN_TIMEOUT_S)
     finally:
-        if bridge.poll() is None:
-            bridge.kill()
-            bridge.wait()
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    assert run.returncode == 0, err
+    assert {t.name: t.type for t in ALL_TOPICS} == {topic: c['schemaName'] for topic, c in channels.items()}
+    with open_bag(tmp_path / 'run' / 'bag') as bag:
+        recorded = [(m.log_ns, bytes(m.data)) for m in bag.messages(['/truth/relative'])]
+    served = [(log_time, payload) for _, log_time, payload in frames]
+    # every message from the client's subscription on, as recorded (at least the last two ticks)
+    assert len(served) >= 2 and served == recorded[len(recorded) - len(served):]
+    assert {sub_id for sub_id, _, _ in frames} == {3}
+    relative = channels['/truth/relative']
+    store = _typestore_from_schema(relative['schemaName'], relative['schema'])
+    for log_time, payload in served:
+        stamp = store.deserialize_cdr(payload, relative['schemaName']).header.stamp
+        assert stamp.sec * 10**9 + stamp.nanosec == log_time
