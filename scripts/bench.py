@@ -10,7 +10,9 @@ compare ratios to the ring and CPU time, not wall time.
 
     python scripts/bench.py [--duration 21600] [--modes inprocess,inprocess-bag,composed,dds,ring]
                             [--skip-dds] [--out runs/bench] [--domain-id 42]
-    python scripts/bench.py --foxglove-overhead [--duration S]   # the DDS run without and with the bridge
+    python scripts/bench.py --foxglove-overhead [--duration 1800] [--repeat 2]
+                            # the DDS run without --foxglove, and with it: no client, the layout's
+                            # topics watched, every topic watched (scripts/bench_foxglove.py)
     python scripts/bench.py --campaign [RUNS]      # only a RUNS (60) x --duration campaign, 2 workers
 """
 import argparse
@@ -25,6 +27,7 @@ import _bootstrap
 
 _bootstrap.ensure_venv()
 
+from bench_foxglove import foxglove_overhead
 from bench_ring import run_ring
 from starshade_msgs_py import jsonio
 
@@ -220,7 +223,9 @@ def main() -> int:
                     help=f'comma-separated, in the order to run: {", ".join([*MODES, RING])}')
     ap.add_argument('--skip-dds', action='store_true', help='leave out the DDS modes and the ring')
     ap.add_argument('--foxglove-overhead', action='store_true',
-                    help='only the DDS run, without and with the Foxglove bridge (--foxglove), and the slow-down')
+                    help='only the DDS run without --foxglove and with it (no client, a client on the '
+                         'layout topics, on all topics), --repeat times each, and what it costs')
+    ap.add_argument('--repeat', type=int, default=2, help='--foxglove-overhead: runs of each variant')
     ap.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '42')),
                     help='ROS domain of the DDS runs (the ring uses the next one)')
     ap.add_argument('--campaign', type=int, nargs='?', const=60, default=None, metavar='RUNS',
@@ -230,6 +235,9 @@ def main() -> int:
         print(f'\ncampaign: {args.campaign} x {args.duration:.0f} s in-process runs, 2 workers')
         for k, v in campaign_benchmark(args.campaign, args.duration).items():
             print(f'  {k:<42}{v:9.1f}')
+        return 0
+    if args.foxglove_overhead:
+        print('\n'.join(foxglove_overhead(_run_formation, args.out, args.duration, args.domain_id, args.repeat)))
         return 0
     stamp = time.strftime('%H%M%S')
     rows = []
@@ -242,10 +250,6 @@ def main() -> int:
     if args.skip_dds:
         modes = [m for m in modes if m not in (*DDS_MODES, RING)]
     runs = [(m, *MODES[m]) for m in modes if m != RING]
-    if args.foxglove_overhead:
-        # port 0: any free port; the bridge is one more reliable reader of every topic
-        runs = [('dds', 'DDS graph + bag', []), ('dds', 'DDS + bag + Foxglove', ['--foxglove', '0'])]
-        modes = [m for m, _, _ in runs]
     cores = _core_timings()
     cores_us = sum(cores.values())
     ring = None
@@ -275,9 +279,6 @@ def main() -> int:
           'process of the run, start-up included. peak RSS: in-process and composed = the one process; '
           'process-per-node = all node processes together, sampled each 0.5 s; the ring: its members together. '
           'cores: the cores\' own work per tick, below; rest = everything else: messages, executors, glue)')
-    if args.foxglove_overhead:
-        print(f"Foxglove bridge slow-down of the loop: {100.0 * (rows[1]['loop_s'] / rows[0]['loop_s'] - 1.0):+.1f} %")
-        return 0
     print('\ncore step timings (µs per 1 s tick, mean over 3000 ticks):')
     for k, v in cores.items():
         print(f'  {k:<28}{v:8.1f}')
