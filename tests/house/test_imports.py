@@ -171,7 +171,8 @@ def test_the_cycle_finder_finds_a_cycle():
 # Which subpackage of starshade_sim may import which (docs/architecture.md, "Dependency direction").
 ALLOWED = {
     'starshade_sim.bag': set(),
-    'starshade_sim.run': {'starshade_sim.bag'},
+    # the recorder serves Foxglove with the ROS-free server module replay_bag.py serves a bag with
+    'starshade_sim.run': {'starshade_sim.bag', 'starshade_sim.live.foxglove_bridge'},
     'starshade_sim.mc': {'starshade_sim.run', 'starshade_sim.bag'},
     'starshade_sim.live': {'starshade_sim.bag'},
 }

@@ -123,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.in_process:     # a DDS run writes its own, the recorder's parameters included
         write_params_file(out / 'params.yaml', setup.node_params)
+    if args.foxglove:
+        print(f'Foxglove: ws://localhost:{args.foxglove} (served by the recorder once the graph is up)',
+              file=sys.stderr, flush=True)
     progress = None if args.no_progress else _Progress(args.duration)
     completed = interrupted = False
     end_reason = None
@@ -142,9 +145,6 @@ def main(argv: list[str] | None = None) -> int:
                 end_reason = f'interrupted by {e} at sim time {stats.get("ticks", 0)} s'
         else:
             domain = args.domain_id if args.domain_id is not None else int(os.environ.get('ROS_DOMAIN_ID', '0'))
-            if args.foxglove:
-                print(f'Foxglove: ws://localhost:{args.foxglove} (served by the recorder once the graph is up)',
-                      file=sys.stderr, flush=True)
             run_class = ComposedRun if args.composed else GraphRun
             graph = run_class(setup, out, bag_path, args.storage, args.realtime, domain, foxglove_port=args.foxglove)
             stats, completed, interrupted = graph.run(progress, stop)

@@ -103,7 +103,7 @@ class RecorderNode(GraphNode):
         from starshade_sim.live.foxglove_bridge import FoxgloveBridge  # noqa: PLC0415  (only runs that serve it)
         try:
             bridge = FoxgloveBridge(port)
-        except Exception as e:     # the SDK raises its own error types for a port in use
+        except RuntimeError as e:     # foxglove-sdk's error (a port in use: 'Failed to bind port')
             self.get_logger().error(f'Foxglove server not started on port {port}: {e}')
             return None
         self.get_logger().info(f'Foxglove: ws://localhost:{bridge.port}')
