@@ -105,9 +105,39 @@ def _one_run(run_formation: Callable[[list[str]], tuple[dict, float, float, floa
         client.join()
     if not summary.get('completed'):
         raise RuntimeError(f'{out}: the run did not complete: {summary.get("end_reason")}')
-    return {'cpu_s': cpu, 'loop_s': summary['wall_s'], 'wall_s': wall,
-            'recorder_cpu_s': summary.get('cpu_s_by_node', {}).get(NODE_RECORDER),
+    by_node = summary.get('cpu_s_by_node', {})
+    return {'cpu_s': cpu, 'loop_s': summary['wall_s'], 'wall_s': wall, 'recorder_cpu_s': by_node.get(NODE_RECORDER),
+            'other_nodes_cpu_s': sum(v for n, v in by_node.items() if n != NODE_RECORDER),
             'frames': None if client is None else client.frames, 'client_error': None if client is None else client.error}
+
+
+ODOMETRY_CDR_BYTES = 724      # a /truth/relative message (nav_msgs/Odometry) as the graph publishes it
+
+
+def log_cost_us(messages: int = 20000) -> dict[str, float]:
+    """What `FoxgloveBridge.log` costs the thread that calls it (the recorder's callback thread),
+    in µs of that thread's CPU per message: on a channel nobody watches, and on one a client
+    (a thread of this process) watches; and the share of the watched messages the client got."""
+    from starshade_sim.live.foxglove_bridge import FoxgloveBridge  # foxglove-sdk is loaded only for this
+    payload = bytes(ODOMETRY_CDR_BYTES)
+    bridge = FoxgloveBridge(0)
+    try:
+        client = WatchingClient(bridge.port, frozenset({'/truth/relative'}))
+        deadline = time.monotonic() + 30.0
+        while '/truth/relative' not in bridge.watched() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        out = {}
+        for label, topic in (('unwatched channel', '/gnc/estimate'), ('watched channel', '/truth/relative')):
+            t0 = time.thread_time()
+            for k in range(messages):
+                bridge.log(topic, payload, k)
+            out[f'log(), {label} (µs per message)'] = (time.thread_time() - t0) / messages * 1e6
+        time.sleep(1.0)      # the server's queue drains to the client
+    finally:
+        bridge.close()
+    client.join()
+    out['watched messages the client got (%)'] = 100.0 * client.frames / messages
+    return out
 
 
 def foxglove_overhead(run_formation: Callable[[list[str]], tuple[dict, float, float, float]], out: Path,
@@ -134,8 +164,8 @@ def foxglove_overhead(run_formation: Callable[[list[str]], tuple[dict, float, fl
     lines = [f'\nFoxglove overhead: process-per-node DDS + bag, {duration_s:.0f} s of sim time, seed 1, '
              f'{repeats} runs each (interleaved); mean [min–max]',
              '| variant | CPU, all processes (s) | Δ CPU | loop wall (s) | Δ loop wall | command wall (s) '
-             '| recorder CPU (s) | frames to the client |',
-             '|---|---|---|---|---|---|---|---|']
+             '| recorder CPU (s) | the other nodes\' CPU (s) | frames to the client |',
+             '|---|---|---|---|---|---|---|---|---|']
 
     def spread(values: list[float]) -> str:
         return f'{statistics.mean(values):.1f} [{min(values):.1f}–{max(values):.1f}]'
@@ -148,9 +178,13 @@ def foxglove_overhead(run_formation: Callable[[list[str]], tuple[dict, float, fl
             f"{r['frames']}" + (f" ({r['client_error']})" if r['client_error'] else '') for r in rs)
         lines.append(f'| {label} | {spread(cpu)} | {100.0 * (statistics.mean(cpu) / ref_cpu - 1.0):+.1f} % '
                      f'| {spread(loop)} | {100.0 * (statistics.mean(loop) / ref_loop - 1.0):+.1f} % '
-                     f"| {spread([r['wall_s'] for r in rs])} | {spread(recorder) if recorder else '–'} | {frames} |")
+                     f"| {spread([r['wall_s'] for r in rs])} | {spread(recorder) if recorder else '–'} "
+                     f"| {spread([r['other_nodes_cpu_s'] for r in rs])} | {frames} |")
+    lines.append('\nOn the recorder\'s callback thread (thread CPU; 724-byte messages, as /truth/relative):')
+    lines += [f'  {k:<52}{v:8.2f}' for k, v in log_cost_us().items()]
     lines.append(f'(CPU: user + system of run_formation.py and every process it started, start-up included; loop '
-                 f'wall: tick 0 to the last tick; Δ against "{VARIANTS[0][0]}". The client watching the layout '
+                 f'wall: tick 0 to the last tick; Δ against "{VARIANTS[0][0]}"; a node\'s CPU: its last reading '
+                 f'in the run, the recorder\'s up to 0.5 s before it exits. The client watching the layout '
                  f'reads {", ".join(sorted(layout_topics()))}.)')
     return lines
 
