@@ -106,7 +106,7 @@ def _one_run(run_formation: Callable[[list[str]], tuple[dict, float, float, floa
     if not summary.get('completed'):
         raise RuntimeError(f'{out}: the run did not complete: {summary.get("end_reason")}')
     by_node = summary.get('cpu_s_by_node', {})
-    return {'cpu_s': cpu, 'loop_s': summary['wall_s'], 'wall_s': wall, 'recorder_cpu_s': by_node.get(NODE_RECORDER),
+    return {'cpu_s': cpu, 'loop_s': summary['wall_s'], 'wall_s': wall, 'recorder_cpu_s': by_node[NODE_RECORDER],
             'other_nodes_cpu_s': sum(v for n, v in by_node.items() if n != NODE_RECORDER),
             'frames': None if client is None else client.frames, 'client_error': None if client is None else client.error}
 
@@ -140,6 +140,10 @@ def log_cost_us(messages: int = 20000) -> dict[str, float]:
     return out
 
 
+def _recorder_share(run: dict[str, Any]) -> float:
+    return run['recorder_cpu_s'] / run['other_nodes_cpu_s']
+
+
 def foxglove_overhead(run_formation: Callable[[list[str]], tuple[dict, float, float, float]], out: Path,
                       duration_s: float, domain: int, repeats: int) -> list[str]:
     """Run every variant `repeats` times (interleaved) and return the report's lines.
@@ -159,27 +163,44 @@ def foxglove_overhead(run_formation: Callable[[list[str]], tuple[dict, float, fl
         for v, (label, foxglove, topics) in enumerate(VARIANTS):
             results[label].append(_one_run(run_formation, base, out / f'{stamp}-foxglove-{v}-{k}', foxglove, topics))
             print(f'  {label}, run {k + 1}: {results[label][-1]}', file=sys.stderr, flush=True)
+    return overhead_table(results, duration_s, repeats)
+
+
+def overhead_table(results: dict[str, list[dict[str, Any]]], duration_s: float, repeats: int) -> list[str]:
+    """The report's lines from each variant's runs (`_one_run`'s records, by variant label), with
+    the cost of `FoxgloveBridge.log` measured now."""
     ref_cpu = statistics.mean(r['cpu_s'] for r in results[VARIANTS[0][0]])
     ref_loop = statistics.mean(r['loop_s'] for r in results[VARIANTS[0][0]])
+    # Serving touches only the recorder. Its CPU beside the other nodes' (which load inflates as
+    # much) is steadier than either on a shared machine: the share of it above the reference's,
+    # times the other nodes' CPU, is what serving added to the run.
+    ref_share = statistics.mean(_recorder_share(r) for r in results[VARIANTS[0][0]])
     lines = [f'\nFoxglove overhead: process-per-node DDS + bag, {duration_s:.0f} s of sim time, seed 1, '
              f'{repeats} runs each (interleaved); mean [min–max]',
              '| variant | CPU, all processes (s) | Δ CPU | loop wall (s) | Δ loop wall | command wall (s) '
-             '| recorder CPU (s) | the other nodes\' CPU (s) | frames to the client |',
-             '|---|---|---|---|---|---|---|---|---|']
+             '| recorder CPU (s) | the other nodes\' CPU (s) | recorder ÷ other nodes | added by serving, '
+             'load-normalised | frames to the client |',
+             '|---|---|---|---|---|---|---|---|---|---|---|']
 
     def spread(values: list[float]) -> str:
         return f'{statistics.mean(values):.1f} [{min(values):.1f}–{max(values):.1f}]'
 
+    def spread_pct(values: list[float]) -> str:
+        return f'{100.0 * statistics.mean(values):.1f} % [{100.0 * min(values):.1f}–{100.0 * max(values):.1f}]'
+
     for label, _, topics in VARIANTS:
         rs = results[label]
         cpu, loop = [r['cpu_s'] for r in rs], [r['loop_s'] for r in rs]
-        recorder = [r['recorder_cpu_s'] for r in rs if r['recorder_cpu_s'] is not None]
+        recorder = [r['recorder_cpu_s'] for r in rs]
+        share = [_recorder_share(r) for r in rs]
+        added = [(_recorder_share(r) - ref_share) * r['other_nodes_cpu_s'] / r['cpu_s'] for r in rs]
         frames = '–' if topics is None else ', '.join(
             f"{r['frames']}" + (f" ({r['client_error']})" if r['client_error'] else '') for r in rs)
         lines.append(f'| {label} | {spread(cpu)} | {100.0 * (statistics.mean(cpu) / ref_cpu - 1.0):+.1f} % '
                      f'| {spread(loop)} | {100.0 * (statistics.mean(loop) / ref_loop - 1.0):+.1f} % '
-                     f"| {spread([r['wall_s'] for r in rs])} | {spread(recorder) if recorder else '–'} "
-                     f"| {spread([r['other_nodes_cpu_s'] for r in rs])} | {frames} |")
+                     f"| {spread([r['wall_s'] for r in rs])} | {spread(recorder)} "
+                     f"| {spread([r['other_nodes_cpu_s'] for r in rs])} | {spread_pct(share)} "
+                     f"| {spread_pct(added)} of the run's CPU | {frames} |")
     lines.append('\nOn the recorder\'s callback thread (thread CPU; 724-byte messages, as /truth/relative):')
     lines += [f'  {k:<52}{v:8.2f}' for k, v in log_cost_us().items()]
     lines.append(f'(CPU: user + system of run_formation.py and every process it started, start-up included; loop '
