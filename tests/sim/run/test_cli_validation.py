@@ -1,6 +1,7 @@
 """Every command line refuses a bad flag the same way: exit code 2, one line on stderr naming the
 flag, and nothing written (no output directory). tests/reliability/test_bad_inputs.py covers the
 scenario and --set values of run_formation.py; this covers the remaining flags of each script."""
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -31,6 +32,7 @@ RUN_CASES = [
     (['--duration', 'nan'], '--duration'),
     (['--duration', 'inf'], '--duration'),
     (['--composed', '--in-process'], '--composed'),
+    (['--foxglove', '70000'], '--foxglove'),
 ]
 
 
@@ -49,6 +51,17 @@ def test_run_formation_refuses_a_file_as_output_directory(tmp_path, capsys, no_p
     assert orchestrator.main(['--out', str(out), '--no-progress', '--in-process']) == 2
     _one_line(capsys.readouterr().err, '--out')
     assert out.read_text() == 'not a directory'
+
+
+def test_run_formation_refuses_a_foxglove_port_in_use(tmp_path, capsys, no_processes):
+    out = tmp_path / 'out'
+    with socket.socket() as listener:
+        listener.bind(('127.0.0.1', 0))
+        listener.listen()
+        assert orchestrator.main(['--foxglove', str(listener.getsockname()[1]), '--out', str(out),
+                                  '--no-progress']) == 2
+    _one_line(capsys.readouterr().err, '--foxglove')
+    assert not out.exists()
 
 
 def test_run_formation_script_seed_minus_one(tmp_path):
