@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import websockets
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -123,9 +124,10 @@ async def _watch_live_run(port: int, topic: str, run: subprocess.Popen) -> tuple
     return channels, frames
 
 
-def test_the_recorder_of_a_composed_run_serves_it_live(tmp_path):
-    """`run_formation.py --composed --foxglove PORT`: the recorder's server (no bridge process)
-    advertises every topic, and a client watching /truth/relative gets the bytes the bag holds, at
+@pytest.mark.parametrize('mode', [[], ['--composed']], ids=['process-per-node', 'composed'])
+def test_the_recorder_serves_the_run_live(tmp_path, mode):
+    """`run_formation.py [--composed] --foxglove PORT`: the recorder's server (in its own process,
+    or in the composed run's one process; no bridge process) advertises every topic, and a client watching /truth/relative gets the bytes the bag holds, at
     the bag's log times (ROS time), decodable with the advertised schema alone. Real-time pacing
     only gives the client the time to subscribe before the run ends."""
     from domains import free_domain
@@ -133,8 +135,8 @@ def test_the_recorder_of_a_composed_run_serves_it_live(tmp_path):
     with socket.socket() as probe:      # a free port for the run's server
         probe.bind(('127.0.0.1', 0))
         port = probe.getsockname()[1]
-    run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--composed', '--realtime',
-                            '--no-progress', '--duration', '6', '--seed', '3', '--out', str(tmp_path / 'run'),
+    run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), *mode, '--realtime',
+                            '--no-progress', '--duration', '4', '--seed', '3', '--out', str(tmp_path / 'run'),
                             '--domain-id', str(free_domain()), '--foxglove', str(port)],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
