@@ -205,7 +205,7 @@ def overhead_table(results: dict[str, list[dict[str, Any]]], duration_s: float, 
     lines += [f'  {k:<52}{v:8.2f}' for k, v in log_cost_us().items()]
     lines.append(f'(CPU: user + system of run_formation.py and every process it started, start-up included; loop '
                  f'wall: tick 0 to the last tick; Δ against "{VARIANTS[0][0]}"; a node\'s CPU: its last reading '
-                 f'in the run, the recorder\'s up to 0.5 s before it exits. The client watching the layout '
+                 f'as the orchestrator samples it every 0.5 s. The client watching the layout '
                  f'reads {", ".join(sorted(layout_topics()))}.)')
     return lines
 
