@@ -17,6 +17,9 @@ NODE_ESTIMATOR = 'estimator'
 NODE_CONTROLLER = 'deadband_controller'
 NODE_ALLOCATOR = 'thrust_allocator'
 NODE_RECORDER = 'recorder'
+# Not of the graph: scripts/inject_fault.py's node, heard only by a run that opts in
+# (the common parameter `accept_fault_injector`).
+NODE_FAULT_INJECTOR = 'fault_injector'
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,16 @@ TOPIC_BY_NAME = {t.name: t for t in ALL_TOPICS}
 
 GRAPH_NODES = (NODE_ENV, NODE_SHEAR, NODE_RANGE, NODE_ATTITUDE, NODE_ESTIMATOR, NODE_CONTROLLER,
                NODE_ALLOCATOR)
+
+
+
+def publishers_of(topic: str) -> tuple[str, ...]:
+    """The node(s) the graph assigns to publish `topic` (every node of the graph and the recorder
+    for /diagnostics): the only senders a node of the graph accepts on it."""
+    if topic == DIAGNOSTICS.name:
+        return (*GRAPH_NODES, NODE_RECORDER)
+    return (TOPIC_BY_NAME[topic].publisher,)
+
 
 # QoS: reliable, keep-last deep enough that a slow recorder loses nothing in lockstep (a tick
 # publishes at most a few messages per topic and the loop waits for the allocator each tick).

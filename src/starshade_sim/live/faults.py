@@ -29,7 +29,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from starshade_msgs_py.stamps import NS_PER_S, s_to_ns
-from starshade_msgs_py.topics import FRAME_FORMATION, NODE_ENV
+from starshade_msgs_py.topics import FRAME_FORMATION, NODE_ENV, NODE_FAULT_INJECTOR
 from starshade_ros.messages import from_time, stamp_ns, to_time
 from starshade_ros.node import RELIABLE
 
@@ -188,7 +188,7 @@ class RoguePublisher:
         check_kinds(self.topic, self.kinds)
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=self.domain_id)
-        node = rclpy.create_node('fault_injector', context=ctx, enable_rosout=False, start_parameter_services=False)
+        node = rclpy.create_node(NODE_FAULT_INJECTOR, context=ctx, enable_rosout=False, start_parameter_services=False)
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
         cls = message_type(self.topic)

@@ -174,7 +174,7 @@ class RecorderNode(GraphNode):
     def extra_ready_condition(self) -> bool:
         """A node-specific condition for reporting ready (True by default)."""
         # Every topic must have its publisher matched before tick 0, or its first messages are lost.
-        return all(sub.get_publisher_count() > 0 for sub in self.subscriptions
+        return all(sub.get_publisher_count() > 0 for sub in self.input_subscriptions
                    if sub.topic_name in SUBSCRIBERS and sub.topic_name != DIAGNOSTICS.name)
 
     def _check_complete(self) -> None:

@@ -90,7 +90,8 @@ class RunStats:
                                                'old': d.values.get('old'), 'new': d.values.get('new')})
             elif is_rejection(d.message):
                 key = f"{d.name}: {d.values.get('reason', d.message)}"
-                self.rejected[key] = self.rejected.get(key, 0) + 1
+                # a rate-limited report (foreign publishers) stands for `count` rejections
+                self.rejected[key] = self.rejected.get(key, 0) + int(d.values.get('count', 1))
             elif d.level >= Level.ERROR:
                 self.faults.append(f'{ns_to_s(d.stamp_ns):.0f} s {d.name}: {d.message}')
 

@@ -1,0 +1,213 @@
+"""Subscriptions that know who sent each message, and the check that accepts only the publisher
+the graph assigns to a topic.
+
+rclpy Jazzy drops the publisher's GID: its `take_message` (called by both the Python executors and
+the C++ `EventsExecutor`) returns a message-info dict of timestamps and sequence numbers only,
+although rcl fills `rmw_message_info_t.publisher_gid`. `SenderSubscription` therefore takes its
+messages itself, through rcl's C API (`rcl_take_serialized_message`, the same call `ros2 bag`
+uses), as an rclpy `Waitable`: every rclpy executor drives a Waitable, the EventsExecutor through
+the subscription's new-message callback as for a plain subscription. The serialized message is
+deserialized by rclpy (or handed on as bytes for a raw subscription).
+
+`PublisherCheck` maps a GID to the publishing node's name with the graph
+(`get_publishers_info_by_topic`, cached: one dict lookup per message) and decides.
+"""
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.serialization import deserialize_message
+from rclpy.type_support import check_is_valid_msg_type
+from rclpy.waitable import NumberOfEntities, Waitable
+
+# rmw's GID storage (RMW_GID_STORAGE_SIZE of Jazzy's rmw) and rcl's "nothing to take" code.
+GID_SIZE = 16
+_RCL_RET_OK = 0
+_RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
+# What the graph reports for an endpoint whose participant has not yet announced its nodes.
+NODE_NAME_UNKNOWN = '_NODE_NAME_UNKNOWN_'
+
+
+class _Allocator(ctypes.Structure):
+    _fields_ = [('allocate', ctypes.c_void_p), ('deallocate', ctypes.c_void_p),
+                ('reallocate', ctypes.c_void_p), ('zero_allocate', ctypes.c_void_p), ('state', ctypes.c_void_p)]
+
+
+class _SerializedMessage(ctypes.Structure):      # rcutils_uint8_array_t
+    _fields_ = [('buffer', ctypes.POINTER(ctypes.c_uint8)), ('buffer_length', ctypes.c_size_t),
+                ('buffer_capacity', ctypes.c_size_t), ('allocator', _Allocator)]
+
+
+class _Gid(ctypes.Structure):                    # rmw_gid_t
+    _fields_ = [('implementation_identifier', ctypes.c_char_p), ('data', ctypes.c_uint8 * GID_SIZE)]
+
+
+class _MessageInfo(ctypes.Structure):            # rmw_message_info_t
+    _fields_ = [('source_timestamp', ctypes.c_int64), ('received_timestamp', ctypes.c_int64),
+                ('publication_sequence_number', ctypes.c_uint64), ('reception_sequence_number', ctypes.c_uint64),
+                ('publisher_gid', _Gid), ('from_intra_process', ctypes.c_bool)]
+
+
+_LIBS: dict[str, Any] = {}
+
+
+def _rcl() -> tuple[Any, Any]:
+    """librcl and librcutils (the copies rclpy itself loaded), with the signatures used here."""
+    if not _LIBS:
+        rcl, rcutils = ctypes.CDLL('librcl.so'), ctypes.CDLL('librcutils.so')
+        rcutils.rcutils_get_default_allocator.restype = _Allocator
+        rcutils.rcutils_uint8_array_init.argtypes = [ctypes.POINTER(_SerializedMessage), ctypes.c_size_t,
+                                                     ctypes.POINTER(_Allocator)]
+        rcutils.rcutils_uint8_array_fini.argtypes = [ctypes.POINTER(_SerializedMessage)]
+        rcl.rcl_take_serialized_message.argtypes = [ctypes.c_void_p, ctypes.POINTER(_SerializedMessage),
+                                                    ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
+        _LIBS.update(rcl=rcl, rcutils=rcutils)
+    return _LIBS['rcl'], _LIBS['rcutils']
+
+
+class SenderSubscription(Waitable):
+    """A subscription whose callback gets `(message, publisher_gid)`.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node it belongs to (its default callback group; added to its waitables).
+    msg_type : type
+        The rclpy message class.
+    topic : str
+        The topic name.
+    qos : rclpy.qos.QoSProfile
+        Its QoS.
+    callback : callable
+        Called with the message (the serialized bytes if `raw`) and the publisher's GID (bytes),
+        in the order the messages were received.
+    raw : bool
+        Hand on the serialized bytes instead of the deserialized message.
+    """
+
+    def __init__(self, node: Any, msg_type: Any, topic: str, qos: Any,
+                 callback: Callable[[Any, bytes], None], raw: bool = False):
+        super().__init__(node.default_callback_group)
+        check_is_valid_msg_type(msg_type)     # also loads its type support, as create_subscription does
+        with node.handle:
+            self.handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        self.topic = topic
+        self._msg_type = msg_type
+        self._raw = raw
+        self._callback = callback
+        self._rcl, rcutils = _rcl()
+        self._allocator = rcutils.rcutils_get_default_allocator()
+        self._buffer = _SerializedMessage()
+        if rcutils.rcutils_uint8_array_init(ctypes.byref(self._buffer), 0, ctypes.byref(self._allocator)):
+            raise RuntimeError(f'cannot allocate a message buffer for {topic}')
+        self._info = _MessageInfo()
+        self._index = -1
+        self._node = node
+        node.add_waitable(self)
+
+    # ------------------------------------------------------------------ rclpy Waitable protocol
+    def __enter__(self) -> None:
+        self.handle.__enter__()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.handle.__exit__(*exc)
+
+    def get_num_entities(self) -> NumberOfEntities:
+        """One subscription."""
+        return NumberOfEntities(num_subs=1)
+
+    def add_to_wait_set(self, wait_set: Any) -> None:
+        """Put the subscription in `wait_set`."""
+        self._index = wait_set.add_subscription(self.handle)
+
+    def is_ready(self, wait_set: Any) -> bool:
+        """Whether the subscription has a message in `wait_set`."""
+        return bool(wait_set.is_ready('subscription', self._index))
+
+    def take_data(self) -> None:
+        """Take every message waiting and hand each to the callback (nothing left for `execute`:
+        the messages are delivered here, in order, with no task per message)."""
+        with self.handle:
+            pointer = self.handle.pointer
+            while True:
+                ret = self._rcl.rcl_take_serialized_message(pointer, ctypes.byref(self._buffer),
+                                                            ctypes.byref(self._info), None)
+                if ret == _RCL_RET_SUBSCRIPTION_TAKE_FAILED:
+                    return None
+                if ret != _RCL_RET_OK:
+                    raise RuntimeError(f'rcl_take_serialized_message on {self.topic} failed (rcl code {ret})')
+                data = ctypes.string_at(self._buffer.buffer, self._buffer.buffer_length)
+                gid = bytes(self._info.publisher_gid.data)
+                self._callback(data if self._raw else deserialize_message(data, self._msg_type), gid)
+
+    async def execute(self, taken_data: None) -> None:
+        """Nothing: `take_data` delivered the messages."""
+        return None
+
+    # ------------------------------------------------------------------ like rclpy's Subscription
+    @property
+    def topic_name(self) -> str:
+        """The topic name."""
+        return self.topic
+
+    def get_publisher_count(self) -> int:
+        """The number of publishers matched."""
+        with self.handle:
+            return int(self.handle.get_publisher_count())
+
+    def destroy(self) -> None:
+        """Remove it from its node and free the rcl subscription and the buffer."""
+        if self._index == -2:
+            return
+        self._index = -2
+        try:
+            self._node.remove_waitable(self)
+        except ValueError:
+            pass
+        self.handle.destroy_when_not_in_use()
+        _rcl()[1].rcutils_uint8_array_fini(ctypes.byref(self._buffer))
+
+
+class PublisherCheck:
+    """Accepts a topic's messages only from the node(s) the graph assigns to it.
+
+    A GID is looked up once in the graph (`lookup`: the topic's publishers as (gid, node name));
+    its verdict is cached, so the per-message cost is one dict lookup. An unknown GID (a
+    restarted node has a new one) refreshes the cache. A publisher whose node name the graph does
+    not know yet (its participant's node list has not arrived) is undecided: `verdict` returns
+    None and is asked again later.
+
+    Parameters
+    ----------
+    topic : str
+        The topic.
+    accepted : iterable of str
+        The node names whose messages are taken.
+    lookup : callable
+        Returns the topic's publishers now, as (gid bytes, node name) pairs.
+    """
+
+    def __init__(self, topic: str, accepted: Iterable[str], lookup: Callable[[], Iterable[tuple[bytes, str]]]):
+        self.topic = topic
+        self.accepted = frozenset(accepted)
+        self._lookup = lookup
+        self._verdicts: dict[bytes, bool] = {}
+        self.names: dict[bytes, str] = {}
+
+    def verdict(self, gid: bytes) -> bool | None:
+        """True: accept; False: a foreign publisher; None: not identifiable yet."""
+        known = self._verdicts.get(gid)
+        if known is not None:
+            return known
+        for endpoint_gid, node_name in self._lookup():
+            if node_name and node_name != NODE_NAME_UNKNOWN and endpoint_gid not in self._verdicts:
+                self._verdicts[endpoint_gid] = node_name in self.accepted
+                self.names[endpoint_gid] = node_name
+        return self._verdicts.get(gid)
+
+    def name(self, gid: bytes) -> str:
+        """The node name of `gid` if the graph told it."""
+        return self.names.get(gid, 'a participant without a node name')
