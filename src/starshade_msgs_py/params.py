@@ -114,9 +114,6 @@ COMMON_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('epoch_ros_ns', 0, 'ROS time (ns since 1970-01-01 UTC) of sim time 0, the scenario epoch: every stamp '
                                  'published is this plus sim time (set by the orchestrator from epoch_tdb_jd)',
               minimum=0),
-    ParamSpec('accept_fault_injector', False, 'also take messages from scripts/inject_fault.py (node '
-                                              '`fault_injector`); off: input only from the publisher the graph '
-                                              'assigns to each topic, anyone else is rejected as a foreign publisher'),
 )
 
 

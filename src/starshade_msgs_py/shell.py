@@ -16,6 +16,11 @@ from .topics import (
 
 _READY = ParamSpec('ready_period_s', 0.05, 'wall-clock period of the start-up "ready" check and report (s)',
                    minimum=0.01, maximum=10.0)
+# Every node: off, it takes input only from the publisher the graph assigns to each topic.
+_FAULT_INJECTOR = ParamSpec('accept_fault_injector', False,
+                            'also take messages from scripts/inject_fault.py (node `fault_injector`), for fault '
+                            'injection; off: any publisher but the one the graph assigns to a topic is rejected '
+                            '(`foreign publisher`). Set it for every node with `--set /**.accept_fault_injector=true`')
 
 def _plugin(default: str, protocol: str) -> ParamSpec:
     return ParamSpec('plugin', default, f'core class, module:Class, satisfying starshade_msgs_py.interfaces.{protocol} '
@@ -50,10 +55,11 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
                                      NODE_ALLOCATOR, NODE_RECORDER],
                   'nodes whose ready report starts tick 0'),
         _READY,
+        _FAULT_INJECTOR,
     ),
-    NODE_SHEAR: (*SENSOR_FAULTS, _READY),
-    NODE_RANGE: (*SENSOR_FAULTS, _READY),
-    NODE_ATTITUDE: (_READY,),
+    NODE_SHEAR: (*SENSOR_FAULTS, _READY, _FAULT_INJECTOR),
+    NODE_RANGE: (*SENSOR_FAULTS, _READY, _FAULT_INJECTOR),
+    NODE_ATTITUDE: (_READY, _FAULT_INJECTOR),
     NODE_ESTIMATOR: (
         ParamSpec('input_timeout_s', 1.0,
                   'wall time to wait for a tick\'s shear and range messages before estimating without them (s)',
@@ -75,6 +81,7 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
                   'and the covariance between the blocks; empty = none'),
         _plugin('starshade_gnc.estimator:Estimator', 'EstimatorCore'),
         _READY,
+        _FAULT_INJECTOR,
     ),
     NODE_CONTROLLER: (
         ParamSpec('restore.state', '',
@@ -83,8 +90,9 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
                   'empty = a fresh controller'),
         _plugin('starshade_gnc.deadband:DeadbandController', 'ControllerCore'),
         _READY,
+        _FAULT_INJECTOR,
     ),
-    NODE_ALLOCATOR: (_plugin('starshade_gnc.allocator:ThrustAllocator', 'AllocatorCore'), _READY),
+    NODE_ALLOCATOR: (_plugin('starshade_gnc.allocator:ThrustAllocator', 'AllocatorCore'), _READY, _FAULT_INJECTOR),
     NODE_RECORDER: (
         ParamSpec('bag_path', '', 'directory of the rosbag2 bag to write; empty = do not write a bag'),
         ParamSpec('storage', 'mcap', 'bag storage plugin', choices=('mcap', 'sqlite3')),
@@ -98,5 +106,6 @@ NODE_SHELL_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
         ParamSpec('foxglove_port', -1, 'serve every topic live to Foxglove on ws://localhost:PORT from this node '
                   '(0: any free port, logged); -1 = off', minimum=-1, maximum=65535),
         _READY,
+        _FAULT_INJECTOR,
     ),
 }

@@ -9,7 +9,6 @@ import array
 import importlib
 import sys
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -25,11 +24,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from starshade_msgs_py.diagnostics import DiagMessage, NodeHealth, is_rejection, rejection
 from starshade_msgs_py.live import LiveParameters
 from starshade_msgs_py.params import COMMON_PARAMS, ParameterError, ParamSpec, validate
+from starshade_msgs_py.publishers import FOREIGN_PUBLISHER, CheckedInput, ForeignReports, PublisherCheck
 from starshade_msgs_py.stamps import ns_to_s
 from starshade_msgs_py.topics import NODE_FAULT_INJECTOR, QOS_DEPTH, SUBSCRIBERS, TOPIC_BY_NAME, publishers_of
 from starshade_msgs_py.types import Diagnostic, Level
 from starshade_ros import messages as ros
-from starshade_ros.senders import PublisherCheck, SenderSubscription
+from starshade_ros.senders import SenderSubscription
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -37,14 +37,11 @@ READY_REPORT_PERIOD_S = 0.5
 HEARTBEAT_PERIOD_S = 1.0     # diagnostic_updater's default rate
 # Event statuses that are routine bookkeeping: logged at DEBUG, not INFO.
 _ROUTINE = (DiagMessage.READY, DiagMessage.ALLOCATION, DiagMessage.STATE)
-FOREIGN_PUBLISHER = 'foreign publisher'
 # A foreign publisher's rejections are reported at once the first time, then summed and reported
 # at most once per period (a flood cannot flood /diagnostics); each report carries its `count`.
 FOREIGN_REPORT_PERIOD_S = 1.0
-# Messages of a publisher the graph has not named yet (its participant's node list is still on
-# its way) wait for its name, in order, this long at most; then they are a foreign publisher's.
+# How often held messages (see CheckedInput) are looked at again (wall clock, s).
 HOLD_PERIOD_S = 0.01
-HOLD_LIMIT_S = 10.0
 
 
 def message_class(type_name: str) -> Any:
@@ -76,8 +73,10 @@ class GraphNode(Node):
     defer_inputs = True
     core: Any = None        # the node's core; a live parameter set replaces its `config`
 
-    def __init__(self, name: str, specs: Sequence[ParamSpec], make_config: Callable[[dict[str, Any]], Any] | None = None):
-        super().__init__(name, automatically_declare_parameters_from_overrides=False)
+    def __init__(self, name: str, specs: Sequence[ParamSpec], make_config: Callable[[dict[str, Any]], Any] | None = None,
+                 context: Any = None):
+        # `context`: rclpy's default context unless given (a test's private one)
+        super().__init__(name, automatically_declare_parameters_from_overrides=False, context=context)
         self.params = self._declare(specs)
         # ROS time of sim time 0: what every message builder and decoder of this node adds or
         # removes (starshade_msgs_py.stamps); node logic itself runs on sim time.
@@ -117,8 +116,6 @@ class GraphNode(Node):
             description='run seed', read_only=True)).value
         values['epoch_ros_ns'] = self.declare_parameter('epoch_ros_ns', 0, ParameterDescriptor(
             description='ROS time (ns since 1970-01-01 UTC) of sim time 0, the scenario epoch', read_only=True)).value
-        values['accept_fault_injector'] = self.declare_parameter('accept_fault_injector', False, ParameterDescriptor(
-            description='also take messages from scripts/inject_fault.py', read_only=True)).value
         values['use_sim_time'] = self.get_parameter('use_sim_time').value
         return validate(specs, values, where=self.get_name())
 
@@ -164,9 +161,9 @@ class GraphNode(Node):
             self._subscribe(topic, callback, raw)
 
     def _subscribe(self, topic: str, callback: Callable[[Any], None], raw: bool) -> None:
-        accepted = publishers_of(topic) + ((NODE_FAULT_INJECTOR,) if self.params['accept_fault_injector'] else ())
+        accepted = publishers_of(topic) + ((NODE_FAULT_INJECTOR,) if self.params.get('accept_fault_injector') else ())
         check = PublisherCheck(topic, accepted, lambda: self._publisher_gids(topic))
-        checked = CheckedInput(check, callback, self._on_foreign, self._on_held)
+        checked = CheckedInput(check, callback, self._on_foreign, self._on_held, wall_time)
         self._inputs.append(checked)
         self._sender_subscriptions.append(SenderSubscription(
             self, message_class(TOPIC_BY_NAME[topic].type), topic, RELIABLE, checked.receive, raw=raw))
@@ -204,7 +201,7 @@ class GraphNode(Node):
         """Destroy the node and its inputs (which rclpy's `destroy_node` does not know of)."""
         while self._sender_subscriptions:
             self._sender_subscriptions.pop().destroy()
-        super().destroy_node()
+        super().destroy_node()  # type: ignore[no-untyped-call]  # rclpy's Node has no annotations
 
     def publish_diagnostics(self, diags: list[Diagnostic], stamp_ns: int) -> None:
         """Publish the event diagnostics `diags` on /diagnostics (nothing when empty), log each
@@ -276,102 +273,6 @@ class GraphNode(Node):
         if now - self._last_ready_report >= READY_REPORT_PERIOD_S:   # the check runs more often
             self._last_ready_report = now
             self.publish_diagnostics([Diagnostic(0, Level.OK, self.get_name(), DiagMessage.READY)], 0)
-
-
-class CheckedInput:
-    """One input of a node behind its `PublisherCheck`: a message from an accepted publisher goes
-    to the callback, one from a foreign publisher to `on_foreign(topic, gid, name)` (and nowhere
-    else), and one from a publisher the graph has not named yet is held until it is named (or
-    `HOLD_LIMIT_S` passed: foreign). While any is held, later messages queue behind it, so the
-    callback sees the topic's messages in the order they came.
-
-    Parameters
-    ----------
-    check : PublisherCheck
-        Who may publish the topic.
-    callback : callable
-        The node's handler of one message.
-    on_foreign : callable
-        Called with (topic, gid, node name) for each message rejected.
-    on_held : callable
-        Called when a message starts waiting (the node then calls `release` periodically).
-    """
-
-    def __init__(self, check: PublisherCheck, callback: Callable[[Any], None],
-                 on_foreign: Callable[[str, bytes, str], None], on_held: Callable[[], None]):
-        self.check = check
-        self._callback = callback
-        self._on_foreign = on_foreign
-        self._on_held = on_held
-        self._held: deque[tuple[float, bytes, Any]] = deque()
-
-    def receive(self, msg: Any, gid: bytes) -> None:
-        """One message and its publisher's GID (the SenderSubscription callback)."""
-        if self._held:
-            self._held.append((wall_time(), gid, msg))
-            self.release(wall_time())
-            return
-        verdict = self.check.verdict(gid)
-        if verdict:
-            self._callback(msg)
-        elif verdict is None:
-            self._held.append((wall_time(), gid, msg))
-            self._on_held()
-        else:
-            self._on_foreign(self.check.topic, gid, self.check.name(gid))
-
-    def release(self, now: float) -> bool:
-        """Deliver or reject the held messages that can be decided now; True if any still waits."""
-        while self._held:
-            since, gid, msg = self._held[0]
-            verdict = self.check.verdict(gid)
-            if verdict is None and now - since < HOLD_LIMIT_S:
-                return True
-            self._held.popleft()
-            if verdict:
-                self._callback(msg)
-            else:
-                self._on_foreign(self.check.topic, gid, self.check.name(gid))
-        return False
-
-
-class ForeignReports:
-    """Rate-limits the reports of rejected foreign messages: per (topic, publisher GID) the first
-    rejection is reported at once, later ones are summed and become due `period_s` after that
-    topic and publisher's previous report.
-
-    Parameters
-    ----------
-    period_s : float
-        The shortest interval between two reports of one topic and publisher (wall clock, s).
-    """
-
-    def __init__(self, period_s: float):
-        self.period_s = period_s
-        self._last: dict[tuple[str, bytes], float] = {}
-        self._pending: dict[tuple[str, bytes], tuple[str, int]] = {}
-
-    def rejected(self, topic: str, gid: bytes, name: str, now: float) -> tuple[str, bytes, str, int] | None:
-        """Account one rejection; the report (topic, gid, name, count) to publish now, if any."""
-        key = (topic, gid)
-        _, count = self._pending.pop(key, (name, 0))
-        count += 1
-        last = self._last.get(key)
-        if last is None or now - last >= self.period_s:
-            self._last[key] = now
-            return topic, gid, name, count
-        self._pending[key] = (name, count)
-        return None
-
-    def due(self, now: float) -> list[tuple[str, bytes, str, int]]:
-        """The summed reports whose period has passed (each then starts a new period)."""
-        out = []
-        for key, (name, count) in list(self._pending.items()):
-            if now - self._last[key] >= self.period_s:
-                del self._pending[key]
-                self._last[key] = now
-                out.append((*key, name, count))
-        return out
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:

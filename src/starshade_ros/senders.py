@@ -1,5 +1,5 @@
-"""Subscriptions that know who sent each message, and the check that accepts only the publisher
-the graph assigns to a topic.
+"""Subscriptions that know who sent each message (the check that uses it:
+`starshade_msgs_py.publishers`).
 
 rclpy Jazzy drops the publisher's GID: its `take_message` (called by both the Python executors and
 the C++ `EventsExecutor`) returns a message-info dict of timestamps and sequence numbers only,
@@ -8,14 +8,11 @@ messages itself, through rcl's C API (`rcl_take_serialized_message`, the same ca
 uses), as an rclpy `Waitable`: every rclpy executor drives a Waitable, the EventsExecutor through
 the subscription's new-message callback as for a plain subscription. The serialized message is
 deserialized by rclpy (or handed on as bytes for a raw subscription).
-
-`PublisherCheck` maps a GID to the publishing node's name with the graph
-(`get_publishers_info_by_topic`, cached: one dict lookup per message) and decides.
 """
 from __future__ import annotations
 
 import ctypes
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from typing import Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -27,8 +24,6 @@ from rclpy.waitable import NumberOfEntities, Waitable
 GID_SIZE = 16
 _RCL_RET_OK = 0
 _RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
-# What the graph reports for an endpoint whose participant has not yet announced its nodes.
-NODE_NAME_UNKNOWN = '_NODE_NAME_UNKNOWN_'
 
 
 class _Allocator(ctypes.Structure):
@@ -55,7 +50,8 @@ _LIBS: dict[str, Any] = {}
 
 
 def _rcl() -> tuple[Any, Any]:
-    """librcl and librcutils (the copies rclpy itself loaded), with the signatures used here."""
+    """The rcl and rcutils libraries (the copies rclpy already loaded: same soname), with the
+    signatures used here."""
     if not _LIBS:
         rcl, rcutils = ctypes.CDLL('librcl.so'), ctypes.CDLL('librcutils.so')
         rcutils.rcutils_get_default_allocator.restype = _Allocator
@@ -90,7 +86,7 @@ class SenderSubscription(Waitable):
 
     def __init__(self, node: Any, msg_type: Any, topic: str, qos: Any,
                  callback: Callable[[Any, bytes], None], raw: bool = False):
-        super().__init__(node.default_callback_group)
+        super().__init__(node.default_callback_group)  # type: ignore[no-untyped-call]  # rclpy: no annotations
         check_is_valid_msg_type(msg_type)     # also loads its type support, as create_subscription does
         with node.handle:
             self.handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
@@ -128,23 +124,25 @@ class SenderSubscription(Waitable):
         return bool(wait_set.is_ready('subscription', self._index))
 
     def take_data(self) -> None:
-        """Take every message waiting and hand each to the callback (nothing left for `execute`:
-        the messages are delivered here, in order, with no task per message)."""
+        """Take one message and hand it to the callback (nothing left for `execute`). One per
+        call, as rclpy takes one per ready event: the node then handles its inputs in the order
+        they arrived across topics (the recorder pairs /truth/relative with /truth/relative_accel
+        that way), where draining one topic's queue would put a later message ahead of another
+        topic's earlier one."""
         with self.handle:
-            pointer = self.handle.pointer
-            while True:
-                ret = self._rcl.rcl_take_serialized_message(pointer, ctypes.byref(self._buffer),
-                                                            ctypes.byref(self._info), None)
-                if ret == _RCL_RET_SUBSCRIPTION_TAKE_FAILED:
-                    return None
-                if ret != _RCL_RET_OK:
-                    raise RuntimeError(f'rcl_take_serialized_message on {self.topic} failed (rcl code {ret})')
-                data = ctypes.string_at(self._buffer.buffer, self._buffer.buffer_length)
-                gid = bytes(self._info.publisher_gid.data)
-                self._callback(data if self._raw else deserialize_message(data, self._msg_type), gid)
+            ret = self._rcl.rcl_take_serialized_message(self.handle.pointer, ctypes.byref(self._buffer),
+                                                        ctypes.byref(self._info), None)
+        if ret == _RCL_RET_SUBSCRIPTION_TAKE_FAILED:
+            return None
+        if ret != _RCL_RET_OK:
+            raise RuntimeError(f'rcl_take_serialized_message on {self.topic} failed (rcl code {ret})')
+        data = ctypes.string_at(self._buffer.buffer, self._buffer.buffer_length)
+        gid = bytes(self._info.publisher_gid.data)
+        self._callback(data if self._raw else deserialize_message(data, self._msg_type), gid)
+        return None
 
     async def execute(self, taken_data: None) -> None:
-        """Nothing: `take_data` delivered the messages."""
+        """Nothing: `take_data` delivered the message."""
         return None
 
     # ------------------------------------------------------------------ like rclpy's Subscription
@@ -163,51 +161,6 @@ class SenderSubscription(Waitable):
         if self._index == -2:
             return
         self._index = -2
-        try:
-            self._node.remove_waitable(self)
-        except ValueError:
-            pass
+        self._node.remove_waitable(self)
         self.handle.destroy_when_not_in_use()
         _rcl()[1].rcutils_uint8_array_fini(ctypes.byref(self._buffer))
-
-
-class PublisherCheck:
-    """Accepts a topic's messages only from the node(s) the graph assigns to it.
-
-    A GID is looked up once in the graph (`lookup`: the topic's publishers as (gid, node name));
-    its verdict is cached, so the per-message cost is one dict lookup. An unknown GID (a
-    restarted node has a new one) refreshes the cache. A publisher whose node name the graph does
-    not know yet (its participant's node list has not arrived) is undecided: `verdict` returns
-    None and is asked again later.
-
-    Parameters
-    ----------
-    topic : str
-        The topic.
-    accepted : iterable of str
-        The node names whose messages are taken.
-    lookup : callable
-        Returns the topic's publishers now, as (gid bytes, node name) pairs.
-    """
-
-    def __init__(self, topic: str, accepted: Iterable[str], lookup: Callable[[], Iterable[tuple[bytes, str]]]):
-        self.topic = topic
-        self.accepted = frozenset(accepted)
-        self._lookup = lookup
-        self._verdicts: dict[bytes, bool] = {}
-        self.names: dict[bytes, str] = {}
-
-    def verdict(self, gid: bytes) -> bool | None:
-        """True: accept; False: a foreign publisher; None: not identifiable yet."""
-        known = self._verdicts.get(gid)
-        if known is not None:
-            return known
-        for endpoint_gid, node_name in self._lookup():
-            if node_name and node_name != NODE_NAME_UNKNOWN and endpoint_gid not in self._verdicts:
-                self._verdicts[endpoint_gid] = node_name in self.accepted
-                self.names[endpoint_gid] = node_name
-        return self._verdicts.get(gid)
-
-    def name(self, gid: bytes) -> str:
-        """The node name of `gid` if the graph told it."""
-        return self.names.get(gid, 'a participant without a node name')

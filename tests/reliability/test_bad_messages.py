@@ -24,6 +24,8 @@ FAULT_SEED = int(os.environ.get('STARSHADE_FAULT_SEED', '20261215'))
 # Waits long enough that no real input ever misses its tick on a loaded machine: the run must then
 # equal the in-process run of its seed message for message, rogue messages or not.
 PATIENT = ('--set', 'starshade_env.lockstep.timeout_s=30', '--set', 'estimator.input_timeout_s=30')
+# The graph hears inject_fault.py only when the run opts in (any other publisher is foreign).
+INJECTABLE = ('--set', '/**.accept_fault_injector=true')
 
 
 def _inject(domain, topic, kinds, start, count=1, every=3, seed=None):
@@ -48,7 +50,7 @@ def _measurement_body(out):
     domain = next_domain()
     shear = _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND, every=6, seed=FAULT_SEED)
     range_ = _inject(domain, '/sensors/range', MEAS_KINDS, 100, PER_KIND, every=6, seed=FAULT_SEED + 1)
-    run = start_run(out / 'dds', domain, MEAS_DURATION, *PATIENT)
+    run = start_run(out / 'dds', domain, MEAS_DURATION, *PATIENT, *INJECTABLE)
     sent = {'/sensors/shear': _sent(shear), '/sensors/range': _sent(range_)}
     code, _, err = finish(run)
     twin = subprocess.run([*script('run_formation.py'), '--in-process', '--no-progress', '--duration',
@@ -121,7 +123,7 @@ def _command_body(out):
     domain = next_domain()
     dv = _inject(domain, '/gnc/delta_v_cmd', DV_KINDS, 20)
     thr = _inject(domain, '/gnc/thruster_cmd', THR_KINDS, 40)
-    run = start_run(out, domain, DURATION)     # seed 3: first burn at tick 91
+    run = start_run(out, domain, DURATION, *INJECTABLE)     # seed 3: first burn at tick 91
     sent = {'dv': _sent(dv), 'thr': _sent(thr)}
     code, _, err = finish(run)
     return code, err, out, sent, Bag(out / 'bag')
@@ -192,7 +194,7 @@ def _future_dv_body(out):
     # 30 s: a loaded machine never times out; a stalled estimator (the bug) still shows, as timeouts
     # or as a run that does not finish
     rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], 25)
-    run = start_run(out, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=30')
+    run = start_run(out, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=30', *INJECTABLE)
     _sent(rogue)
     code, _, err = finish(run)
     return code, err, Bag(out / 'bag')

@@ -1,7 +1,8 @@
 """Participants from outside the graph: a run refuses (exit 3, one line naming what it found) a
 domain on which anyone else publishes or subscribes a topic of the contract — a simulator's
 /clock, a subscriber of a sensor topic — before it starts a single node. Another formation run on
-the domain is refused the same way (test_isolation.py)."""
+the domain is refused the same way (test_isolation.py). One that joins during the run is not
+heard: every node takes a topic's messages only from the publisher the graph assigns to it."""
 import time
 
 import pytest
@@ -52,37 +53,73 @@ def test_a_foreign_subscriber_of_a_sensor_topic_makes_the_run_refuse_the_domain(
                     'use another --domain-id' for who in ('listener', 'a participant without a node name'))
 
 
-def test_a_foreign_clock_joining_mid_run_changes_nothing(tmp_path):
-    # It joins after the domain check; nobody can tell its messages by sender (the pip rclpy's
-    # MessageInfo has no publisher GID), but only the environment's next tick is sim time: the run
-    # equals the in-process run of its seed, and every foreign /clock is rejected and counted.
+def test_a_foreign_publisher_joining_mid_run_changes_nothing(tmp_path):
+    # It joins after the domain check and publishes well-formed messages a node would take: on
+    # every real /clock the exact next tick, on every real shear and range sample a copy tagged
+    # one second later (the next sample's time tag) and moved (0.3 m of shear, 1 km of range),
+    # repeated at 20 Hz. Every node takes a topic's messages only from the publisher the graph
+    # assigns to it (by publisher GID): the run, its bag and its truth equal the in-process run
+    # of its seed, and every foreign message is rejected, reported and counted.
     import subprocess
 
+    from geometry_msgs.msg import PoseWithCovarianceStamped
     from reliability_helpers import Bag, ClockProbe, script
     from rosgraph_msgs.msg import Clock
+
+    from starshade_msgs_py.publishers import FOREIGN_PUBLISHER, UNNAMED
+    from starshade_ros.messages import is_no_sample
+    from starshade_ros.node import RELIABLE
     patient = ('--set', 'starshade_env.lockstep.timeout_s=30', '--set', 'estimator.input_timeout_s=30')
+    moves = {'/sensors/shear': ('x', 0.3), '/sensors/range': ('z', 1000.0)}
     domain = free_domain()
     with ClockProbe(domain) as probe:
-        # paced at 1 tick per second, so the foreign clock is heard for most of the run
+        # paced at 1 tick per second, so the foreign node is heard for most of the run
         run = start_run(tmp_path / 'dds', domain, DURATION_MID_RUN, '--realtime', *patient)
         probe.wait_tick(5, proc=run)
         with ros_node('gazebo', domain) as (node, executor):
-            pub = node.create_publisher(Clock, '/clock', 10)
-            stamps = iter([0, 10**6, 3, 0] * 10_000)
-            sent = []
+            clock_pub = node.create_publisher(Clock, '/clock', RELIABLE)
+            pubs = {t: node.create_publisher(PoseWithCovarianceStamped, t, RELIABLE) for t in moves}
+            ours, latest, sent = set(), {}, []
 
-            def tick():
-                msg = Clock()
-                msg.clock.sec = next(stamps)
-                pub.publish(msg)
-                sent.append(msg.clock.sec)
-            node.create_timer(0.1, tick)
+            def signature(m):
+                p = m.pose.pose.position
+                return m.header.stamp.sec, m.header.stamp.nanosec, p.x, p.y, p.z
+
+            def publish(topic, msg):
+                pubs[topic].publish(msg)
+                sent.append(topic)
+
+            def on_clock(m):
+                if (m.clock.sec, m.clock.nanosec) in ours:
+                    return
+                fake = Clock()
+                fake.clock.sec, fake.clock.nanosec = m.clock.sec + 1, m.clock.nanosec
+                ours.add((fake.clock.sec, fake.clock.nanosec))
+                clock_pub.publish(fake)
+                sent.append('/clock')
+
+            def on_sample(topic):
+                axis, offset = moves[topic]
+
+                def spoof(m):
+                    if signature(m) in ours or is_no_sample(m):
+                        return
+                    m.header.stamp.sec += 1
+                    setattr(m.pose.pose.position, axis, getattr(m.pose.pose.position, axis) + offset)
+                    ours.add(signature(m))
+                    latest[topic] = m
+                    publish(topic, m)
+                return spoof
+            node.create_subscription(Clock, '/clock', on_clock, RELIABLE)
+            for t in moves:
+                node.create_subscription(PoseWithCovarianceStamped, t, on_sample(t), RELIABLE)
+            node.create_timer(0.05, lambda: [publish(t, m) for t, m in list(latest.items())])
             # Silent again well before the end (the run is paced at 1 tick/s; the probe's own
             # clock is no guide here, it hears the foreign one too): every foreign message
-            # meets a running estimator and a running recorder.
+            # meets running nodes, and their last reports are out before the bag closes.
             quiet_at = time.monotonic() + DURATION_MID_RUN - 15
             while run.poll() is None and time.monotonic() < quiet_at:
-                executor.spin_once(timeout_sec=0.05)
+                executor.spin_once(timeout_sec=0.02)
         code, _, err = finish(run)
     assert code == 0, err[-2000:]
     twin = subprocess.run([*script('run_formation.py'), '--in-process', '--no-progress', '--duration',
@@ -91,11 +128,22 @@ def test_a_foreign_clock_joining_mid_run_changes_nothing(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert twin.returncode == 0, twin.stderr[-2000:]
     bag, ref = Bag(tmp_path / 'dds' / 'bag'), Bag(tmp_path / 'inprocess' / 'bag')
-    foreign = bag.counts['/clock'] - DURATION_MID_RUN
-    rejected = sum(n for key, n in summary(tmp_path / 'dds')['rejected_inputs'].items() if key.startswith('estimator: not'))
-    # Each reader matches the foreign publisher at its own moment of discovery, so the recorder
-    # and the estimator need not hear exactly the same foreign messages; every one the estimator
-    # heard is rejected (none taken: the estimates below are the in-process ones).
-    assert foreign > 0 and 0 < rejected <= len(sent), (foreign, rejected, len(sent))
+    assert {'/clock', '/sensors/shear', '/sensors/range'} <= set(sent), sorted(set(sent))
+    # nothing foreign in the bag (the recorder rejects them too), the truth and the estimates
+    # are the clean run's
+    for topic in ('/clock', *moves):
+        assert bag.counts[topic] == ref.counts[topic], (topic, bag.counts[topic], ref.counts[topic])
+    assert sorted(bag.truth) == sorted(ref.truth) and all((bag.truth[t] == ref.truth[t]).all() for t in ref.truth)
     assert len(bag.estimates) == len(ref.estimates) == DURATION_MID_RUN
     assert all(t == u and (e == f).all() for (t, e), (u, f) in zip(bag.estimates, ref.estimates))
+    # rejected for what they are, reported rate-limited, and counted in the summary
+    rejected = summary(tmp_path / 'dds')['rejected_inputs']
+    reports = [d for d in bag.diags if d[3].get('reason') == FOREIGN_PUBLISHER]
+    for name in ('estimator', 'recorder'):
+        mine = [d[3] for d in reports if d[1] == name]
+        assert 0 < rejected.get(f'{name}: {FOREIGN_PUBLISHER}', 0) == sum(int(v['count']) for v in mine) \
+            <= len(sent), (name, rejected, len(sent))
+        assert 5 * len(mine) < sum(int(v['count']) for v in mine), len(mine)      # a flood, not a report each
+        assert all(v['publisher'] in ('gazebo', UNNAMED) and len(v['gid']) == 32 for v in mine)
+    assert {v['topic'] for d in reports if d[1] == 'estimator' for v in [d[3]]} == {'/clock', *moves}
+    assert not [k for k in rejected if k.startswith('estimator: not')], rejected   # no clock got that far

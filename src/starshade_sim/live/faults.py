@@ -246,18 +246,24 @@ class RoguePublisher:
 
 
 def _run_epoch(node: Any, executor: Any, deadline: float, domain_id: int) -> int:
-    """The environment node's `epoch_ros_ns` parameter (the ROS time of the run's sim time 0)."""
+    """The environment node's `epoch_ros_ns` parameter (the ROS time of the run's sim time 0);
+    FaultError if the run does not take the injector's messages (`accept_fault_injector` off: every
+    one would be rejected as a foreign publisher's)."""
     client = node.create_client(GetParameters, f'/{NODE_ENV}/get_parameters')
     while not client.service_is_ready():
         executor.spin_once(timeout_sec=0.05)
         if time.monotonic() > deadline:
             raise FaultError(f'no {NODE_ENV} node on ROS domain {domain_id}: is a run going?')
-    future = client.call_async(GetParameters.Request(names=['epoch_ros_ns']))
+    future = client.call_async(GetParameters.Request(names=['epoch_ros_ns', 'accept_fault_injector']))
     while not future.done():
         executor.spin_once(timeout_sec=0.05)
         if time.monotonic() > deadline:
             raise FaultError(f'{NODE_ENV} did not answer for its epoch_ros_ns parameter')
-    return int(future.result().values[0].integer_value)
+    epoch, accepted = future.result().values
+    if not accepted.bool_value:
+        raise FaultError(f'the run on ROS domain {domain_id} rejects the fault injector as a foreign '
+                         'publisher: start it with --set /**.accept_fault_injector=true')
+    return int(epoch.integer_value)
 
 
 class _Listener:

@@ -119,6 +119,8 @@ def graph_params(setup: RunSetup, bag_path: Path | None, storage: str, stats_pat
         'formation_distance_m': params[NODE_ENV]['formation.distance_m'],
         'targeting_radius_m': params[NODE_CONTROLLER]['targeting_radius_m'],
         'foxglove_port': -1 if foxglove_port is None else foxglove_port,
+        # the run's opt-in (the recorder has no scenario section of its own): the environment's
+        'accept_fault_injector': params[NODE_ENV]['accept_fault_injector'],
     }
     return params
 

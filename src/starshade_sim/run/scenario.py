@@ -119,9 +119,13 @@ class Scenario:
         """
         raw = copy.deepcopy(self.raw)
         for node, key, value in overrides:
+            if node == WILDCARD:
+                for taker in _wildcard_takers(self.source, key):
+                    raw.setdefault(taker, {})[key] = value
+                continue
             if node not in CORE_SPECS and node != DISPERSIONS:
                 raise ScenarioError(f'{self.source}: {node}: unknown node (known: '
-                                    f'{", ".join(sorted(CORE_SPECS))}, {DISPERSIONS})')
+                                    f'{", ".join(sorted(CORE_SPECS))}, {WILDCARD}, {DISPERSIONS})')
             raw.setdefault(node, {})[key] = value
         return _checked(Scenario(self.source, raw))
 
@@ -172,10 +176,7 @@ def parse_scenario(data: Any, source: str = '<scenario>') -> Scenario:
         else:
             raw[node] = values
     for key, value in wildcard.items():
-        takers = [n for n in known_nodes if any(s.name == key for s in node_specs(n))]
-        if not takers:
-            raise ScenarioError(f'{source}: {WILDCARD}.{key}: no node declares this parameter')
-        for n in takers:
+        for n in _wildcard_takers(source, key):
             raw.setdefault(n, {}).setdefault(key, value)
     return _checked(Scenario(source, raw))
 
@@ -211,6 +212,14 @@ def parse_set(item: str) -> tuple[str, str, Any]:
         return node, name, load_yaml(value)
     except yaml.YAMLError:
         raise ScenarioError(f'--set {item}: the value is not valid YAML') from None
+
+
+def _wildcard_takers(source: str, key: str) -> list[str]:
+    """The nodes a `/**` parameter applies to: every node that declares it (ScenarioError if none)."""
+    takers = [n for n in CORE_SPECS if any(s.name == key for s in node_specs(n))]
+    if not takers:
+        raise ScenarioError(f'{source}: {WILDCARD}.{key}: no node declares this parameter')
+    return takers
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
