@@ -1,8 +1,10 @@
 #!/usr/bin/env python3
 """CPU cost per received message of a graph node's input (`GraphNode.sub`: the message taken with
 its publisher's GID and checked against the contract) against rclpy's own subscription, on the
-EventsExecutor every node runs. CPU time (time.process_time) of the spin that receives a burst of
-messages already sent, per message; the median of --repeat bursts. Prints one JSON object.
+EventsExecutor every node runs. CPU time (time.process_time) per message of the spin that receives
+a burst of messages already sent, and of publishing and receiving them one at a time (as in the
+lockstep; the publisher's share is the same for every variant); the median of --repeat rounds.
+Prints one JSON object.
 
     python scripts/bench_take.py [--messages 1000] [--repeat 7] [--domain-id 98]
 """
@@ -62,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         deadline = time.monotonic() + 20
         while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        per_message = []
+        burst, one_by_one = [], []
         for _ in range(args.repeat):
             received[0] = 0
             for _ in range(args.messages):
@@ -71,8 +73,17 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.process_time()
             while received[0] < args.messages:
                 executor.spin_once(timeout_sec=1.0)
-            per_message.append((time.process_time() - t0) / args.messages)
-        result[f'{name}_us'] = round(statistics.median(per_message) * 1e6, 2)
+            burst.append((time.process_time() - t0) / args.messages)
+            # as in the lockstep: one message at a time, spun like run_node until it is handled
+            received[0] = 0
+            t0 = time.process_time()
+            for i in range(args.messages):
+                pub.publish(msg)
+                while received[0] <= i:
+                    executor.spin_once(timeout_sec=1.0)
+            one_by_one.append((time.process_time() - t0) / args.messages)
+        result[f'{name}_burst_us'] = round(statistics.median(burst) * 1e6, 2)
+        result[f'{name}_one_by_one_us'] = round(statistics.median(one_by_one) * 1e6, 2)
         executor.shutdown()
         listener.destroy_node()
         deadline = time.monotonic() + 20

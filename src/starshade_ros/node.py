@@ -29,7 +29,7 @@ from starshade_msgs_py.stamps import ns_to_s
 from starshade_msgs_py.topics import NODE_FAULT_INJECTOR, QOS_DEPTH, SUBSCRIBERS, TOPIC_BY_NAME, publishers_of
 from starshade_msgs_py.types import Diagnostic, Level
 from starshade_ros import messages as ros
-from starshade_ros.senders import SenderSubscription
+from starshade_ros.senders import GID_SIZE, SenderSubscription
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -161,20 +161,16 @@ class GraphNode(Node):
             self._subscribe(topic, callback, raw)
 
     def _subscribe(self, topic: str, callback: Callable[[Any], None], raw: bool) -> None:
-        accepted = publishers_of(topic) + ((NODE_FAULT_INJECTOR,) if self.params.get('accept_fault_injector') else ())
-        check = PublisherCheck(topic, accepted, lambda: self._publisher_gids(topic))
-        checked = CheckedInput(check, callback, self._on_foreign, self._on_held, wall_time)
+        subscription, checked = checked_subscription(self, topic, callback, self._on_foreign, self._on_held, raw=raw,
+                                                     accept_fault_injector=self.params.get('accept_fault_injector',
+                                                                                           False))
         self._inputs.append(checked)
-        self._sender_subscriptions.append(SenderSubscription(
-            self, message_class(TOPIC_BY_NAME[topic].type), topic, RELIABLE, checked.receive, raw=raw))
+        self._sender_subscriptions.append(subscription)
 
     @property
     def input_subscriptions(self) -> list[SenderSubscription]:
         """The subscriptions of the node's inputs opened so far."""
         return list(self._sender_subscriptions)
-
-    def _publisher_gids(self, topic: str) -> list[tuple[bytes, str]]:
-        return [(bytes(e.endpoint_gid[:16]), e.node_name) for e in self.get_publishers_info_by_topic(topic)]
 
     def _on_foreign(self, topic: str, gid: bytes, name: str) -> None:
         report = self._foreign.rejected(topic, gid, name, wall_time())
@@ -273,6 +269,29 @@ class GraphNode(Node):
         if now - self._last_ready_report >= READY_REPORT_PERIOD_S:   # the check runs more often
             self._last_ready_report = now
             self.publish_diagnostics([Diagnostic(0, Level.OK, self.get_name(), DiagMessage.READY)], 0)
+
+
+def checked_subscription(node: Node, topic: str, callback: Callable[[Any], None],
+                         on_foreign: Callable[[str, bytes, str], None], on_held: Callable[[], None],
+                         raw: bool = False, accept_fault_injector: bool = False) -> tuple[SenderSubscription, CheckedInput]:
+    """Subscribe `node` to the contract topic `topic` behind a publisher check: `callback` gets
+    only the messages of the node(s) the graph assigns to the topic (and of the fault injector if
+    `accept_fault_injector`); see `starshade_msgs_py.publishers.CheckedInput` for `on_foreign`
+    and `on_held` (a caller that never calls `release` still gets a held publisher's messages
+    with its next one).
+
+    Returns
+    -------
+    (SenderSubscription, CheckedInput)
+        The subscription and the check in front of `callback`.
+    """
+    accepted = publishers_of(topic) + ((NODE_FAULT_INJECTOR,) if accept_fault_injector else ())
+
+    def publisher_gids() -> list[tuple[bytes, str]]:
+        return [(bytes(e.endpoint_gid[:GID_SIZE]), e.node_name) for e in node.get_publishers_info_by_topic(topic)]
+    checked = CheckedInput(PublisherCheck(topic, accepted, publisher_gids), callback, on_foreign, on_held, wall_time)
+    return SenderSubscription(node, message_class(TOPIC_BY_NAME[topic].type), topic, RELIABLE, checked.receive,
+                              raw=raw), checked
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:

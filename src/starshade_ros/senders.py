@@ -4,10 +4,9 @@
 rclpy Jazzy drops the publisher's GID: its `take_message` (called by both the Python executors and
 the C++ `EventsExecutor`) returns a message-info dict of timestamps and sequence numbers only,
 although rcl fills `rmw_message_info_t.publisher_gid`. `SenderSubscription` therefore takes its
-messages itself, through rcl's C API (`rcl_take_serialized_message`, the same call `ros2 bag`
-uses), as an rclpy `Waitable`: every rclpy executor drives a Waitable, the EventsExecutor through
-the subscription's new-message callback as for a plain subscription. The serialized message is
-deserialized by rclpy (or handed on as bytes for a raw subscription).
+messages itself, through rcl's C API (`rcl_take` as rclpy does, `rcl_take_serialized_message` for
+a raw subscription), as an rclpy `Waitable`: every rclpy executor drives a Waitable, the
+EventsExecutor through the subscription's new-message callback as for a plain subscription.
 """
 from __future__ import annotations
 
@@ -16,7 +15,6 @@ from collections.abc import Callable
 from typing import Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.serialization import deserialize_message
 from rclpy.type_support import check_is_valid_msg_type
 from rclpy.waitable import NumberOfEntities, Waitable
 
@@ -60,8 +58,27 @@ def _rcl() -> tuple[Any, Any]:
         rcutils.rcutils_uint8_array_fini.argtypes = [ctypes.POINTER(_SerializedMessage)]
         rcl.rcl_take_serialized_message.argtypes = [ctypes.c_void_p, ctypes.POINTER(_SerializedMessage),
                                                     ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
+        rcl.rcl_take.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
         _LIBS.update(rcl=rcl, rcutils=rcutils)
     return _LIBS['rcl'], _LIBS['rcutils']
+
+
+_capsule_pointer = ctypes.pythonapi.PyCapsule_GetPointer
+_capsule_pointer.restype = ctypes.c_void_p
+_capsule_pointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+
+
+class _MessageFunctions:
+    """A message type's own C functions (its rosidl-generated Python extension's, the ones rclpy's
+    take uses): create a C message, convert it to the Python message, destroy it."""
+
+    def __init__(self, msg_type: Any):
+        def function(capsule: Any, prototype: Any) -> Any:
+            return prototype(_capsule_pointer(capsule, None))
+        self.create = function(msg_type._CREATE_ROS_MESSAGE, ctypes.CFUNCTYPE(ctypes.c_void_p))
+        # PYFUNCTYPE: called with the GIL held, as it builds Python objects (a new reference)
+        self.to_python = function(msg_type._CONVERT_TO_PY, ctypes.PYFUNCTYPE(ctypes.py_object, ctypes.c_void_p))
+        self.destroy = function(msg_type._DESTROY_ROS_MESSAGE, ctypes.CFUNCTYPE(None, ctypes.c_void_p))
 
 
 class SenderSubscription(Waitable):
@@ -100,6 +117,7 @@ class SenderSubscription(Waitable):
         if rcutils.rcutils_uint8_array_init(ctypes.byref(self._buffer), 0, ctypes.byref(self._allocator)):
             raise RuntimeError(f'cannot allocate a message buffer for {topic}')
         self._info = _MessageInfo()
+        self._functions = None if raw else _MessageFunctions(msg_type)
         self._index = -1
         self._node = node
         node.add_waitable(self)
@@ -128,17 +146,29 @@ class SenderSubscription(Waitable):
         call, as rclpy takes one per ready event: the node then handles its inputs in the order
         they arrived across topics (the recorder pairs /truth/relative with /truth/relative_accel
         that way), where draining one topic's queue would put a later message ahead of another
-        topic's earlier one."""
+        topic's earlier one. Taken as rclpy takes it (into a C message of the type, converted by
+        the type's own function), or serialized for a raw subscription."""
+        functions = self._functions
         with self.handle:
-            ret = self._rcl.rcl_take_serialized_message(self.handle.pointer, ctypes.byref(self._buffer),
-                                                        ctypes.byref(self._info), None)
+            if functions is None:
+                ret = self._rcl.rcl_take_serialized_message(self.handle.pointer, ctypes.byref(self._buffer),
+                                                            ctypes.byref(self._info), None)
+                taken = ctypes.string_at(self._buffer.buffer, self._buffer.buffer_length) if ret == _RCL_RET_OK \
+                    else None
+            else:
+                c_message = functions.create()
+                if not c_message:
+                    raise MemoryError(f'cannot create a message of {self.topic}')
+                try:
+                    ret = self._rcl.rcl_take(self.handle.pointer, c_message, ctypes.byref(self._info), None)
+                    taken = functions.to_python(c_message) if ret == _RCL_RET_OK else None
+                finally:
+                    functions.destroy(c_message)
         if ret == _RCL_RET_SUBSCRIPTION_TAKE_FAILED:
             return None
         if ret != _RCL_RET_OK:
-            raise RuntimeError(f'rcl_take_serialized_message on {self.topic} failed (rcl code {ret})')
-        data = ctypes.string_at(self._buffer.buffer, self._buffer.buffer_length)
-        gid = bytes(self._info.publisher_gid.data)
-        self._callback(data if self._raw else deserialize_message(data, self._msg_type), gid)
+            raise RuntimeError(f'rcl_take on {self.topic} failed (rcl code {ret})')
+        self._callback(taken, bytes(self._info.publisher_gid.data))
         return None
 
     async def execute(self, taken_data: None) -> None:

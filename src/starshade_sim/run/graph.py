@@ -167,13 +167,10 @@ class GraphRun:
         # rclpy is imported here, not at the top, so that importing this module (the orchestrator
         # and the campaign code do, for an in-process run too) does not need ROS.
         import rclpy  # noqa: PLC0415
-        from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
-        from geometry_msgs.msg import AccelWithCovarianceStamped, Vector3Stamped  # noqa: PLC0415
-        from nav_msgs.msg import Odometry  # noqa: PLC0415
         from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
         from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
-        from starshade_ros.node import RELIABLE  # noqa: PLC0415
+        from starshade_ros.node import checked_subscription  # noqa: PLC0415
 
         os.environ['ROS_DOMAIN_ID'] = str(self.domain)
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)   # our own SIGINT/SIGTERM handling
@@ -214,11 +211,11 @@ class GraphRun:
                         self._estimator_states.append(self._states[status.name])
                 elif status.name == NODE_CONTROLLER and status.message == DiagMessage.BURN:
                     self._last_burn_s = ns_to_s(stamp_ns(msg, self.epoch_ns))
-        node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, RELIABLE)
-        node.create_subscription(Odometry, '/truth/relative', on_truth, RELIABLE)
-        node.create_subscription(Odometry, '/gnc/estimate', on_odom, RELIABLE)
-        node.create_subscription(AccelWithCovarianceStamped, '/gnc/accel_estimate', on_accel, RELIABLE)
-        node.create_subscription(Vector3Stamped, '/gnc/delta_v_cmd', on_command, RELIABLE)
+        # Only the graph's own messages: a foreign one must not become a restarted node's state.
+        for topic, callback in (('/diagnostics', on_diagnostics), ('/truth/relative', on_truth),
+                                ('/gnc/estimate', on_odom), ('/gnc/accel_estimate', on_accel),
+                                ('/gnc/delta_v_cmd', on_command)):
+            checked_subscription(node, topic, callback, lambda *foreign: None, lambda: None)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         return rclpy, node, executor
