@@ -114,6 +114,10 @@ def test_a_foreign_publisher_joining_mid_run_changes_nothing(tmp_path):
             for t in moves:
                 node.create_subscription(PoseWithCovarianceStamped, t, on_sample(t), RELIABLE)
             node.create_timer(0.05, lambda: [publish(t, m) for t, m in list(latest.items())])
+            # the fault injector is foreign too for a run that did not opt in, and says so
+            injector = subprocess.Popen([*script('inject_fault.py'), '--topic', '/sensors/shear', '--kind', 'nan',
+                                         '--domain-id', str(domain), '--wait', '20'],
+                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             # Silent again well before the end (the run is paced at 1 tick/s; the probe's own
             # clock is no guide here, it hears the foreign one too): every foreign message
             # meets running nodes, and their last reports are out before the bag closes.
@@ -122,6 +126,10 @@ def test_a_foreign_publisher_joining_mid_run_changes_nothing(tmp_path):
                 executor.spin_once(timeout_sec=0.02)
         code, _, err = finish(run)
     assert code == 0, err[-2000:]
+    injected, refusal = injector.communicate(timeout=60)
+    assert injector.returncode == 1 and not injected.strip(), (injector.returncode, injected, refusal)
+    assert refusal.strip() == (f'error: the run on ROS domain {domain} rejects the fault injector as a foreign '
+                               'publisher: start it with --set /**.accept_fault_injector=true'), refusal
     twin = subprocess.run([*script('run_formation.py'), '--in-process', '--no-progress', '--duration',
                            str(DURATION_MID_RUN),
                            '--seed', '3', '--out', str(tmp_path / 'inprocess'), *patient],
