@@ -151,8 +151,10 @@ class GraphRun:
         self._env_seen_wall: float | None = None     # when the environment node joined the graph
         self._last_tick_wall = 0.0
         self.end_reason: str | None = None     # one line: why the run did not complete
-        self._odom = None
-        self._accel = None
+        # The estimator's last few estimates by stamp, both halves: killed between publishing a
+        # tick's odometry and its acceleration, it leaves the newest odometry without its pair.
+        self._odoms: dict[int, Any] = {}
+        self._accels: dict[int, Any] = {}
         self._commands: dict[int, Any] = {}     # the last few /gnc/delta_v_cmd messages by stamp (ns)
         self._states: dict[str, dict[str, str]] = {}    # node -> values of its last `state` event
         # The estimator's last few state events: the monitor may hear the event of a tick before
@@ -188,13 +190,18 @@ class GraphRun:
             self.sim_time_s = t_s
             self.lateral_m = float((p.x ** 2 + p.y ** 2) ** 0.5)
 
+        def keep_recent(recent: dict[int, Any], msg) -> None:
+            recent[stamp_ns(msg, self.epoch_ns)] = msg
+            while len(recent) > 3:
+                del recent[min(recent)]
+
         def on_odom(msg):
             self._callbacks += 1
-            self._odom = msg
+            keep_recent(self._odoms, msg)
 
         def on_accel(msg):
             self._callbacks += 1
-            self._accel = msg
+            keep_recent(self._accels, msg)
 
         def on_command(msg):
             self._callbacks += 1
@@ -234,10 +241,11 @@ class GraphRun:
 
     def _last_estimate(self):
         """The last complete published estimate (position/velocity and acceleration of one stamp)."""
-        odom, accel = self._odom, self._accel
-        if odom is None or accel is None or odom.header.stamp != accel.header.stamp:
+        complete = set(self._odoms) & set(self._accels)
+        if not complete:
             return None
-        return estimate_from_msgs(odom, accel, self.epoch_ns)
+        t = max(complete)
+        return estimate_from_msgs(self._odoms[t], self._accels[t], self.epoch_ns)
 
     def _unapplied_burn(self, estimate):
         """The burn command an estimate does not include yet (the controller's command of its own
