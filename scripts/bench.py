@@ -64,9 +64,11 @@ def _run_formation(args: list[str]) -> tuple[dict, float, float, float]:
     return jsonio.loads((out / 'summary.json').read_text()), wall, cpu, peak / 1024.0
 
 
-def _core_timings(n: int = 3000) -> dict[str, float]:
+def _core_timings(n: int) -> dict[str, float]:
     """Every core's step, µs per tick (mean over `n` ticks of the default scenario, open loop, no
-    burn): what the in-process loop calls each tick; the rest of its tick is glue."""
+    burn): what the in-process loop calls each tick; the rest of its tick is glue. `n` is the
+    runs' length: the one-off costs (the first ticks' set-up, the ephemeris and orbit chunks the
+    environment builds as it goes) then weigh per tick as they do in the runs."""
     import numpy as np
 
     from starshade_gnc.allocator import ThrustAllocator
@@ -250,7 +252,7 @@ def main() -> int:
     if args.skip_dds:
         modes = [m for m in modes if m not in (*DDS_MODES, RING)]
     runs = [(m, *MODES[m]) for m in modes if m != RING]
-    cores = _core_timings()
+    cores = _core_timings(ticks)
     cores_us = sum(cores.values())
     ring = None
     for mode in modes:
@@ -279,7 +281,7 @@ def main() -> int:
           'process of the run, start-up included. peak RSS: in-process and composed = the one process; '
           'process-per-node = all node processes together, sampled each 0.5 s; the ring: its members together. '
           'cores: the cores\' own work per tick, below; rest = everything else: messages, executors, glue)')
-    print('\ncore step timings (µs per 1 s tick, mean over 3000 ticks):')
+    print(f'\ncore step timings (µs per 1 s tick, mean over {ticks} ticks, as the runs):')
     for k, v in cores.items():
         print(f'  {k:<28}{v:8.1f}')
     print(f'  {"sum (the cores per tick)":<28}{cores_us:8.1f}')
