@@ -62,9 +62,13 @@ def test_parameter_client_against_a_dds_run(tmp_path):
             deadline = time.monotonic() + 30
             while not future.done() and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.05)
-            assert future.done(), 'no answer from the parameter service'
+            assert future.done(), f'no answer from the parameter service (at sim tick {sim["t"]})'
             return future.result()
 
+        # Discovered before the ticks start (the graph's start-up takes seconds): a request sent
+        # to a service not yet matched is lost, and the unpaced 400-tick run may end before a
+        # second try.
+        assert client.wait_for_services(timeout_sec=120.0), 'the controller has no parameter services'
         deadline = time.monotonic() + 120
         while sim['t'] < 3 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
