@@ -55,9 +55,11 @@ def test_live_graph_heartbeats_and_rosout(tmp_path):
     tight = ['--set', 'deadband_controller.inner_threshold_m=0.001', '--set', 'deadband_controller.outer_threshold_m=0.002',
              '--set', 'deadband_controller.targeting_radius_m=0.001']
     # Nodes send heartbeats from construction on, through the start-up handshake; the run
-    # burns at ~55 s of sim time.
+    # burns at ~55 s of sim time. It is stopped once every node has beaten twice: its length only
+    # has to outlast that (a 120-tick run could end, and its recorder exit, within one heartbeat
+    # period of the recorder's start).
     run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress',
-                            '--duration', '120', '--domain-id', str(domain), '--out', str(tmp_path / 'run'), *tight],
+                            '--duration', '3600', '--domain-id', str(domain), '--out', str(tmp_path / 'run'), *tight],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     with ros_node('heartbeat_test', domain) as (node, executor):
         beats, logs = {}, []
