@@ -156,7 +156,7 @@ class GraphRun:
         self._odoms: dict[int, Any] = {}
         self._accels: dict[int, Any] = {}
         self._commands: dict[int, Any] = {}     # the last few /gnc/delta_v_cmd messages by stamp (ns)
-        self._states: dict[str, dict[str, str]] = {}    # node -> values of its last `state` event
+        self._states: dict[str, dict[str, str]] = {}    # node -> values of its last `state` event (not the estimator's)
         # The estimator's last few state events: the monitor may hear the event of a tick before
         # that tick's estimate, and a restart resumes from the newest event the estimate includes.
         self._estimator_states: deque[dict[str, str]] = deque(maxlen=3)
@@ -190,9 +190,9 @@ class GraphRun:
             self.sim_time_s = t_s
             self.lateral_m = float((p.x ** 2 + p.y ** 2) ** 0.5)
 
-        def keep_recent(recent: dict[int, Any], msg) -> None:
+        def keep_recent(recent: dict[int, Any], msg, keep: int = 3) -> None:
             recent[stamp_ns(msg, self.epoch_ns)] = msg
-            while len(recent) > 3:
+            while len(recent) > keep:
                 del recent[min(recent)]
 
         def on_odom(msg):
@@ -205,17 +205,17 @@ class GraphRun:
 
         def on_command(msg):
             self._callbacks += 1
-            self._commands[stamp_ns(msg, self.epoch_ns)] = msg
-            while len(self._commands) > 4:
-                del self._commands[min(self._commands)]
+            keep_recent(self._commands, msg, keep=4)
         def on_diagnostics(msg):
             # Low rate (events and 1 Hz heartbeats): the state a restarted core resumes from.
             self._callbacks += 1
             for status in msg.status:
                 if status.message == DiagMessage.STATE:
-                    self._states[status.name] = {kv.key: kv.value for kv in status.values}
+                    values = {kv.key: kv.value for kv in status.values}
                     if status.name == NODE_ESTIMATOR:
-                        self._estimator_states.append(self._states[status.name])
+                        self._estimator_states.append(values)
+                    else:
+                        self._states[status.name] = values
                 elif status.name == NODE_CONTROLLER and status.message == DiagMessage.BURN:
                     self._last_burn_s = ns_to_s(stamp_ns(msg, self.epoch_ns))
         # Only the graph's own messages: a foreign one must not become a restarted node's state.
