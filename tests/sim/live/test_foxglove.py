@@ -7,6 +7,7 @@ client before it subscribes."""
 import asyncio
 import contextlib
 import json
+import signal
 import socket
 import struct
 import subprocess
@@ -31,6 +32,7 @@ UNWATCHED_LOG_TIME = 999
 ROOT = Path(__file__).resolve().parents[3]
 SERVER_START_TIMEOUT_S = 120.0      # generous: a loaded machine starts the composed graph slowly
 RUN_TIMEOUT_S = 120.0
+LIVE_FRAMES = 3         # frames the live client waits for before it interrupts the run
 
 
 def _typestore_from_schema(name: str, text: str):
@@ -98,8 +100,9 @@ def test_bridge_serves_cdr_with_ros2msg_schemas(tmp_path):
 
 
 async def _watch_live_run(port: int, topic: str, run: subprocess.Popen) -> tuple[dict, list]:
-    """Connect to a starting run's server (retrying until it is up), subscribe to `topic` and
-    collect its message frames (subscription id, log time, payload) until the server closes."""
+    """Connect to a starting run's server (retrying until it is up), subscribe to `topic`, collect
+    `LIVE_FRAMES` of its message frames (subscription id, log time, payload), then interrupt the
+    run (SIGINT) and collect the frames served until the server closes."""
     deadline = time.monotonic() + SERVER_START_TIMEOUT_S
     while True:
         try:
@@ -121,22 +124,26 @@ async def _watch_live_run(port: int, topic: str, run: subprocess.Popen) -> tuple
                 if isinstance(frame, bytes) and frame[0] == MESSAGE_DATA:
                     sub_id, log_time = struct.unpack_from('<IQ', frame, 1)
                     frames.append((sub_id, log_time, frame[13:]))
+                    if len(frames) == LIVE_FRAMES:
+                        run.send_signal(signal.SIGINT)
     return channels, frames
 
 
 @pytest.mark.parametrize('mode', [[], ['--composed']], ids=['process-per-node', 'composed'])
 def test_the_recorder_serves_the_run_live(tmp_path, mode):
     """`run_formation.py [--composed] --foxglove PORT`: the recorder's server (in its own process,
-    or in the composed run's one process; no bridge process) advertises every topic, and a client watching /truth/relative gets the bytes the bag holds, at
-    the bag's log times (ROS time), decodable with the advertised schema alone. Real-time pacing
-    only gives the client the time to subscribe before the run ends."""
+    or in the composed run's one process; no bridge process) advertises every topic, and a client
+    watching /truth/relative gets the bytes the bag holds, in order and without a gap, at the bag's
+    log times (ROS time), decodable with the advertised schema alone. The run is long (real-time
+    pacing) and the client interrupts it once it has seen `LIVE_FRAMES` frames, so however slowly
+    the machine starts the graph or the client, the client subscribes before the run ends."""
     from domains import free_domain
 
     with socket.socket() as probe:      # a free port for the run's server
         probe.bind(('127.0.0.1', 0))
         port = probe.getsockname()[1]
     run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), *mode, '--realtime',
-                            '--no-progress', '--duration', '4', '--seed', '3', '--out', str(tmp_path / 'run'),
+                            '--no-progress', '--duration', '600', '--seed', '3', '--out', str(tmp_path / 'run'),
                             '--domain-id', str(free_domain()), '--foxglove', str(port)],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
@@ -146,13 +153,15 @@ def test_the_recorder_serves_the_run_live(tmp_path, mode):
         if run.poll() is None:
             run.kill()
             run.wait()
-    assert run.returncode == 0, err
+    assert run.returncode == 130, err       # interrupted by the client
     assert {t.name: t.type for t in ALL_TOPICS} == {topic: c['schemaName'] for topic, c in channels.items()}
     with open_bag(tmp_path / 'run' / 'bag') as bag:
         recorded = [(m.log_ns, bytes(m.data)) for m in bag.messages(['/truth/relative'])]
     served = [(log_time, payload) for _, log_time, payload in frames]
-    # every message from the client's subscription on, as recorded (at least the last two ticks)
-    assert len(served) >= 2 and served == recorded[len(recorded) - len(served):]
+    # every message from the client's subscription until the server closed, as recorded
+    assert len(served) >= LIVE_FRAMES and served[0] in recorded
+    first = recorded.index(served[0])
+    assert served == recorded[first:first + len(served)]
     assert {sub_id for sub_id, _, _ in frames} == {3}
     relative = channels['/truth/relative']
     store = _typestore_from_schema(relative['schemaName'], relative['schema'])
