@@ -17,7 +17,7 @@ and all its mutants "survive"; the fresh-process verdicts are kept in `fresh_imp
 work directory and take the place of mutmut's (`--fresh-tests` narrows the tests they run).
 Runs under `nice -n 19`: it is CPU-heavy and the machine is shared. Prints a Markdown table of
 killed / survived per module and the score; the equivalent
-mutants are listed with their reason in scripts/mutation_equivalent.txt (`name<TAB>reason`).
+mutants are listed with their reason in scripts/mutation_equivalent_<package>.txt (`name<TAB>reason`).
 Score: killed / (killed + survived) over the mutants run so far, equivalent ones excluded.
 Needs mutmut in the venv (`.venv/bin/pip install mutmut==3.8.1`). Re-running resumes: mutmut
 keeps its results in the work directory.
@@ -37,7 +37,6 @@ import _bootstrap
 
 ROOT = _bootstrap.ROOT
 WORK = ROOT / '.mutation'
-EQUIVALENT = ROOT / 'scripts' / 'mutation_equivalent.txt'
 PACKAGES = ('gnc', 'env', 'sensing')
 RESULT = re.compile(r'^\s+(\S+): (.+)$')
 
@@ -79,11 +78,13 @@ def _refresh_tests(work: Path) -> None:
         shutil.copytree(ROOT / 'tests', copy)
 
 
-def _equivalent() -> dict[str, str]:
-    if not EQUIVALENT.is_file():
+def _equivalent(package: str) -> dict[str, str]:
+    """The equivalent mutants of `package` and why (scripts/mutation_equivalent_<package>.txt)."""
+    listed = ROOT / 'scripts' / f'mutation_equivalent_{package}.txt'
+    if not listed.is_file():
         return {}
     out = {}
-    for line in EQUIVALENT.read_text().splitlines():
+    for line in listed.read_text().splitlines():
         if line.strip() and not line.startswith('#'):
             name, _, reason = line.partition('\t')
             out[name.strip()] = reason.strip()
@@ -168,10 +169,10 @@ def main() -> int:
     if not Path(mutmut).exists():
         print('error: mutmut is not installed: .venv/bin/pip install mutmut==3.8.1', file=sys.stderr)
         return 2
-    equivalent = _equivalent()
     print('| module | mutants | not yet run | killed | survived | equivalent | timeout / no tests / other | score |')
     print('|---|---|---|---|---|---|---|---|')
     for package in args.packages:
+        equivalent = _equivalent(package)
         work = _prepare(package, args.only, args.tests or [f'tests/{package}'], args.deselect)
         if not args.report_only:
             _refresh_tests(work)
