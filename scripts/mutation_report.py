@@ -164,6 +164,8 @@ def main() -> int:
                     help='tests for --fresh-import (default: the run\'s selection), e.g. the ones that call that code')
     ap.add_argument('--max-children', type=int, default=1, help='parallel mutant runs')
     ap.add_argument('--report-only', action='store_true', help='tabulate the results of earlier runs')
+    ap.add_argument('--list-survivors', action='store_true',
+                    help='after the table, each surviving (not equivalent) mutant with its diff')
     args = ap.parse_args()
     mutmut = str(Path(sys.executable).with_name('mutmut'))
     if not Path(mutmut).exists():
@@ -171,6 +173,7 @@ def main() -> int:
         return 2
     print('| module | mutants | not yet run | killed | survived | equivalent | timeout / no tests / other | score |')
     print('|---|---|---|---|---|---|---|---|')
+    survivors: list[tuple[Path, str]] = []
     for package in args.packages:
         equivalent = _equivalent(package)
         work = _prepare(package, args.only, args.tests or [f'tests/{package}'], args.deselect)
@@ -188,8 +191,16 @@ def main() -> int:
             if names or not (args.rerun_survivors or args.mutants):
                 subprocess.run(['nice', '-n', '19', mutmut, 'run', '--max-children', str(args.max_children), *names],
                                cwd=work, env=env, check=False, stdout=sys.stderr)
-        for row in report(package, _results(work, mutmut), equivalent):
+        results = _results(work, mutmut)
+        for row in report(package, results, equivalent):
             print(row)
+        if args.list_survivors:
+            survivors.extend((work, n) for n, status in sorted(results.items())
+                             if status == 'survived' and n not in equivalent)
+    for work, name in survivors:
+        diff = subprocess.run([mutmut, 'show', name], cwd=work, capture_output=True, text=True, check=False).stdout
+        changed = [line for line in diff.splitlines() if line[:1] in '-+' and line[:3] not in ('---', '+++')]
+        print(f'\n{name}\n' + '\n'.join(f'    {line}' for line in changed))
     return 0
 
 
