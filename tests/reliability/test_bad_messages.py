@@ -4,14 +4,16 @@ bad measurements on /sensors/shear and /sensors/range, bad commands on /gnc/delt
 import json
 import math
 import os
+import signal
 import subprocess
 from collections import Counter
 
 import numpy as np
 import pytest
-from reliability_helpers import Bag, all_finite, finish, next_domain, script, start_run, summary
+from reliability_helpers import Bag, ClockProbe, all_finite, finish, next_domain, script, start_run, summary
 
 from starshade_sim.live.faults import MEASUREMENT_REASON
+from starshade_sim.run.orchestrator import EXIT_INTERRUPTED
 
 pytestmark = pytest.mark.slow
 
@@ -24,6 +26,9 @@ FAULT_SEED = int(os.environ.get('STARSHADE_FAULT_SEED', '20261215'))
 # Waits long enough that no real input ever misses its tick on a loaded machine: the run must then
 # equal the in-process run of its seed message for message, rogue messages or not.
 PATIENT = ('--set', 'starshade_env.lockstep.timeout_s=30', '--set', 'estimator.input_timeout_s=30')
+FUTURE_DV_TICK = 25
+FUTURE_DV_FOLLOW = 25       # ticks the loop must run on after the future-stamped Δv
+FUTURE_DV_RUN_S = 3600      # never reached: the test stops the run
 # The graph hears inject_fault.py only when the run opts in (any other publisher is foreign).
 INJECTABLE = ('--set', '/**.accept_fault_injector=true')
 
@@ -183,21 +188,33 @@ def test_rogue_thruster_command_does_not_blind_the_estimator(command_run):
 
 
 def test_future_stamped_delta_v_does_not_stall_the_loop(background):
-    code, err, bag = background.result('future_delta_v', _future_dv_body)
-    assert code == 0, err[-3000:]
-    timeouts = bag.messages('starshade_env', 'lockstep timeout')
-    assert bag.counts['/gnc/estimate'] == 50 and not timeouts, (bag.counts['/gnc/estimate'], len(timeouts))
+    """A Δv command stamped for a future tick, injected into a running graph: the loop goes on at
+    every tick for `FUTURE_DV_FOLLOW` ticks after it without a lockstep timeout (the bug: the
+    environment took it as that future tick's command and the loop stalled). The run is long and
+    stopped by the test once it has gone on that far, so an injector that joins late on a loaded
+    machine still meets a running loop."""
+    code, err, sent, bag = background.result('future_delta_v', _future_dv_body)
+    assert code == EXIT_INTERRUPTED, err[-3000:]
+    rogue_tick = int(sent[0]['tick_s'])
+    assert [m['kind'] for m in sent] == ['future'] and rogue_tick >= FUTURE_DV_TICK
+    assert bag.missing_ticks('/gnc/estimate', rogue_tick + FUTURE_DV_FOLLOW) == []
+    assert not bag.messages('starshade_env', 'lockstep timeout')
 
 
 def _future_dv_body(out):
     domain = next_domain()
-    # 30 s: a loaded machine never times out; a stalled estimator (the bug) still shows, as timeouts
-    # or as a run that does not finish
-    rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], 25)
-    run = start_run(out, domain, 50, '--set', 'starshade_env.lockstep.timeout_s=30', *INJECTABLE)
-    _sent(rogue)
-    code, _, err = finish(run)
-    return code, err, Bag(out / 'bag')
+    rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], FUTURE_DV_TICK)
+    # 30 s: a loaded machine never times out; a stalled loop (the bug) shows as timeouts, or as
+    # sim time that does not reach the ticks after the rogue command
+    with ClockProbe(domain) as probe:
+        run = start_run(out, domain, FUTURE_DV_RUN_S, '--set', 'starshade_env.lockstep.timeout_s=30', *INJECTABLE)
+        try:
+            sent = _sent(rogue)
+            probe.wait_tick(int(sent[0]['tick_s']) + FUTURE_DV_FOLLOW, proc=run)
+        finally:
+            run.send_signal(signal.SIGINT)
+        code, _, err = finish(run)
+    return code, err, sent, Bag(out / 'bag')
 
 
 BACKGROUND_RUNS = {'bad_measurements': _measurement_body, 'bad_commands': _command_body,
