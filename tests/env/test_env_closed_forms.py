@@ -121,6 +121,8 @@ def test_command_checks_name_each_bound():
     assert model.check(bad) == 'negative on-time'
     bad[3] = 0.9501
     assert model.check(bad) == 'on-time above the maximum 0.95 s'
+    # a missing on-time (None) reads as NaN: refused, not taken for an idle (all-zero) command
+    assert model.check([None] * N_THRUSTERS) == 'non-finite on-time'
 
 
 def test_schedule_draws_delay_magnitudes_and_tilts_in_order():

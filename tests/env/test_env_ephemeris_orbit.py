@@ -7,6 +7,7 @@ from starshade_env.config import default_config
 from starshade_env.ephemeris import BODIES, EARTH, GM, MOON, SUN, EphemerisTable, direct_states
 from starshade_env.orbit import TelescopeOrbit, l2_gamma, lissajous_constants, lissajous_initial_state
 from starshade_env.relative_dynamics import differential_gravity
+from starshade_env.srp import cannonball_acceleration
 
 EPOCH = 2461406.5
 
@@ -44,6 +45,16 @@ def test_scalar_and_grid_evaluation():
     assert np.allclose(table.positions(720.0), direct_states(EPOCH, [720.0])[0][0], rtol=0, atol=0.1)
 
 
+def test_default_grid_nodes_are_jplephem_every_360_s_even_far_past_the_table():
+    """The default grid is the seeds' 360 s SPICE step: at its nodes the cubic Hermite returns
+    the node, i.e. jplephem's own value bit for bit (the same call), also at a node 100 steps
+    out, which the table must first extend to (beyond twice its end) and include."""
+    table = EphemerisTable(EPOCH)
+    for k in (1, 3, 100):
+        t = k * 360.0
+        np.testing.assert_array_equal(table.positions(t), direct_states(EPOCH, [t])[0][0])
+
+
 def test_l2_location_matches_the_textbook_value():
     mu = 3.040423e-6                          # Sun-(Earth+Moon)
     assert l2_gamma(mu) == pytest.approx(0.0100782, rel=1e-5)
@@ -53,9 +64,14 @@ def test_l2_location_matches_the_textbook_value():
 
 
 def test_telescope_orbit_stays_near_l2_and_matches_a_direct_integration():
+    """Near L2 at the seeds' distance from Earth, and the same trajectory as DOP853 (rtol 1e-13)
+    on direct jplephem gravity plus the cannonball SRP (srp.cannonball_acceleration) of the
+    default telescope, to 1 cm over an hour; the SRP alone (~5e-8 m/s²) moves it ½·a·t² ≈ 0.3 m
+    in that hour, so an SRP of the wrong sign or direction fails."""
     cfg = default_config()
     r0, v0 = lissajous_initial_state(cfg.epoch_tdb_jd, cfg.orbit_ax_m, cfg.orbit_az_m, 0.0, 0.0)
-    orbit = TelescopeOrbit(EphemerisTable(cfg.epoch_tdb_jd), r0, v0, 0.0, 0.0, 4.56e-6)
+    srp = (cfg.telescope_area_to_mass_m2_kg, cfg.telescope_srp_coefficient, cfg.pressure_1au_n_m2)
+    orbit = TelescopeOrbit(EphemerisTable(cfg.epoch_tdb_jd), r0, v0, *srp)
     earth = direct_states(cfg.epoch_tdb_jd, [0.0, 6 * 3600.0])[0][:, EARTH]
     d0 = np.linalg.norm(orbit.states([0.0])[0, :3] - earth[0])
     d6 = np.linalg.norm(orbit.states([6 * 3600.0])[0, :3] - earth[1])
@@ -65,11 +81,17 @@ def test_telescope_orbit_stays_near_l2_and_matches_a_direct_integration():
     assert 100.0 < np.linalg.norm(v0 - emb_v) < 1500.0      # Lissajous speeds: a few hundred m/s
 
     def rhs(t, y):
-        d = (r0 - direct_states(cfg.epoch_tdb_jd, [t])[0][0]) + y[:3]
-        return np.concatenate([y[3:], -(GM / np.sum(d * d, axis=1) ** 1.5) @ d])
+        bodies = direct_states(cfg.epoch_tdb_jd, [t])[0][0]
+        d = (r0 - bodies) + y[:3]
+        sun = (bodies[SUN] - r0) - y[:3]
+        return np.concatenate([y[3:], -(GM / np.sum(d * d, axis=1) ** 1.5) @ d
+                               + cannonball_acceleration(sun[None], *srp)[0]])
 
     sol = solve_ivp(rhs, (0.0, 3600.0), np.concatenate([np.zeros(3), v0]), method='DOP853', rtol=1e-13,
                     atol=1e-9)
+    srp_drift = 0.5 * np.linalg.norm(cannonball_acceleration((direct_states(cfg.epoch_tdb_jd, [0.0])[0][0, SUN]
+                                                              - r0)[None], *srp)) * 3600.0 ** 2
+    assert srp_drift > 0.2
     assert np.linalg.norm(orbit.states([3600.0])[0, :3] - (r0 + sol.y[:3, -1])) < 0.01
 
 
