@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import trapezoid
+from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
 from starshade_env.config import default_config
@@ -271,3 +272,31 @@ def test_the_configured_ephemeris_step_is_the_grid_the_gravity_comes_from():
         assert np.allclose(parts[name], coarse[i], rtol=1e-13, atol=0.0), name
     moon_gap = np.linalg.norm(fine[MOON] - coarse[MOON]) / np.linalg.norm(coarse[MOON])
     assert moon_gap > 1e-12                       # the two grids are told apart
+
+
+def _lateral_at(overrides, azimuth_rad):
+    """|(a_x, a_y)| of the truth's non-thrust acceleration at the epoch with the LOS azimuth fixed."""
+    azimuth_deg = (math.degrees(azimuth_rad) + 180.0) % 360.0 - 180.0
+    env = Environment(default_config(**overrides, **{'formation.los_azimuth_mode': 'fixed',
+                                                     'formation.los_azimuth_deg': azimuth_deg}),
+                      np.random.default_rng(0))
+    a = env.truth().relative_accel.acceleration
+    return math.hypot(a[0], a[1])
+
+
+def test_worst_case_azimuth_is_the_global_maximum_of_the_truths_lateral_acceleration():
+    """The documented worst case: the LOS azimuth maximising the lateral non-thrust relative
+    acceleration at the epoch for the nominal attitude. With no coning (axis offset 0) the
+    nominal attitude is the true one, so the maximum can be found from the truth of
+    fixed-azimuth environments alone: no 15° scan point beats it, and a bounded search of the
+    truth around it (xatol 1e-7 rad) lands on it to 1e-5 rad. In-plane phase 90°: the maximum
+    lies near 180°, far from the scan's start at 0°."""
+    overrides = {'attitude.axis_offset_deg': 0.0, 'orbit.inplane_phase_deg': 90.0}
+    worst = Environment(default_config(**overrides), np.random.default_rng(0))
+    alpha = worst.los_azimuth_rad
+    best = _lateral_at(overrides, alpha)
+    scan = [_lateral_at(overrides, a) for a in np.radians(np.arange(0.0, 360.0, 15.0))]
+    assert best >= max(scan)
+    res = minimize_scalar(lambda a: -_lateral_at(overrides, a), bounds=(alpha - 0.01, alpha + 0.01),
+                          method='bounded', options={'xatol': 1e-7})
+    assert abs(res.x - alpha) < 1e-5
