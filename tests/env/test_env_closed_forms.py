@@ -43,9 +43,11 @@ def test_differential_gravity_is_the_naive_difference_in_extended_precision():
         assert np.allclose(got[j], np.asarray(naive, dtype=float), rtol=1e-8, atol=0.0)
 
 
-def test_grid_row_acceleration_is_gravity_plus_plate_minus_telescope_srp():
+@pytest.mark.parametrize('rho', [(0.5, -0.3, 3.88e7), (3.0e7, -2.0e7, 1.5e7)])
+def test_grid_row_acceleration_is_gravity_plus_plate_minus_telescope_srp(rho):
     """RelativeAccel on a packed row equals Σ differential_gravity + the flat-plate acceleration
-    of the starshade (Sun direction −(d_sun + ρ)) − the telescope SRP stored in the row."""
+    of the starshade (Sun direction −(d_sun + ρ)) − the telescope SRP stored in the row: on the
+    LOS and for a separation far off it along every axis (the formula holds for any ρ)."""
     d = np.array([[1.2e9, -4.0e8, 7.7e7], [1.48e11, 2.1e9, -3.3e8], [3.0e8, 1.0e8, -2.0e7]])
     gm = np.array([GM_EARTH, GM_SUN, 4.9e12])
     tel = np.array([1e-7, -2e-7, 3e-8])
@@ -53,7 +55,7 @@ def test_grid_row_acceleration_is_gravity_plus_plate_minus_telescope_srp():
     row = pack_rows(d[None], gm, tel[None], normal[None])[0]
     specular, diffuse = 0.04, 0.04
     accel = RelativeAccel(3, 1, specular, diffuse)
-    rho = np.array([0.5, -0.3, 3.88e7])
+    rho = np.array(rho)
     area_over_mass, p1au = 350.0 / 1300.0, 4.56e-6
     got = accel(row.tolist(), *rho, p1au * AU_M ** 2 * area_over_mass)
     plate = flat_plate_force(-(d[1] + rho), normal, area_over_mass, specular, diffuse, p1au)

@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import trapezoid
-from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
 from starshade_env.config import default_config
@@ -287,16 +286,17 @@ def _lateral_at(overrides, azimuth_rad):
 def test_worst_case_azimuth_is_the_global_maximum_of_the_truths_lateral_acceleration():
     """The documented worst case: the LOS azimuth maximising the lateral non-thrust relative
     acceleration at the epoch for the nominal attitude. With no coning (axis offset 0) the
-    nominal attitude is the true one, so the maximum can be found from the truth of
-    fixed-azimuth environments alone: no 15° scan point beats it, and a bounded search of the
-    truth around it (xatol 1e-7 rad) lands on it to 1e-5 rad. In-plane phase 90°: the maximum
-    lies near 180°, far from the scan's start at 0°."""
+    nominal attitude is the true one, so the maximum can be checked on the truth of
+    fixed-azimuth environments alone: no 15° scan point beats it, and neither do its neighbours
+    δ = 3e-7 rad either side. Near the maximum the lateral falls as ½·L''·δ² with
+    L'' ≈ 1e-6 m/s²/rad² here, ~5e-20 m/s² at δ, ~50 ulps of its 6.2e-6 m/s²: a maximum found to
+    the search's 1e-8 rad passes, one found to scipy's default 1e-5 rad (~1e-6 rad off) does
+    not. In-plane phase 90°: the maximum lies near 180°, far from the scan's start at 0°."""
     overrides = {'attitude.axis_offset_deg': 0.0, 'orbit.inplane_phase_deg': 90.0}
     worst = Environment(default_config(**overrides), np.random.default_rng(0))
     alpha = worst.los_azimuth_rad
     best = _lateral_at(overrides, alpha)
     scan = [_lateral_at(overrides, a) for a in np.radians(np.arange(0.0, 360.0, 15.0))]
     assert best >= max(scan)
-    res = minimize_scalar(lambda a: -_lateral_at(overrides, a), bounds=(alpha - 0.01, alpha + 0.01),
-                          method='bounded', options={'xatol': 1e-7})
-    assert abs(res.x - alpha) < 1e-5
+    assert best > _lateral_at(overrides, alpha - 3e-7)
+    assert best > _lateral_at(overrides, alpha + 3e-7)
