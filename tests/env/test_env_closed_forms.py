@@ -266,3 +266,14 @@ def test_quaternion_has_a_non_negative_scalar_part_and_the_matrix_rotation():
         want = want if want[3] >= 0.0 else -want
         assert q[3] >= 0.0
         assert np.allclose(q, want, rtol=0.0, atol=1e-12), t
+
+
+def test_attitude_phases_default_to_zero():
+    """Without phases the body starts at R = Rx(π)·Ry(β) (ψ = φ = 0 in R = Rx(π)·Rz(ψ)·Ry(β)·Rz(φ)):
+    the spin axis at (sin β, 0, −cos β), the body x axis at (cos β, 0, sin β)."""
+    beta = math.radians(1.0)
+    r = PrescribedAttitude(math.radians(2.0), beta, math.radians(4.0)).matrices(0.0)
+    want = np.diag([1.0, -1.0, -1.0]) @ np.array([[math.cos(beta), 0.0, math.sin(beta)], [0.0, 1.0, 0.0],
+                                                   [-math.sin(beta), 0.0, math.cos(beta)]])
+    assert np.allclose(r, want, rtol=0.0, atol=1e-15)
+

@@ -1,11 +1,29 @@
 """Ephemeris table and telescope orbit against direct DE421 evaluation and known constants."""
+import math
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from starshade_env.config import default_config
-from starshade_env.ephemeris import BODIES, EARTH, GM, MOON, SUN, EphemerisTable, direct_states
-from starshade_env.orbit import TelescopeOrbit, l2_gamma, lissajous_constants, lissajous_initial_state
+from starshade_env.ephemeris import (
+    BODIES,
+    EARTH,
+    GM,
+    MOON,
+    SUN,
+    EphemerisTable,
+    direct_states,
+    earth_moon_barycentre_state,
+)
+from starshade_env.orbit import (
+    TelescopeOrbit,
+    l2_gamma,
+    lissajous_constants,
+    lissajous_initial_state,
+    rotating_frame,
+)
 from starshade_env.relative_dynamics import differential_gravity
 from starshade_env.srp import cannonball_acceleration
 
@@ -134,3 +152,75 @@ def test_shared_table_and_orbit_leave_a_run_bit_identical():
     assert _shared_orbit.cache_info().hits > orbits.hits
     assert shared_table(config.epoch_tdb_jd, config.ephemeris_step_s) is grown
     np.testing.assert_array_equal(again, fresh)
+
+
+def _emb_and_sun(t_s):
+    """Earth-Moon barycentre (the mass-weighted Earth and Moon of direct_states) and Sun states."""
+    p, v = direct_states(EPOCH, [t_s])
+    share = GM[MOON] / (GM[EARTH] + GM[MOON])
+    emb = [(1 - share) * x[0, EARTH] + share * x[0, MOON] for x in (p, v)]
+    return emb, (p[0, SUN], v[0, SUN])
+
+
+def test_earth_moon_barycentre_and_rotating_frame_are_the_de421_states_at_the_epoch():
+    """earth_moon_barycentre_state against the mass-weighted Earth and Moon of direct_states, at
+    the epoch and a day later (1 mm, 1e-9 m/s: the two DE421 routes' rounding); rotating_frame's
+    R, V are the EMB's position and velocity relative to the Sun at the epoch (a second's motion
+    is ~30 km), x̂ = R/|R| and ẑ along R × V."""
+    for t in (0.0, 86400.0):
+        (emb_r, emb_v), _ = _emb_and_sun(t)
+        r, v = earth_moon_barycentre_state(EPOCH, t)
+        assert np.allclose(r, emb_r, rtol=0.0, atol=1e-3) and np.allclose(v, emb_v, rtol=0.0, atol=1e-9)
+    axes, rr, vv, (sun_r, sun_v) = rotating_frame(EPOCH)
+    (emb_r, emb_v), (s_r, s_v) = _emb_and_sun(0.0)
+    assert np.allclose(rr, emb_r - s_r, rtol=0.0, atol=1e-3)
+    assert np.allclose(vv, emb_v - s_v, rtol=0.0, atol=1e-9)
+    assert np.allclose(axes[0], rr / np.linalg.norm(rr), rtol=0.0, atol=1e-15)
+    h = np.cross(emb_r - s_r, emb_v - s_v)
+    assert np.allclose(axes[2], h / np.linalg.norm(h), rtol=0.0, atol=1e-15)
+
+
+def test_lissajous_initial_state_is_richardsons_bounded_solution_in_the_rotating_frame():
+    """At phases φ = 30°, ψ = 50°, the initial state taken back into the Sun-EMB rotating frame
+    (kinematics: δ = r − r_sun − (1+γ)R, δv = v − v_sun − (1+γ)V − n ẑ × δ, with μ, γ from DE421's
+    GMs and brentq on the collinear-point equation, R, V from direct DE421) is the linear CR3BP
+    solution at τ = 0: δ = (−A_x cos φ, κA_x sin φ, A_z sin ψ) and δv/n = (A_x ω_p sin φ,
+    κA_x ω_p cos φ, A_z ν cos ψ) to 1e-6; and it has no part along the real (unstable and
+    stable) eigenvectors of the linearised in-plane equations, a second method for ω_p and κ."""
+    ax_m, az_m, ph, ps = 2.72e8, 3.0e8, math.radians(30.0), math.radians(50.0)
+    r, v = lissajous_initial_state(EPOCH, ax_m, az_m, ph, ps)
+    (emb_r, emb_v), (sun_r, sun_v) = _emb_and_sun(0.0)
+    big_r, big_v = emb_r - sun_r, emb_v - sun_v
+    mu = (GM[EARTH] + GM[MOON]) / (GM[SUN] + GM[EARTH] + GM[MOON])
+    # L2 at x = 1 − μ + γ (synodic units, primary at −μ, secondary at 1 − μ): x = (1 − μ)/(x + μ)² + μ/(x − 1 + μ)²
+    gamma = brentq(lambda g: (1 - mu) / (1 + g) ** 2 + mu / g ** 2 - (1 - mu + g), 1e-4, 0.1, xtol=1e-16)
+    c2 = mu / gamma ** 3 + (1 - mu) / (1 + gamma) ** 3
+    x_hat = big_r / np.linalg.norm(big_r)
+    z_hat = np.cross(big_r, big_v) / np.linalg.norm(np.cross(big_r, big_v))
+    axes = np.array([x_hat, np.cross(z_hat, x_hat), z_hat])
+    n = np.linalg.norm(np.cross(big_r, big_v)) / (big_r @ big_r)
+    d = r - sun_r - (1 + gamma) * big_r
+    dv = v - sun_v - (1 + gamma) * big_v - np.cross(n * z_hat, d)
+    d_rot, dv_rot = axes @ d, axes @ dv / n
+    a = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [1 + 2 * c2, 0, 0, 2], [0, 1 - c2, -2, 0]])
+    eigval, eigvec = np.linalg.eig(a)
+    wp = float(np.max(np.abs(eigval.imag)))
+    kappa = (wp * wp + 1 + 2 * c2) / (2 * wp)
+    nu = math.sqrt(c2)
+    want_d = [-ax_m * math.cos(ph), kappa * ax_m * math.sin(ph), az_m * math.sin(ps)]
+    want_dv = [ax_m * wp * math.sin(ph), kappa * ax_m * wp * math.cos(ph), az_m * nu * math.cos(ps)]
+    assert np.allclose(d_rot, want_d, rtol=1e-6, atol=0.0)
+    assert np.allclose(dv_rot, want_dv, rtol=1e-6, atol=0.0)
+    coef = np.linalg.solve(eigvec, np.array([d_rot[0], d_rot[1], dv_rot[0], dv_rot[1]]))
+    real = np.abs(eigval.imag) < 1e-12
+    assert np.all(np.abs(coef[real]) < 1e-6 * np.abs(coef).max())
+
+
+def test_a_state_does_not_depend_on_the_times_asked_with_it():
+    """orbit.states(t) for a time just inside the second hour chunk gives the same numbers
+    (bit for bit) asked alone as within a grid spanning that chunk."""
+    cfg = default_config()
+    r0, v0 = lissajous_initial_state(cfg.epoch_tdb_jd, cfg.orbit_ax_m, cfg.orbit_az_m, 0.0, 0.0)
+    orbit = TelescopeOrbit(EphemerisTable(cfg.epoch_tdb_jd), r0, v0, 0.0, 0.0, 4.56e-6)
+    alone = orbit.states([3600.5])[0]
+    np.testing.assert_array_equal(orbit.states(np.array([3600.25, 3600.5, 7000.0]))[1], alone)
