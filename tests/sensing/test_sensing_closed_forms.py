@@ -149,6 +149,25 @@ def test_sample_timer_delivers_at_the_boundary_tick_and_counts_drops():
     assert s.index == 4 and timer.dropped_samples == 2
 
 
+def test_sample_timer_delivers_a_sample_tagged_at_the_epoch_but_none_tagged_before_it():
+    """Phase 0, no delay, no jitter: sample 0 is taken and deliverable at t = 0 and tagged 0 ns,
+    a valid stamp, so the first poll delivers it; with the tag biased 0.5 s early it would be
+    stamped before the epoch and is never delivered (not counted as a drop either), sample 1
+    comes at t = 1 s. A delivery time 1 ns after the tick (the tags' rounding) counts as at it."""
+    at_epoch = SampleTimer(timing(sample_time_noise_3sigma_s=0.0, sample_phase_s=0.0, systematic_delay_s=0.0),
+                           np.random.default_rng(1))
+    s = at_epoch.poll(0.0)
+    assert (s.index, s.tag_ns) == (0, 0)
+    early = SampleTimer(timing(sample_time_noise_3sigma_s=0.0, sample_phase_s=0.0, systematic_delay_s=0.0,
+                               **{'dispersion.time_tag_bias_s': -0.5}), np.random.default_rng(1))
+    assert early.poll(0.0) is None
+    s = early.poll(1.0)
+    assert (s.index, s.tag_ns, early.dropped_samples) == (1, NS_PER_S // 2, 0)
+    within_ns = SampleTimer(timing(sample_time_noise_3sigma_s=0.0, sample_phase_s=0.0, systematic_delay_s=1e-9),
+                            np.random.default_rng(1))
+    assert within_ns.poll(0.0).index == 0
+
+
 def test_sample_timer_jitter_is_the_first_normal_of_its_generator():
     """The true instant is the schedule plus σ_ε times the generator's normal, drawn per sample."""
     cfg = timing()
