@@ -61,6 +61,8 @@ def test_scalar_and_grid_evaluation():
     table = EphemerisTable(EPOCH, 360.0)
     assert table.positions(720.0).shape == (len(BODIES), 3)
     assert np.allclose(table.positions(720.0), direct_states(EPOCH, [720.0])[0][0], rtol=0, atol=0.1)
+    with pytest.raises(ValueError, match=r'starts at the epoch, asked for -1\.0 s'):
+        table.positions(np.array([5.0, -1.0]))
 
 
 def test_default_grid_nodes_are_jplephem_every_360_s_even_far_past_the_table():
