@@ -80,11 +80,13 @@ def test_default_grid_nodes_are_jplephem_every_360_s_even_far_past_the_table():
 
 def test_l2_location_matches_the_textbook_value():
     """γ against the textbook value and, to 1e-13, against brentq on the collinear-point equation
-    (a second method); c2 = μ/γ³ + (1 − μ)/(1 + γ)³; Richardson's ω_p and κ."""
+    (a second method), for Sun-EMB and Earth-Moon; c2 = μ/γ³ + (1 − μ)/(1 + γ)³; Richardson's ω_p and κ."""
     mu = 3.040423e-6                          # Sun-(Earth+Moon)
     assert l2_gamma(mu) == pytest.approx(0.0100782, rel=1e-5)
-    root = brentq(lambda g: (1 - mu) / (1 + g) ** 2 + mu / g ** 2 - (1 - mu + g), 1e-4, 0.1, xtol=1e-18, rtol=1e-15)
-    assert l2_gamma(mu) == pytest.approx(root, rel=1e-13)
+    for m in (mu, 0.01215):                   # and the Earth-Moon system's (γ ≈ 0.1678)
+        root = brentq(lambda g, m=m: (1 - m) / (1 + g) ** 2 + m / g ** 2 - (1 - m + g), 1e-4, 0.5, xtol=1e-18,
+                      rtol=1e-15)
+        assert l2_gamma(m) == pytest.approx(root, rel=1e-13)
     c = lissajous_constants(mu)
     gamma = c['gamma']
     assert c['c2'] == pytest.approx(mu / gamma ** 3 + (1 - mu) / (1 + gamma) ** 3, rel=1e-14)
