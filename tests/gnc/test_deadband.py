@@ -286,10 +286,37 @@ def test_a_restored_controller_calibrates_as_the_one_that_lived():
 
 
 def test_restore_refuses_what_is_not_a_controller_state():
-    with pytest.raises(ValueError, match='not a controller state'):
-        controller().restore({'last_burn_s': 'null', 'dv_scale': '1.0', 'calibrating': '[1.0, 2.0]'})
-    with pytest.raises(ValueError, match='not a controller state'):
-        controller().restore({'last_burn_s': 'null', 'dv_scale': 'NaN'})
+    """`restore` raises ValueError for a pending calibration that is not 5 numbers and for any
+    non-finite value, wherever it sits (scale, last burn time, pending calibration): its contract."""
+    for state in ({'last_burn_s': 'null', 'dv_scale': '1.0', 'calibrating': '[1.0, 2.0]'},
+                  {'last_burn_s': 'null', 'dv_scale': 'NaN'},
+                  {'last_burn_s': 'Infinity'},
+                  {'last_burn_s': 'NaN', 'dv_scale': '1.0'},
+                  {'last_burn_s': '5.0', 'calibrating': '[300.0, NaN, 0.0, 0.01, 0.0]'},
+                  {'last_burn_s': '5.0', 'calibrating': '[300.0, 0.0, 0.0, 0.01, Infinity]'}):
+        with pytest.raises(ValueError, match='not a controller state'):
+            controller().restore(state)
+
+
+def test_restored_last_burn_time_holds_off_the_next_burn():
+    """The last burn's time alone (what a `burn` diagnostic gives) restores the minimum burn
+    interval: with a burn 5 s before a burn-worthy estimate (interval 10 s) nothing fires, 10 s
+    after it fires; a null or missing time means "never burnt" and it fires at once. The scale
+    not given is the nominal 1: the command equals that of a controller that never ran (same
+    estimate, same code, so equal to the last bit)."""
+    p, v = (0.0, -0.8), (0.0, -1e-3)
+    reference = controller().step(estimate(p, v, A, t_s=105.0))[0]
+    assert reference.is_burn
+    ctl = controller()
+    ctl.dv_scale = 1.1
+    ctl.restore({'last_burn_s': '95.0'})
+    assert not ctl.step(estimate(p, v, A, t_s=100.0))[0].is_burn
+    cmd = ctl.step(estimate(p, v, A, t_s=105.0))[0]
+    assert cmd.is_burn and np.array_equal(cmd.delta_v, reference.delta_v)
+    for state in ({'last_burn_s': 'null'}, {}):
+        ctl = controller()
+        ctl.restore(state)
+        assert ctl.step(estimate(p, v, A, t_s=105.0))[0].is_burn, state
 
 
 def test_repeated_drifts_converge_to_vertical():
