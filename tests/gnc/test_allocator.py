@@ -194,6 +194,7 @@ def test_tiny_delta_v_respects_minimum_on_time():
     cmd, (diag,) = alloc.step(DeltaVCommand(0, np.array([1e-5, 0.0, 0.0])), att)
     assert not cmd.is_burn
     assert diag.level == Level.WARN and float(diag.values['relative_impulse_error']) == pytest.approx(1.0)
+    assert float(diag.values['burn_duration_s']) == 0.0 and int(diag.values['active_thrusters']) == 0
 
 
 def test_mass_bookkeeping_and_determinism():
@@ -286,3 +287,205 @@ def test_allocation_report_is_the_residual_of_the_on_times():
     assert d.values['active_thrusters'] == str(np.count_nonzero(t))
     assert d.stamp_ns == 3 * NS_PER_S and d.level == Level.OK
     assert alloc.propellant_used_kg == pytest.approx(propellant, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- grid, bias, prediction
+
+def weighted_matrix(alloc: ThrustAllocator) -> np.ndarray:
+    """[A_F; w A_T] (6, 16) rebuilt here from the layout, the known biases and the torque weight."""
+    cfg = alloc.config
+    dirs = tilted_directions(cfg.layout.directions, cfg.angle_bias_known_rad)
+    cols = (cfg.layout.force_n * (1.0 + cfg.magnitude_bias_known))[:, None] * dirs
+    return np.vstack([cols.T, cfg.torque_weight_m * np.cross(cfg.layout.positions, cols).T])
+
+
+def residual_sq(M: np.ndarray, T: np.ndarray, target_b: np.ndarray) -> np.ndarray:
+    """Squared 6-DOF residual |M t − (target, 0)|² of each row t of T."""
+    r = T @ M.T - np.concatenate([target_b, np.zeros(3)])
+    return (r * r).sum(axis=1)
+
+
+IDENTITY = Attitude(0, np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3))
+
+
+def test_predicted_attitude_is_the_measured_one_turned_by_the_body_rate():
+    """`predict_attitude` over 2.5 s (not 1 s, where ×dt and /dt agree): a body spinning at a
+    constant rate about its own x or z axis has turned by rate × time about that axis, composed on
+    the body side of the measured attitude (closed form with Euler angles, to 1e-12)."""
+    from starshade_gnc.allocator import predict_attitude
+    R0 = Rotation.from_euler('zxz', [0.4, 0.1, -0.7])
+    for axis, rate in (('z', np.array([0.0, 0.0, SPIN])), ('x', np.array([-0.013, 0.0, 0.0]))):
+        att = Attitude(3 * NS_PER_S, R0.as_quat(), rate)
+        got = predict_attitude(att, int(5.5 * NS_PER_S))
+        expected = R0 * Rotation.from_euler(axis, float(rate.sum()) * 2.5)
+        assert (got.inv() * expected).magnitude() < 1e-12, axis
+
+
+def test_known_magnitude_biases_scale_the_thrusters():
+    """With known magnitude biases b_i (force = nominal × (1 + b_i), the parameter's definition),
+    the on-times realise the command in the held body frame with the biased forces: to 1 % (the
+    0.5 ms quantum on ~0.1 s on-times is 0.5 %). Dividing by 1 + b or using 1 − b instead errs
+    by 2b = 10 % for b = 5 %, and a mixed ±5 % set is also checked."""
+    rng = np.random.default_rng(7)
+    for biases in ([0.05] * N_THRUSTERS, rng.choice([-0.05, 0.05], N_THRUSTERS).tolist()):
+        alloc = allocator(**{'dispersion.thrust_magnitude_bias_known': biases})
+        forces = alloc.config.layout.force_n * (1.0 + np.array(biases))
+        dirs = alloc.config.layout.directions
+        for dv in (np.array([0.006, -0.004, 0.001]), np.array([0.0, 0.0, 0.008])):
+            mass = alloc.mass_kg
+            t = alloc.step(DeltaVCommand(0, dv), IDENTITY)[0].on_times
+            realised = (forces[:, None] * dirs).T @ t / mass
+            assert np.linalg.norm(realised - dv) < 0.01 * np.linalg.norm(dv), (biases, dv)
+
+
+def test_a_single_thruster_burn_is_on_the_grid():
+    """A Δv along one thruster's direction with a negligible torque weight is realised by that
+    thruster alone (any other combination costs more on-time), and its on-time is still a
+    multiple of the quantum: the single active thruster is quantized like any other."""
+    alloc = allocator(torque_weight_m=1e-6)
+    col = alloc.config.layout.force_n * alloc.config.layout.directions[0]
+    dv = col * 0.1234 / alloc.mass_kg
+    t = alloc.step(DeltaVCommand(0, dv), IDENTITY)[0].on_times
+    assert np.flatnonzero(t).tolist() == [0]
+    check_rules(alloc, t)
+    assert t[0] == pytest.approx(0.1234, abs=alloc.config.quantization_s)
+
+
+def test_a_saturated_burn_never_exceeds_the_longest_on_time():
+    """A Δv along the spin axis too large for 0.9 s on-times saturates the thrusters that point
+    that way: none is commanded beyond max_on_time_s (the quantization's upper grid point is
+    capped), and the shortfall is reported (WARN)."""
+    alloc = allocator()
+    cmd, (diag,) = alloc.step(DeltaVCommand(0, np.array([0.0, 0.0, 0.099])), IDENTITY)
+    check_rules(alloc, cmd.on_times)
+    assert cmd.on_times.max() == pytest.approx(alloc.config.max_on_time_s, abs=1e-12)
+    assert diag.level == Level.WARN
+
+
+def test_quantization_picks_the_best_neighbouring_grid_points():
+    """Exhaustive quantization (≤ 12 active thrusters): each on-time is the QP's value rounded down
+    or up to the 0.5 ms grid, and the 6-DOF residual is the smallest of all 2^k such choices.
+    Reference: the same QP quantized at 1 µs (its values within 1 µs of the QP's), and the 2^k
+    choices enumerated here with the layout matrix rebuilt from the configuration. The minimum
+    on-time is 0 so that only the quantization acts. The commands are chosen with every QP
+    value > 3 µs from a grid point, so the rounding of the reference cannot change the choices."""
+    q = 5e-4
+    fine = allocator(min_on_time_s=0.0, quantization_s=1e-6)
+    coarse = allocator(min_on_time_s=0.0)
+    M = weighted_matrix(coarse)
+    for dv in (np.array([0.006, -0.004, 0.001]), np.array([-0.004, 0.0, 0.012]), np.array([0.0, 0.0, 0.008])):
+        t_qp = fine.step(DeltaVCommand(0, dv), IDENTITY)[0].on_times
+        mass = coarse.mass_kg
+        t = coarse.step(DeltaVCommand(0, dv), IDENTITY)[0].on_times
+        fine.propellant_used_kg = coarse.propellant_used_kg = 0.0
+        active = np.flatnonzero(t_qp)
+        frac = t_qp[active] / q - np.floor(t_qp[active] / q)
+        assert np.all((frac > 3e-6 / q) & (frac < 1.0 - 3e-6 / q)), 'choose another command'
+        lo = np.floor(t_qp[active] / q) * q
+        assert np.all(np.isclose(t[active], lo, atol=1e-12) | np.isclose(t[active], lo + q, atol=1e-12))
+        assert not t[np.setdiff1d(np.arange(N_THRUSTERS), active)].any()
+        bits = (np.arange(2 ** active.size)[:, None] >> np.arange(active.size)) & 1
+        T = np.zeros((bits.shape[0], N_THRUSTERS))
+        T[:, active] = lo + q * bits
+        target = mass * dv          # identity attitude: body frame = F
+        best = residual_sq(M, T, target).min()
+        assert residual_sq(M, t[None], target)[0] == pytest.approx(best, rel=1e-9, abs=1e-12), dv
+
+
+def test_greedy_quantization_beyond_twelve_active_thrusters():
+    """Beyond 12 active thrusters quantization is a coordinate descent from plain rounding: every
+    on-time is its value rounded down or up to the grid, the residual is no larger than plain
+    rounding's, and no single thruster moved to its other grid point lowers it (a local minimum).
+    Reference: residuals computed here from the layout. No command makes the QP use more than 12
+    thrusters in practice, so the quantization is given 16 on-times directly (drawn from seed 3)."""
+    alloc = allocator()
+    q = alloc.config.quantization_s
+    M = weighted_matrix(alloc)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        t_qp = rng.uniform(0.01, 0.3, N_THRUSTERS)
+        target = (M @ t_qp)[:3] + rng.normal(0.0, 0.05, 3)
+        t = alloc._quantize(t_qp, target)
+        lo = np.floor(t_qp / q) * q
+        assert np.all(np.isclose(t, lo, atol=1e-12) | np.isclose(t, lo + q, atol=1e-12))
+        rounded = np.round(t_qp / q) * q
+        cost = residual_sq(M, t[None], target)[0]
+        assert cost <= residual_sq(M, rounded[None], target)[0] * (1 + 1e-12)
+        flips = np.repeat(t[None], N_THRUSTERS, axis=0)
+        idx = np.arange(N_THRUSTERS)
+        flips[idx, idx] = np.where(np.isclose(t, lo, atol=1e-12), lo + q, lo)
+        assert np.all(residual_sq(M, flips, target) >= cost * (1 - 1e-12))
+
+
+def test_an_allocation_does_not_depend_on_earlier_commands():
+    """An allocation depends only on the command, the attitude and the on-board mass: after a
+    tiny command whose short thrusters were held at the minimum on-time or removed, a normal
+    command gives the on-times a fresh allocator with the same mass gives (equal to 1e-12 s)."""
+    att = measured_attitude(0.0, 0.0, 0.0)
+    used = allocator()
+    used.step(DeltaVCommand(0, np.array([5e-5, 0.0, 0.0])), att)
+    fresh = allocator()
+    fresh.propellant_used_kg = used.propellant_used_kg
+    for dv in (np.array([-0.006, 0.004, 0.0]), np.array([0.0, 0.003, -0.002])):
+        a = used.step(DeltaVCommand(NS_PER_S, dv), att)[0].on_times
+        b = fresh.step(DeltaVCommand(NS_PER_S, dv), att)[0].on_times
+        assert np.allclose(a, b, rtol=0.0, atol=1e-12), dv
+
+
+def test_the_allocator_prints_nothing(capfd):
+    """A flight node's core writes nothing to stdout/stderr on a burn (the QP solver is quiet)."""
+    allocator().step(DeltaVCommand(0, np.array([0.006, -0.004, 0.001])), IDENTITY)
+    out, err = capfd.readouterr()
+    assert out == '' and err == ''
+
+
+class _FailingAfter:
+    """Fault injection: OSQP as configured, except that every solve after the first `good` ones
+    ends at the iteration limit (what the allocator must survive if the solver ever gives up)."""
+
+    def __init__(self, solver, good: int):
+        self._solver, self._good = solver, good
+
+    def update(self, **kwargs):
+        self._solver.update(**kwargs)
+
+    def solve(self, raise_error=False):
+        import osqp
+        from types import SimpleNamespace
+        if self._good > 0:
+            self._good -= 1
+            return self._solver.solve(raise_error=raise_error)
+        return SimpleNamespace(x=np.full(N_THRUSTERS, np.nan),
+                               info=SimpleNamespace(status_val=osqp.SolverStatus.OSQP_MAX_ITER_REACHED))
+
+
+@pytest.mark.parametrize('good, dv', [(0, [0.006, -0.004, 0.001]),   # the first QP fails
+                                      (1, [5e-5, 0.0, 0.0])])        # a re-solve for the minimum on-time fails
+def test_an_unsolved_qp_fires_nothing_and_is_reported(good, dv):
+    """When the QP is not solved (injected: the iteration limit), nothing fires, no propellant is
+    booked, and an ERROR 'allocation failed: QP not solved' stamped with the command names the
+    topic, the reason and the running count of rejections, shared with the other rejections.
+    The second case fails only the re-solves of the minimum on-time rule (its command needs
+    thrusters below 5.25 ms, see test_tiny_delta_v_respects_minimum_on_time)."""
+    alloc = allocator()
+    att = measured_attitude(0.0, 0.0, 0.0)
+    alloc.step(DeltaVCommand(1, np.array([np.nan, 0.0, 0.0])), att)          # rejection no. 1
+    solver = alloc._solver
+    for count in (2, 3):
+        alloc._solver = _FailingAfter(solver, good)
+        out, (d,) = alloc.step(DeltaVCommand(20 + count, np.array(dv)), att)
+        assert out.stamp_ns == 20 + count and not out.on_times.any()
+        assert (d.stamp_ns, d.level, d.name, d.message) == (20 + count, Level.ERROR, 'thrust_allocator',
+                                                            'allocation failed: QP not solved')
+        assert d.values == {'topic': '/gnc/delta_v_cmd', 'reason': 'qp failed', 'rejected_total': str(count)}
+    assert alloc.rejected_total == 3 and alloc.propellant_used_kg == 0.0
+
+
+def test_a_delta_v_at_the_plausibility_limit_is_allocated():
+    """Only a Δv norm larger than max_delta_v_mps is implausible: one of exactly 0.1 m/s (its
+    norm is 0.1 in floating point) is allocated."""
+    alloc = allocator()
+    dv = np.array([alloc.config.max_delta_v_mps, 0.0, 0.0])
+    assert np.linalg.norm(dv) == alloc.config.max_delta_v_mps
+    out, (d,) = alloc.step(DeltaVCommand(0, dv), IDENTITY)
+    assert d.message == 'allocation' and out.is_burn
