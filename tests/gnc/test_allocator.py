@@ -195,6 +195,8 @@ def test_tiny_delta_v_respects_minimum_on_time():
     assert not cmd.is_burn
     assert diag.level == Level.WARN and float(diag.values['relative_impulse_error']) == pytest.approx(1.0)
     assert float(diag.values['burn_duration_s']) == 0.0 and int(diag.values['active_thrusters']) == 0
+    # With no burn the residual force is the residual impulse over the 1 s tick (finite, not /0).
+    assert float(diag.values['residual_force_n']) == pytest.approx(float(diag.values['residual_impulse_ns']), rel=1e-5)
 
 
 def test_mass_bookkeeping_and_determinism():
@@ -489,3 +491,18 @@ def test_a_delta_v_at_the_plausibility_limit_is_allocated():
     assert np.linalg.norm(dv) == alloc.config.max_delta_v_mps
     out, (d,) = alloc.step(DeltaVCommand(0, dv), IDENTITY)
     assert d.message == 'allocation' and out.is_burn
+
+
+def test_on_time_limits_that_are_grid_multiples_are_reachable():
+    """A minimum or maximum on-time that is itself a multiple of the quantum is a commandable
+    on-time, although the division by the quantum rounds to just above (0.0035 / 0.0005 = 7.0)
+    or just below the integer (0.3 / 0.0001 = 2999.9999999999995): a tiny burn holds its
+    thrusters at exactly the minimum, a saturated one at exactly the maximum."""
+    alloc = allocator(min_on_time_s=0.0035)
+    t = alloc.step(DeltaVCommand(0, np.array([3e-5, 0.0, 0.0])), IDENTITY)[0].on_times
+    check_rules(alloc, t)
+    assert t[t > 0].min() == pytest.approx(0.0035, abs=1e-12)
+    alloc = allocator(max_on_time_s=0.3, quantization_s=1e-4)
+    t = alloc.step(DeltaVCommand(0, np.array([0.0, 0.0, 0.05])), IDENTITY)[0].on_times
+    check_rules(alloc, t)
+    assert t.max() == pytest.approx(0.3, abs=1e-12)

@@ -391,6 +391,69 @@ def test_plans_from_thrust_time_state():
     assert v0 == pytest.approx(2.0 * math.sqrt(a * R), rel=0.01)
 
 
+
+def test_plans_from_the_thrust_time_state_of_any_delay_and_direction():
+    """As test_plans_from_thrust_time_state, with a 2.5 s command delay (where ·d and /d differ)
+    and the acceleration tilted (both lateral components non-zero), a longitudinal speed above a
+    small deadzone and a longitudinal acceleration. Independent reference: along the line through
+    the well the plan is the vertical throw, s_t = s + u d + ½a d², u_t = u + a d (constant
+    acceleration, exact), v0 = √(2a(R + s_t)) against the acceleration, so the command is
+    −(v0 + u_t)·down; the longitudinal rate damping opposes v_z + a_z d in full (the cap, half the
+    lateral Δv, does not bind). Tolerance: the targeting quartic's ~1e-9 relative."""
+    d, a, R = 2.5, 15.2e-6, 0.7
+    down = np.array([0.6, -0.8])
+    s, u, vz, az = 0.69, 6e-3, 1e-3, 1e-4
+    ctl = controller(command_delay_s=d, rate_deadzone_mps=1e-4)
+    est = estimate(s * down, u * down, a * down, vz=vz, az=az)
+    cmd, reason, (diag,) = ctl.step(est)
+    assert reason == BurnReason.INNER
+    s_t, u_t = s + u * d + 0.5 * a * d * d, u + a * d
+    v0 = math.sqrt(2.0 * a * (R + s_t))
+    assert np.allclose(cmd.delta_v[:2], -(v0 + u_t) * down, rtol=1e-9, atol=0.0)
+    assert cmd.delta_v[2] == pytest.approx(-(vz + az * d), rel=1e-12)
+    assert float(diag.values['planned_drift_s']) == pytest.approx(v0 / a + math.sqrt(4.0 * R / a), rel=1e-5)
+
+
+@pytest.mark.parametrize('p, v, a, expected', [
+    ((0.0, -0.8), (1e-3, 0.0), A, BurnReason.NONE),             # p·v = 0: not moving outward
+    ((0.0, 0.9), (0.0, 1e-3), A, BurnReason.NONE),              # r = outer threshold: not beyond
+    ((0.0, -0.7), (0.0, -1e-3), A, BurnReason.NONE),            # r = inner threshold: not beyond
+    ((0.8, 0.0), (1e-3, 0.0), A, BurnReason.NONE),              # p·a = 0: not on the acceleration side
+    ((0.75, -0.05), (1e-3, 0.0), (2e-6, 15e-6), BurnReason.INNER),   # p·a = 0.75e-6 > 0
+])
+def test_thresholds_are_strict(p, v, a, expected):
+    """The burn conditions are strict inequalities (moving outward p·v > 0, beyond a threshold
+    r > r_thr, on the acceleration side p·a > 0), checked at exact boundary values with no
+    command delay (so that the estimate is the thrust-time state, bit for bit)."""
+    cmd, reason, _ = controller(command_delay_s=0.0).step(estimate(p, v, a))
+    assert reason == expected and cmd.is_burn == (expected != BurnReason.NONE)
+
+
+def test_burn_and_state_events_are_stamped_with_the_estimate():
+    """The command, the burn diagnostic and the `state` events carry the estimate's stamp, level
+    OK and the controller's name; the state's last_burn_s is null before any burn and then the
+    burn tick's time; with calibration on the measurement comes exactly `calibration.delay_s`
+    after thrust start (burn at 100 s, thrust 101 s, measured at 401 s, not a tick earlier or
+    later)."""
+    ctl = controller(**{'calibration.enabled': True})
+    assert json.loads(ctl.state_diagnostic(7).values['last_burn_s']) is None
+    est = estimate((0.0, -0.8), (0.0, -1e-3), A, t_s=100.0)
+    cmd, _, diags = ctl.step(est)
+    assert cmd.is_burn and cmd.stamp_ns == est.stamp_ns
+    assert [d.message for d in diags] == ['burn', 'state']
+    for d in diags:
+        assert (d.stamp_ns, d.level, d.name) == (est.stamp_ns, Level.OK, 'deadband_controller')
+    assert json.loads(diags[1].values['last_burn_s']) == 100.0
+    measured_at = []
+    for k in range(101, 420):
+        e = estimate((0.1, 0.1), (0.0, 0.0), A, t_s=float(k))
+        for d in ctl.step(e)[2]:
+            assert d.message == 'state' and d.stamp_ns == e.stamp_ns and d.level == Level.OK
+            assert d.name == 'deadband_controller'
+            measured_at.append(k)
+    assert measured_at == [401]
+
+
 def test_disabled_and_min_interval():
     p, v = (0.0, -0.8), (0.0, -1e-3)
     cmd, reason, diags = controller(enabled=False).step(estimate(p, v, A))
@@ -414,7 +477,10 @@ def test_non_finite_estimate_never_burns():
     est.velocity[0] = np.nan
     cmd, reason, diags = controller().step(est)
     assert not cmd.is_burn and np.isfinite(cmd.delta_v).all()
-    assert diags[0].level == Level.ERROR and diags[0].message.startswith('rejected /gnc/estimate')
+    assert diags[0].level == Level.ERROR and diags[0].message == 'rejected /gnc/estimate: non-finite'
+    assert reason == BurnReason.NONE and cmd.stamp_ns == est.stamp_ns
+    assert (diags[0].stamp_ns, diags[0].name) == (est.stamp_ns, 'deadband_controller')
+    assert diags[0].values == {'topic': '/gnc/estimate', 'reason': 'non-finite', 'rejected_total': '1'}
 
 
 def test_rejections_are_counted():
@@ -433,6 +499,7 @@ def test_rate_damping_rules():
     assert rate_damping_dv(0.15, 0.01, 0.1, 0.5) == pytest.approx(-0.005)     # capped, opposing
     assert rate_damping_dv(-0.15, 0.01, 0.1, 0.5) == pytest.approx(0.005)
     assert rate_damping_dv(0.05, 0.01, 0.1, 0.5) == 0.0                        # inside the deadzone
+    assert rate_damping_dv(0.1, 0.01, 0.1, 0.5) == 0.0                         # at its edge: not beyond
     assert rate_damping_dv(0.15, 0.0, 0.1, 0.5) == 0.0                         # no lateral burn
     assert rate_damping_dv(0.101, 1.0, 0.1, 0.5) == pytest.approx(-0.101)      # cap not binding
 
