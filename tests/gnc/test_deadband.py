@@ -198,6 +198,19 @@ def test_starts_outside_the_circle():
     assert 100 < fallbacks < 1900
 
 
+@pytest.mark.parametrize('x0', [0.3, -0.3, 0.6])
+def test_starts_where_the_quartic_loses_its_leading_term(x0):
+    """Starts outside the circle on the parabola x0² = 2(1 + y0), where the quartic's t⁴
+    coefficient vanishes and it degenerates to a cubic: the plan still ends at the well and never
+    goes beyond |p0| (the trajectory checks of test_starts_outside_the_circle, same tolerances)."""
+    p0 = np.array([x0, 0.5 * x0 * x0 - 1.0])
+    assert np.hypot(*p0) > 1.0
+    plan = plan_drift(p0)
+    traj = trajectory_nd(p0, plan.v0, np.linspace(0.0, plan.drift_time, 4001))
+    assert np.allclose(traj[-1], WELL, atol=END_TOL)
+    assert np.hypot(traj[:, 0], traj[:, 1]).max() <= np.hypot(*p0) + INSIDE_TOL
+
+
 # ----------------------------------------------------------------------------- convergence
 
 def simulate_ideal(ctl, hours=6.0, dv_factor=1.0, seed=11):

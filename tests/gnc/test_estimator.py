@@ -2,6 +2,7 @@
 jittered time tags and burns with execution errors), lateral acceleration convergence, gating of
 bad inputs, burn handling, restore and determinism. The simulated data is generated here with the
 test's own random generator: constant acceleration, 1 Hz samples delivered one tick late."""
+import json
 import math
 
 import numpy as np
@@ -207,6 +208,8 @@ def assert_finite(e: StateEstimate):
     (ShearMeasurement(0, np.array([1e30, 0.0]), np.eye(2) * 0.01), None, 'absurd value'),
     (ShearMeasurement(0, np.array([0.0, 0.0]), -np.eye(2) * 0.01), None, 'covariance not positive definite'),
     (ShearMeasurement(0, np.array([0.0, 0.0]), np.eye(2) * 1e30), None, 'covariance implausibly large'),
+    (ShearMeasurement(0, np.array([0.0, 0.0]), np.array([[4.0, 3.0], [3.0, 1.0]]) * 0.01), None,
+     'covariance not positive definite'),      # positive diagonal, determinant 4 − 9 < 0
     (None, RangeMeasurement(0, np.nan, RANGE_SIGMA ** 2), 'non-finite'),
     (None, RangeMeasurement(0, np.inf, RANGE_SIGMA ** 2), 'non-finite'),
     (None, RangeMeasurement(0, 1e30, RANGE_SIGMA ** 2), 'absurd value'),
@@ -527,3 +530,49 @@ def test_a_state_event_of_another_filter_is_refused():
         nine.restore(_blocks(published[200]), states[180])
     with pytest.raises(ValueError, match='does not fit'):
         Estimator(lived.config).restore(_blocks(published[150]), states[180])     # a state newer than the estimate
+
+
+def test_restore_refuses_a_non_finite_or_misshapen_state_and_names_why():
+    """`restore` raises ValueError naming the fault for a non-finite estimate, a state event
+    whose x or covariance is not finite (either alone suffices), and a state whose x has the
+    wrong length even if its covariance fits; and the `state` events it restores from are the
+    estimator's own, OK, stamped at their tick (every 60 s)."""
+    lived, _, published, states, _ = _scale_run()
+    for k, values in states.items():
+        assert k % 60 == 0 and int(values['stamp_ns']) == k * NS_PER_S
+    good = states[180]
+    x = json.loads(good['x'])
+    cov = json.loads(good['covariance'])
+    cases = [({**good, 'x': json.dumps(x[:-1] + [float('nan')])}, '^cannot restore from a non-finite state$'),
+             ({**good, 'covariance': json.dumps([float('inf')] + cov[1:])}, '^cannot restore from a non-finite state$'),
+             ({**good, 'x': json.dumps(x[:-1])}, '^a state of 9 values at .* does not fit a 10-state filter')]
+    for state, reason in cases:
+        with pytest.raises(ValueError, match=reason):
+            Estimator(lived.config).restore(_blocks(published[200]), state)
+    e = _blocks(published[200])
+    e.position[0] = np.nan
+    with pytest.raises(ValueError, match='^cannot restore from a non-finite estimate$'):
+        Estimator(lived.config).restore(e)
+
+
+def test_state_events_are_stamped_ok_events_of_the_estimator():
+    """The periodic `state` event is an OK diagnostic of the estimator stamped with its tick."""
+    est = estimator_at_rest()
+    for k in range(1, 61):
+        _, diags = est.step(k * NS_PER_S, good_shear(k), good_range(k), None)
+    (d,) = [d for d in diags if d.message == DiagMessage.STATE]
+    assert (d.stamp_ns, d.level, d.name) == (60 * NS_PER_S, Level.OK, 'estimator')
+
+
+def test_an_asymmetric_shear_covariance_is_used_symmetrised():
+    """A shear covariance given slightly asymmetric is used as ½(C + Cᵀ): the estimates equal, to
+    the bit, those of a filter given the symmetric one."""
+    sym, asym = estimator_at_rest(), estimator_at_rest()
+    # Powers of two (σ ≈ 0.09, 0.06 m), so that C + skew and back are exact in binary.
+    C = np.array([[2.0 ** -7, 2.0 ** -9], [2.0 ** -9, 2.0 ** -8]])
+    skew = np.array([[0.0, 2.0 ** -10], [-2.0 ** -10, 0.0]])
+    for k in range(1, 11):
+        z = np.array([0.01 * k, -0.02])
+        a, _ = sym.step(k * NS_PER_S, ShearMeasurement((k - 1) * NS_PER_S, z, C), good_range(k), None)
+        b, _ = asym.step(k * NS_PER_S, ShearMeasurement((k - 1) * NS_PER_S, z, C + skew), good_range(k), None)
+        assert np.array_equal(a.position, b.position) and np.array_equal(a.covariance, b.covariance)
