@@ -576,3 +576,18 @@ def test_an_asymmetric_shear_covariance_is_used_symmetrised():
         a, _ = sym.step(k * NS_PER_S, ShearMeasurement((k - 1) * NS_PER_S, z, C), good_range(k), None)
         b, _ = asym.step(k * NS_PER_S, ShearMeasurement((k - 1) * NS_PER_S, z, C + skew), good_range(k), None)
         assert np.array_equal(a.position, b.position) and np.array_equal(a.covariance, b.covariance)
+
+
+def test_restore_from_a_state_event_a_tick_older_keeps_the_published_blocks():
+    """Restored from the state event of the tick before, whose correlations still fit the
+    estimate's (the combined covariance is positive definite, so no fallback), the diagonal
+    blocks the estimate publishes are kept as published, to the bit (restore's contract), and the
+    whole covariance is symmetric."""
+    lived, _, published, states, _ = _scale_run()
+    restored = Estimator(lived.config)
+    restored.restore(_blocks(published[181]), states[180])
+    np.linalg.cholesky(restored.P)
+    assert np.array_equal(restored.P, restored.P.T)
+    for i in range(3):
+        b = slice(3 * i, 3 * i + 3)
+        assert np.array_equal(restored.P[b, b], published[181].covariance[b, b])
