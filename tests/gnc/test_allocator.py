@@ -452,8 +452,9 @@ class _FailingAfter:
         self._solver.update(**kwargs)
 
     def solve(self, raise_error=False):
-        import osqp
         from types import SimpleNamespace
+
+        import osqp
         if self._good > 0:
             self._good -= 1
             return self._solver.solve(raise_error=raise_error)

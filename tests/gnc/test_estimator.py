@@ -543,15 +543,15 @@ def test_restore_refuses_a_non_finite_or_misshapen_state_and_names_why():
     good = states[180]
     x = json.loads(good['x'])
     cov = json.loads(good['covariance'])
-    cases = [({**good, 'x': json.dumps(x[:-1] + [float('nan')])}, '^cannot restore from a non-finite state$'),
-             ({**good, 'covariance': json.dumps([float('inf')] + cov[1:])}, '^cannot restore from a non-finite state$'),
-             ({**good, 'x': json.dumps(x[:-1])}, '^a state of 9 values at .* does not fit a 10-state filter')]
+    cases = [({**good, 'x': json.dumps([*x[:-1], float('nan')])}, r'^cannot restore from a non-finite state$'),
+             ({**good, 'covariance': json.dumps([float('inf'), *cov[1:]])}, r'^cannot restore from a non-finite state$'),
+             ({**good, 'x': json.dumps(x[:-1])}, r'^a state of 9 values at .* does not fit a 10-state filter')]
     for state, reason in cases:
         with pytest.raises(ValueError, match=reason):
             Estimator(lived.config).restore(_blocks(published[200]), state)
     e = _blocks(published[200])
     e.position[0] = np.nan
-    with pytest.raises(ValueError, match='^cannot restore from a non-finite estimate$'):
+    with pytest.raises(ValueError, match=r'^cannot restore from a non-finite estimate$'):
         Estimator(lived.config).restore(e)
 
 
