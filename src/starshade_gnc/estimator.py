@@ -148,6 +148,9 @@ def transition(dt: float, jerk_psd: float, vel_psd: float, n: int = _N9) -> tupl
     return F, Q
 
 
+# `Estimator.screen`'s reason for a sample tagged after the tick (a node shell asks for it).
+TAG_IN_THE_FUTURE = 'time tag in the future'
+
 class _Sample(NamedTuple):
     """One shear or range sample in the filter's terms: measured axes of the position, values,
     covariance, and the tag at which it is processed (after any delay compensation)."""
@@ -512,7 +515,7 @@ class Estimator:
         """Why the sample's time tag cannot be used (None if it can)."""
         tag = s.tag_ns
         if tag > t_ns + self._future_ns:
-            return 'time tag in the future'
+            return TAG_IN_THE_FUTURE
         if tag < t_ns - self._max_age_ns:
             return 'stale time tag'
         last = self._last_tag[s.topic]

@@ -31,6 +31,7 @@ from .config import (
     ControllerConfig,
     EstimatorConfig,
 )
+from .estimator import TAG_IN_THE_FUTURE
 
 Sample = ShearMeasurement | RangeMeasurement
 
@@ -139,10 +140,35 @@ class EstimatorNode(GraphNode):
         self.commands.put(msg)
         self._process()
 
-    def _measurements(self, queue: deque, topic: str, convert, t_ns: int, diags: list):
+    def _convert(self, queue: deque):
+        return ros.shear_from_msg if queue is self.shear else ros.range_from_msg
+
+    def _for_a_later_tick(self, queue: deque, msg, t_ns: int) -> bool:
+        """Whether `msg` is a sensor's message of the next tick rather than of tick t_ns: it can
+        arrive first when the rest of the graph moved on before this node finished the tick (a
+        rogue Δv that won the allocator's pairing, a lockstep timeout). It then waits for its
+        tick instead of being rejected as "time tag in the future" at this one; a message
+        stamped beyond the next tick is judged now."""
+        if not ros.measurement_frame_ok(msg):
+            return False
+        stamp = ros.stamp_ns(msg, self.epoch_ns)
+        if ros.is_no_sample(msg):
+            return t_ns < stamp <= t_ns + NS_PER_S
+        sample = self._convert(queue)(msg, self.epoch_ns)
+        return (self.core.screen(t_ns, sample) == TAG_IN_THE_FUTURE
+                and self.core.screen(t_ns + NS_PER_S, sample) != TAG_IN_THE_FUTURE)
+
+    def _take_tick(self, queue: deque, t_ns: int) -> list:
+        """The queued messages of tick t_ns (and earlier); those of the next tick stay queued."""
+        now = [m for m in queue if not self._for_a_later_tick(queue, m, t_ns)]
+        later = [m for m in queue if self._for_a_later_tick(queue, m, t_ns)]
+        queue.clear()
+        queue.extend(later)
+        return now
+
+    def _measurements(self, msgs: list, topic: str, convert, t_ns: int, diags: list):
         out = []
-        while queue:
-            msg = queue.popleft()
+        for msg in msgs:
             if not ros.measurement_frame_ok(msg):
                 diags.append(Diagnostic(t_ns, Level.WARN, NODE_ESTIMATOR,
                                         f'rejected {topic}: frame {msg.header.frame_id!r} is not "formation"',
@@ -156,11 +182,12 @@ class EstimatorNode(GraphNode):
     def _has_sample(self, queue: deque, t_ns: int) -> bool:
         """Whether `queue` holds a message that can stand for its sensor's message of tick t_ns."""
         for msg in queue:
+            if self._for_a_later_tick(queue, msg, t_ns):
+                continue
             if ros.is_no_sample(msg):
                 return True
             if ros.measurement_frame_ok(msg):
-                convert = ros.shear_from_msg if queue is self.shear else ros.range_from_msg
-                sample = convert(msg, self.epoch_ns)
+                sample = self._convert(queue)(msg, self.epoch_ns)
                 if self.core.screen(t_ns, sample) is None:
                     return True
         return False
@@ -199,13 +226,14 @@ class EstimatorNode(GraphNode):
                                         {'topic': '/gnc/delta_v_cmd', 'reason': 'input timeout'}))
             self.first_tick = False
             self.tick_handled(t_ns)
-            for queue, topic in ((self.shear, '/sensors/shear'), (self.range, '/sensors/range')):
-                if not queue:
+            shear_msgs, range_msgs = self._take_tick(self.shear, t_ns), self._take_tick(self.range, t_ns)
+            for msgs, topic in ((shear_msgs, '/sensors/shear'), (range_msgs, '/sensors/range')):
+                if not msgs:
                     diags.append(Diagnostic(t_ns, Level.WARN, NODE_ESTIMATOR, f'no {topic} message this tick',
                                             {'topic': topic, 'reason': 'input timeout'}))
-            shears, bad_shears = self._split(self._measurements(self.shear, '/sensors/shear', ros.shear_from_msg,
+            shears, bad_shears = self._split(self._measurements(shear_msgs, '/sensors/shear', ros.shear_from_msg,
                                                                 t_ns, diags), t_ns)
-            ranges, bad_ranges = self._split(self._measurements(self.range, '/sensors/range', ros.range_from_msg,
+            ranges, bad_ranges = self._split(self._measurements(range_msgs, '/sensors/range', ros.range_from_msg,
                                                                 t_ns, diags), t_ns)
             # Late samples of earlier ticks first; the tick's burn goes with the last call.
             while len(shears) > 1 or len(ranges) > 1:
