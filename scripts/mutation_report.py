@@ -55,7 +55,7 @@ def _setup_cfg(package: str, only: list[str], tests: list[str], deselect: list[s
     return '\n'.join(lines) + '\n'
 
 
-def _prepare(package: str, only: list[str], tests: list[str], deselect: list[str]) -> Path:
+def _prepare(package: str, only: list[str], tests: list[str], deselect: list[str], restart: bool) -> Path:
     work = WORK / package
     work.mkdir(parents=True, exist_ok=True)
     for name in ('src', 'tests'):
@@ -65,7 +65,11 @@ def _prepare(package: str, only: list[str], tests: list[str], deselect: list[str
     cfg = work / 'setup.cfg'
     text = _setup_cfg(package, only, tests, deselect)
     if cfg.is_file() and cfg.read_text() != text and (work / 'mutants').exists():
-        shutil.rmtree(work / 'mutants')         # another selection: start afresh
+        if not restart:
+            # hours of measurement live there: never thrown away by a mistyped selection
+            raise SystemExit(f'error: {work} holds a run of another selection (its setup.cfg); give the same '
+                             '--only/--tests/--deselect, or --restart to discard that run')
+        shutil.rmtree(work / 'mutants')
     cfg.write_text(text)
     return work
 
@@ -164,6 +168,8 @@ def main() -> int:
                     help='tests for --fresh-import (default: the run\'s selection), e.g. the ones that call that code')
     ap.add_argument('--max-children', type=int, default=1, help='parallel mutant runs')
     ap.add_argument('--report-only', action='store_true', help='tabulate the results of earlier runs')
+    ap.add_argument('--restart', action='store_true',
+                    help='discard the work directory\'s run of another selection and start afresh')
     ap.add_argument('--list-survivors', action='store_true',
                     help='after the table, each surviving (not equivalent) mutant with its diff')
     args = ap.parse_args()
@@ -176,7 +182,7 @@ def main() -> int:
     survivors: list[tuple[Path, str]] = []
     for package in args.packages:
         equivalent = _equivalent(package)
-        work = _prepare(package, args.only, args.tests or [f'tests/{package}'], args.deselect)
+        work = _prepare(package, args.only, args.tests or [f'tests/{package}'], args.deselect, args.restart)
         if not args.report_only:
             _refresh_tests(work)
         if args.fresh_import:
