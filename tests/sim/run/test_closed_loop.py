@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from domains import free_domain
 from sim_helpers import bag_epoch_ns, read_bag, read_diagnostics, read_stamps
 
 from starshade_msgs_py.topics import ALL_TOPICS
@@ -37,6 +38,20 @@ def _run(args, timeout=300):
     return subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress', *args],
                           capture_output=True, text=True, timeout=timeout)
 
+
+def _run_on_a_free_domain(args):
+    """A graph run on a domain free when probed; again on another one when someone came onto it
+    after the probe (exit 3, nothing started): another graph on the machine may restart its runs
+    every few seconds on any domain."""
+    for _ in range(DOMAIN_ATTEMPTS):
+        result = _run([*args, '--domain-id', str(free_domain())])
+        if result.returncode != EXIT_DOMAIN_BUSY:
+            break
+    return result
+
+
+EXIT_DOMAIN_BUSY = 3
+DOMAIN_ATTEMPTS = 3
 
 # Live parameter sets mid-run (lockstep holds tick 150 until the controller acknowledged them).
 SET_AT = ['--set-at', '150', 'deadband_controller.inner_threshold_m=0.3', '--set-at', '150',
@@ -69,10 +84,9 @@ def _assert_same_run(graph: Path, inp: Path, ticks: int) -> tuple[dict, dict]:
 
 
 @pytest.mark.slow
-def test_dds_run_equals_inprocess_run(tmp_path, domain_id):
+def test_dds_run_equals_inprocess_run(tmp_path):
     duration = '300'
-    dds = _run(['--duration', duration, '--seed', '9', '--out', str(tmp_path / 'dds'), '--domain-id', str(domain_id),
-                *SET_AT])
+    dds = _run_on_a_free_domain(['--duration', duration, '--seed', '9', '--out', str(tmp_path / 'dds'), *SET_AT])
     assert dds.returncode == 0, dds.stderr[-3000:]
     inp = _run(['--duration', duration, '--seed', '9', '--out', str(tmp_path / 'inp'), '--in-process', *SET_AT])
     assert inp.returncode == 0, inp.stderr[-3000:]
@@ -96,11 +110,11 @@ def test_dds_run_equals_inprocess_run(tmp_path, domain_id):
         assert sorted(stamps[topic]) == clock, topic
 
 
-def test_composed_run_equals_inprocess_run(tmp_path, domain_id):
+def test_composed_run_equals_inprocess_run(tmp_path):
     """Every node and the recorder in one process on one executor (--composed) fly the run of the
     in-process loop, a live parameter set included (its service call served by the same executor)."""
     flags = ['--duration', '120', '--seed', '9', '--set-at', '60', 'deadband_controller.targeting_radius_m=0.3']
-    composed = _run([*flags, '--out', str(tmp_path / 'composed'), '--composed', '--domain-id', str(domain_id)])
+    composed = _run_on_a_free_domain([*flags, '--out', str(tmp_path / 'composed'), '--composed'])
     assert composed.returncode == 0, composed.stderr[-3000:]
     inp = _run([*flags, '--out', str(tmp_path / 'inp'), '--in-process'])
     assert inp.returncode == 0, inp.stderr[-3000:]
@@ -110,18 +124,25 @@ def test_composed_run_equals_inprocess_run(tmp_path, domain_id):
     assert (tmp_path / 'composed' / 'logs' / 'composed.log').is_file()
 
 
-def test_a_node_that_raises_ends_a_composed_run(tmp_path, domain_id):
+def test_a_node_that_raises_ends_a_composed_run(tmp_path):
     """One process has no crash restart: a callback that raises ends the run (not completed, the
     reason names it), with the bag closed and the statistics of the ticks that ran."""
     from starshade_sim.run.composed import ComposedRun
+    from starshade_sim.run.graph import DomainBusy
 
     helpers = str(ROOT / 'tests' / 'helpers')
     sys.path.insert(0, helpers)
     try:
         scenario = load_scenario().with_params('deadband_controller', plugin='plugin_fixtures:RaisesAtStep20')
         setup = prepare_run(scenario, seed=4, duration_s=60)
-        run = ComposedRun(setup, tmp_path, tmp_path / 'bag', 'mcap', False, domain_id)
-        stats, completed, interrupted = run.run()
+        for attempt in range(DOMAIN_ATTEMPTS):
+            run = ComposedRun(setup, tmp_path, tmp_path / 'bag', 'mcap', False, free_domain())
+            try:
+                stats, completed, interrupted = run.run()
+                break
+            except DomainBusy:      # someone came onto the domain after the probe: another one
+                if attempt == DOMAIN_ATTEMPTS - 1:
+                    raise
     finally:
         sys.path.remove(helpers)
     assert not completed and not interrupted
