@@ -160,8 +160,10 @@ class EstimatorNode(GraphNode):
 
     def _take_tick(self, queue: deque, t_ns: int) -> list:
         """The queued messages of tick t_ns (and earlier); those of the next tick stay queued."""
-        now = [m for m in queue if not self._for_a_later_tick(queue, m, t_ns)]
-        later = [m for m in queue if self._for_a_later_tick(queue, m, t_ns)]
+        now: list = []
+        later: list = []
+        for m in queue:
+            (later if self._for_a_later_tick(queue, m, t_ns) else now).append(m)
         queue.clear()
         queue.extend(later)
         return now
@@ -182,11 +184,11 @@ class EstimatorNode(GraphNode):
     def _has_sample(self, queue: deque, t_ns: int) -> bool:
         """Whether `queue` holds a message that can stand for its sensor's message of tick t_ns."""
         for msg in queue:
-            if self._for_a_later_tick(queue, msg, t_ns):
-                continue
+            # a sample of the next tick fails the screen as "in the future"; its marker needs the check
             if ros.is_no_sample(msg):
-                return True
-            if ros.measurement_frame_ok(msg):
+                if not self._for_a_later_tick(queue, msg, t_ns):
+                    return True
+            elif ros.measurement_frame_ok(msg):
                 sample = self._convert(queue)(msg, self.epoch_ns)
                 if self.core.screen(t_ns, sample) is None:
                     return True
