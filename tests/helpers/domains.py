@@ -20,6 +20,8 @@ _PREFERRED = [d for d in range(1, 233) if not (60 <= d < 100 or 120 <= d < 200)]
 _FALLBACK = [d for d in range(1, 233) if d not in _PREFERRED]
 _LOCK_DIR = Path(tempfile.gettempdir()) / 'starshade-test-domains'
 DISCOVERY_WAIT_S = 1.0
+# Domains a caller tries when each in turn turns out busy after its probe (run exit 3, DomainBusy).
+DOMAIN_ATTEMPTS = 3
 
 _held: dict[int, int] = {}          # domain -> open lock file descriptor (held for the process)
 _order = random.Random(os.getpid())

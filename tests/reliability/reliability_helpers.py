@@ -13,15 +13,15 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from domains import free_domain, wait_graph_started
+from domains import DOMAIN_ATTEMPTS, free_domain, wait_graph_started
 from sim_helpers import DEFAULT_EPOCH_NS, bag_epoch_ns
+
+from starshade_sim.run.orchestrator import EXIT_DOMAIN_BUSY
 
 ROOT = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable
 TIMEOUT_S = 300
 
-EXIT_DOMAIN_BUSY = 3
-DOMAIN_ATTEMPTS = 3
 
 
 def next_domain() -> int:

@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from domains import free_domain
+from domains import DOMAIN_ATTEMPTS, free_domain
 from sim_helpers import bag_epoch_ns, read_bag, read_diagnostics, read_stamps
 
 from starshade_msgs_py.topics import ALL_TOPICS
 from starshade_sim.run.inprocess import run_inprocess
+from starshade_sim.run.orchestrator import EXIT_DOMAIN_BUSY
 from starshade_sim.run.scenario import load_scenario
 from starshade_sim.run.setup import prepare_run
 
@@ -49,9 +50,6 @@ def _run_on_a_free_domain(args):
             break
     return result
 
-
-EXIT_DOMAIN_BUSY = 3
-DOMAIN_ATTEMPTS = 3
 
 # Live parameter sets mid-run (lockstep holds tick 150 until the controller acknowledged them).
 SET_AT = ['--set-at', '150', 'deadband_controller.inner_threshold_m=0.3', '--set-at', '150',
