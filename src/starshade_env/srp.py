@@ -31,7 +31,8 @@ def flat_plate_force(sun_vector_m: ArrayLike, normal: ArrayLike, area_m2: float,
     if cos_t < 0.0:
         n, cos_t = -n, -cos_t
     p = pressure_1au_n_m2 * (AU_M / r) ** 2
-    return -p * area_m2 * cos_t * ((1.0 - specular) * s_hat + 2.0 * (specular * cos_t + diffuse / 3.0) * n)
+    force: np.ndarray = -p * area_m2 * cos_t * ((1.0 - specular) * s_hat + 2.0 * (specular * cos_t + diffuse / 3.0) * n)
+    return force
 
 
 def plate_acceleration(sx: float, sy: float, sz: float, nx: float, ny: float, nz: float,

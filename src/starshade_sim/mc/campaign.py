@@ -253,7 +253,7 @@ def plan(config: CampaignConfig, out: Path) -> list[RunSpec]:
     for variant, (indices, extra) in variants.items():
         for i in indices:
             spec = RunSpec(index=i, seed=run_seed(config.seed, i), duration_s=float(config.duration_s),
-                           scenario=config.scenario, overrides=(*map(tuple, config.overrides), *extra),
+                           scenario=config.scenario, overrides=(*((node, key, value) for node, key, value in config.overrides), *extra),
                            variant=variant, mode=config.mode, domain_base=config.domain_base,
                            composed=config.composed)
             if config.mode == 'dds':
