@@ -2,8 +2,9 @@
 — no other participant's node seen on it during a discovery wait — and locked for this test
 process (a lock file per domain, shared by every test session on the machine), so neither another
 test session nor an engineer's or another helper's graph can meet a test's graph. A run that still
-finds its domain busy (exit 3: someone arrived after the probe) is retried on another one by the
-callers (`reliability_helpers.run`)."""
+finds its domain busy (exit 3: someone arrived after the probe, such as another graph that restarts
+its runs every few seconds) is started again on another one: `start_on_a_free_domain` for a run
+followed live, `run_on_a_free_domain` for one run to its end."""
 from __future__ import annotations
 
 import fcntl
@@ -12,6 +13,7 @@ import random
 import subprocess
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 # Domains 1–232 (0 is everyone's default); those that older test suites on this machine use
@@ -73,6 +75,45 @@ def free_domain() -> int:
                 return domain
             _unlock(domain)
     raise RuntimeError(f'no free ROS domain (this process holds {len(_held)})')
+
+
+def start_on_a_free_domain(start: Callable[[int], subprocess.Popen], timeout: float = 120.0,
+                           refused: Callable[[subprocess.Popen], None] = lambda proc: None,
+                           started: Callable[[subprocess.Popen, float], None] | None = None,
+                           ) -> tuple[subprocess.Popen, int]:
+    """`start(domain)` (an orchestrator process) on a free domain, returned with that domain once
+    `started(proc, timeout)` returned (by default `wait_graph_started`: its check of the domain is
+    behind it and a probe may join; it raises AssertionError once the run has exited); started
+    again on another free domain when it was refused (exit 3), after `refused(proc)` (to stop what
+    `start` started beside it)."""
+    from starshade_sim.run.orchestrator import EXIT_DOMAIN_BUSY
+    for attempt in range(DOMAIN_ATTEMPTS):
+        domain = free_domain()
+        proc = start(domain)
+        try:
+            (started or wait_graph_started)(proc, timeout)
+            return proc, domain
+        except AssertionError:
+            if proc.poll() is None:         # started no node in `timeout`
+                proc.kill()
+                proc.communicate()
+                raise
+            if proc.returncode != EXIT_DOMAIN_BUSY or attempt == DOMAIN_ATTEMPTS - 1:
+                raise
+            proc.communicate()              # the refused run's one line: closes its pipes
+            refused(proc)
+    raise AssertionError('unreachable')
+
+
+def run_on_a_free_domain(args: Callable[[int], Sequence[str]], **run_kwargs) -> subprocess.CompletedProcess:
+    """`subprocess.run(args(domain), **run_kwargs)` of an orchestrator on a free domain, again on
+    another one while it is refused (exit 3, nothing started)."""
+    from starshade_sim.run.orchestrator import EXIT_DOMAIN_BUSY
+    for _ in range(DOMAIN_ATTEMPTS):
+        result = subprocess.run(list(args(free_domain())), **run_kwargs)
+        if result.returncode != EXIT_DOMAIN_BUSY:
+            break
+    return result
 
 
 def wait_graph_started(proc: subprocess.Popen, timeout: float = 120.0) -> None:

@@ -1,7 +1,7 @@
-"""Reliability (fault-injection) tests: every DDS graph gets its own ROS domain in 160–199, away
-from tests/sim (121–166 by its own formula, rarely this high) and tests/helpers/ros_helpers.py (60–99). Runs that
-mostly wait are started on a 2-thread pool at the beginning of the session (BACKGROUND_RUNS of the
-selected modules)."""
+"""Reliability (fault-injection) tests: every DDS graph gets a free ROS domain of its own
+(tests/helpers/domains.py, through `reliability_helpers.start_run`). Runs that mostly wait are
+started on a 2-thread pool at the beginning of the session (BACKGROUND_RUNS of the selected
+modules)."""
 import sys
 from pathlib import Path
 
@@ -9,12 +9,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from reliability_helpers import Background, next_domain
-
-
-@pytest.fixture
-def domain_id():
-    return next_domain()
+from reliability_helpers import Background
 
 
 @pytest.fixture(scope='session')

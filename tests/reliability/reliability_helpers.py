@@ -10,13 +10,12 @@ import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from domains import DOMAIN_ATTEMPTS, free_domain, wait_graph_started
+from domains import free_domain, start_on_a_free_domain, wait_graph_started
 from sim_helpers import DEFAULT_EPOCH_NS, bag_epoch_ns
-
-from starshade_sim.run.orchestrator import EXIT_DOMAIN_BUSY
 
 ROOT = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable
@@ -33,10 +32,29 @@ def script(name: str) -> list[str]:
     return [PYTHON, str(ROOT / 'scripts' / name)]
 
 
-def start_run(out: Path, domain: int, duration: int, *extra: str, seed: int = 3) -> subprocess.Popen:
-    return subprocess.Popen([*script('run_formation.py'), '--no-progress', '--duration', str(duration),
-                             '--seed', str(seed), '--out', str(out), '--domain-id', str(domain), *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def start_run(out: Path, duration: int, *extra: str, seed: int = 3, domain: int | None = None,
+              joining: Callable[[int], list[subprocess.Popen]] | None = None) -> subprocess.Popen:
+    """A run of `duration` ticks, its domain in `.domain`. Without `domain`: on a free domain,
+    returned once it started its first node (again on another one while refused, exit 3); with
+    `domain`: started there and returned at once (a run refused on purpose, a start-up
+    interrupted). `joining(domain)` starts what must be on the domain before the run (fault
+    injectors, which wait for its environment), kept in `.joining` and stopped with a refused
+    attempt."""
+    def start(on: int) -> subprocess.Popen:
+        beside = joining(on) if joining else []
+        proc = subprocess.Popen([*script('run_formation.py'), '--no-progress', '--duration', str(duration),
+                                 '--seed', str(seed), '--out', str(out), '--domain-id', str(on), *extra],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc.domain, proc.joining = on, beside        # type: ignore[attr-defined]
+        return proc
+
+    def stop_joining(proc: subprocess.Popen) -> None:
+        for p in proc.joining:                          # type: ignore[attr-defined]
+            p.kill()
+            p.communicate()
+    if domain is not None:
+        return start(domain)
+    return start_on_a_free_domain(start, refused=stop_joining)[0]
 
 
 def finish(proc: subprocess.Popen, timeout: float = TIMEOUT_S) -> tuple[int, str, str]:
@@ -49,15 +67,9 @@ def finish(proc: subprocess.Popen, timeout: float = TIMEOUT_S) -> tuple[int, str
     return proc.returncode, out, err
 
 
-def run(out: Path, domain: int, duration: int, *extra: str, seed: int = 3) -> tuple[int, str, str]:
-    """Run to the end; a run refused because someone came onto its domain after the probe
-    (exit 3, nothing started) is retried on another free domain."""
-    for _ in range(DOMAIN_ATTEMPTS):
-        code, stdout, err = finish(start_run(out, domain, duration, *extra, seed=seed))
-        if code != EXIT_DOMAIN_BUSY:
-            break
-        domain = next_domain()
-    return code, stdout, err
+def run(out: Path, duration: int, *extra: str, seed: int = 3) -> tuple[int, str, str]:
+    """Run to the end on a free domain (`start_run`)."""
+    return finish(start_run(out, duration, *extra, seed=seed))
 
 
 def summary(out: Path) -> dict:

@@ -10,7 +10,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from reliability_helpers import Bag, ClockProbe, all_finite, finish, next_domain, script, start_run, summary
+from reliability_helpers import Bag, ClockProbe, all_finite, finish, script, start_run, summary
 
 from starshade_sim.live.faults import MEASUREMENT_REASON
 from starshade_sim.run.orchestrator import EXIT_INTERRUPTED
@@ -52,10 +52,10 @@ def _sent(proc):
 
 
 def _measurement_body(out):
-    domain = next_domain()
-    shear = _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND, every=6, seed=FAULT_SEED)
-    range_ = _inject(domain, '/sensors/range', MEAS_KINDS, 100, PER_KIND, every=6, seed=FAULT_SEED + 1)
-    run = start_run(out / 'dds', domain, MEAS_DURATION, *PATIENT, *INJECTABLE)
+    run = start_run(out / 'dds', MEAS_DURATION, *PATIENT, *INJECTABLE, joining=lambda domain: [
+        _inject(domain, '/sensors/shear', MEAS_KINDS, 30, PER_KIND, every=6, seed=FAULT_SEED),
+        _inject(domain, '/sensors/range', MEAS_KINDS, 100, PER_KIND, every=6, seed=FAULT_SEED + 1)])
+    shear, range_ = run.joining
     sent = {'/sensors/shear': _sent(shear), '/sensors/range': _sent(range_)}
     code, _, err = finish(run)
     twin = subprocess.run([*script('run_formation.py'), '--in-process', '--no-progress', '--duration',
@@ -125,10 +125,9 @@ DURATION = 250
 
 
 def _command_body(out):
-    domain = next_domain()
-    dv = _inject(domain, '/gnc/delta_v_cmd', DV_KINDS, 20)
-    thr = _inject(domain, '/gnc/thruster_cmd', THR_KINDS, 40)
-    run = start_run(out, domain, DURATION, *INJECTABLE)     # seed 3: first burn at tick 91
+    run = start_run(out, DURATION, *INJECTABLE, joining=lambda domain: [     # seed 3: first burn at tick 91
+        _inject(domain, '/gnc/delta_v_cmd', DV_KINDS, 20), _inject(domain, '/gnc/thruster_cmd', THR_KINDS, 40)])
+    dv, thr = run.joining
     sent = {'dv': _sent(dv), 'thr': _sent(thr)}
     code, _, err = finish(run)
     return code, err, out, sent, Bag(out / 'bag')
@@ -202,12 +201,12 @@ def test_future_stamped_delta_v_does_not_stall_the_loop(background):
 
 
 def _future_dv_body(out):
-    domain = next_domain()
-    rogue = _inject(domain, '/gnc/delta_v_cmd', ['future'], FUTURE_DV_TICK)
     # 30 s: a loaded machine never times out; a stalled loop (the bug) shows as timeouts, or as
     # sim time that does not reach the ticks after the rogue command
-    with ClockProbe(domain) as probe:
-        run = start_run(out, domain, FUTURE_DV_RUN_S, '--set', 'starshade_env.lockstep.timeout_s=30', *INJECTABLE)
+    run = start_run(out, FUTURE_DV_RUN_S, '--set', 'starshade_env.lockstep.timeout_s=30', *INJECTABLE,
+                    joining=lambda domain: [_inject(domain, '/gnc/delta_v_cmd', ['future'], FUTURE_DV_TICK)])
+    (rogue,) = run.joining
+    with ClockProbe(run.domain) as probe:
         try:
             sent = _sent(rogue)
             probe.wait_tick(int(sent[0]['tick_s']) + FUTURE_DV_FOLLOW, proc=run)

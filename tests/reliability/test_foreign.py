@@ -15,7 +15,7 @@ DURATION_MID_RUN = 40
 
 
 def _refused(tmp_path, domain) -> str:
-    code, _, err = finish(start_run(tmp_path, domain, 60))
+    code, _, err = finish(start_run(tmp_path, 60, domain=domain))
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert code == 3, err[-2000:]
     assert len(lines) == 1 and lines[0].startswith(f'error: ROS_DOMAIN_ID {domain} is in use: '), lines
@@ -30,7 +30,7 @@ def test_a_foreign_clock_makes_the_run_refuse_the_domain(tmp_path):
         pub = node.create_publisher(Clock, '/clock', 10)
         msg = Clock()
         node.create_timer(0.1, lambda: pub.publish(msg))      # a simulator's clock at 10 Hz
-        run = start_run(tmp_path, domain, 60)
+        run = start_run(tmp_path, 60, domain=domain)
         while run.poll() is None:
             executor.spin_once(timeout_sec=0.05)
         code, _, err = finish(run)
@@ -71,10 +71,10 @@ def test_a_foreign_publisher_joining_mid_run_changes_nothing(tmp_path):
     from starshade_ros.node import RELIABLE
     patient = ('--set', 'starshade_env.lockstep.timeout_s=30', '--set', 'estimator.input_timeout_s=30')
     moves = {'/sensors/shear': ('x', 0.3), '/sensors/range': ('z', 1000.0)}
-    domain = free_domain()
+    # paced at 1 tick per second, so the foreign node is heard for most of the run
+    run = start_run(tmp_path / 'dds', DURATION_MID_RUN, '--realtime', *patient)
+    domain = run.domain
     with ClockProbe(domain) as probe:
-        # paced at 1 tick per second, so the foreign node is heard for most of the run
-        run = start_run(tmp_path / 'dds', domain, DURATION_MID_RUN, '--realtime', *patient)
         probe.wait_tick(5, proc=run)
         with ros_node('gazebo', domain) as (node, executor):
             clock_pub = node.create_publisher(Clock, '/clock', RELIABLE)

@@ -45,14 +45,13 @@ def _prefix_bag(bag: Bag, expect_metadata: bool = True) -> int:
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_signal_mid_run_stops_everything_and_closes_the_bag(tmp_path, sig):
-    domain = next_domain()
     tick = RNG.randint(5, 550)
     # far more ticks than are interrupted: on a loaded machine the graph runs hundreds of ticks
     # while the orchestrator stops it, and must not reach the end first (the run stops early, so
     # the length costs nothing)
     duration = 3600
-    with ClockProbe(domain) as probe:
-        run = start_run(tmp_path, domain, duration)
+    run = start_run(tmp_path, duration)
+    with ClockProbe(run.domain) as probe:
         probe.wait_tick(tick, proc=run)
         time.sleep(RNG.uniform(0.0, 0.05))
         pids = run_pids(tmp_path)
@@ -78,7 +77,7 @@ def test_signal_mid_run_stops_everything_and_closes_the_bag(tmp_path, sig):
 def startup_interrupt(tmp_path_factory):
     """SIGINT while the nodes are still starting (the recorder process exists, its bag does not)."""
     out = tmp_path_factory.mktemp('startup_interrupt')
-    run = start_run(out, next_domain(), 600)
+    run = start_run(out, 600, domain=next_domain())     # no wait: stopped while it starts
     try:
         wait_pid(out, 'recorder', timeout=120)
         pids = run_pids(out)
@@ -105,10 +104,9 @@ def test_signal_during_start_up_leaves_a_readable_bag(startup_interrupt):
 
 
 def test_a_killed_recorder_is_restarted_and_the_bag_continues_in_a_split_file(tmp_path):
-    domain = next_domain()
     duration = 600
-    with ClockProbe(domain) as probe:
-        run = start_run(tmp_path, domain, duration)
+    run = start_run(tmp_path, duration)
+    with ClockProbe(run.domain) as probe:
         probe.wait_tick(350, proc=run)       # past the first 1 MiB chunk (~216 ticks)
         os.kill(wait_pid(tmp_path, 'recorder'), signal.SIGKILL)
         killed_at = probe.tick_s
@@ -171,7 +169,7 @@ def test_sigint_at_any_instant_of_start_up_ends_cleanly(tmp_path, delay_s):
     # From the script's first line (interpreter re-execs, imports, scenario, domain check, node
     # start-up) to the first ticks: one line, exit 130, no traceback anywhere, no process left,
     # and a bag, if there is one, that is readable.
-    run = start_run(tmp_path, next_domain(), 600)
+    run = start_run(tmp_path, 600, domain=next_domain())     # no wait: stopped while it starts
     _wait_signals_held(run)
     time.sleep(delay_s)
     pids = run_pids(tmp_path)

@@ -1,7 +1,7 @@
 """Two runs at once on different ROS domains do not see each other; a third run on a domain that
 already has a run's nodes refuses to start (exit 3)."""
 import pytest
-from reliability_helpers import Bag, ClockProbe, finish, next_domain, run_pids, start_run, summary
+from reliability_helpers import Bag, ClockProbe, finish, run_pids, start_run, summary
 
 pytestmark = pytest.mark.slow
 
@@ -12,17 +12,17 @@ PER_TICK = ['/clock', '/truth/relative', '/sensors/shear', '/sensors/range', '/s
 
 
 def test_parallel_runs_are_isolated_and_a_busy_domain_is_refused(tmp_path):
-    da, db = next_domain(), next_domain()
-    assert da != db
+    # a at 1 tick per wall second (--realtime): its graph is up all the time c tries to start,
+    # at little CPU cost
+    slow_ok = ('--set', 'starshade_env.lockstep.timeout_s=30')     # no timeout from a loaded machine
+    a = start_run(tmp_path / 'a', REALTIME_DURATION, '--realtime', *slow_ok, seed=3)
+    b = start_run(tmp_path / 'b', DURATION, *slow_ok, seed=4)
+    da = a.domain
+    assert da != b.domain
     with ClockProbe(da) as probe:
-        # a at 1 tick per wall second (--realtime): its graph is up all the time c tries to start,
-        # at little CPU cost
-        slow_ok = ('--set', 'starshade_env.lockstep.timeout_s=30')     # no timeout from a loaded machine
-        a = start_run(tmp_path / 'a', da, REALTIME_DURATION, '--realtime', *slow_ok, seed=3)
-        b = start_run(tmp_path / 'b', db, DURATION, *slow_ok, seed=4)
         try:
             probe.wait_tick(1, proc=a)             # a's nodes are up and its loop runs
-            code_c, _, err_c = finish(start_run(tmp_path / 'c', da, DURATION, seed=5))   # no retry: refused on purpose
+            code_c, _, err_c = finish(start_run(tmp_path / 'c', DURATION, seed=5, domain=da))   # refused on purpose
             a_alive = a.poll() is None and probe.tick_s < REALTIME_DURATION - 1
         finally:
             results = [finish(a), finish(b)]

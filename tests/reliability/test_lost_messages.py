@@ -2,7 +2,7 @@
 timeout, estimates without the sample (a 'no … message this tick' diagnostic), and the run meets
 the requirement."""
 import pytest
-from reliability_helpers import Bag, all_finite, next_domain, run, summary
+from reliability_helpers import Bag, all_finite, run, summary
 
 pytestmark = pytest.mark.slow
 
@@ -12,7 +12,7 @@ DURATION, DROP = 200, 0.2
 def _drop_body(out):
     # input_timeout_s 0.3 (default 1 s) keeps the test short: each dropped sample costs one wait;
     # a lockstep timeout of 30 s (default 5 s) only fires on a real hang, not on a loaded machine
-    code, _, err = run(out, next_domain(), DURATION, '--set', f'shear_sensor.fault.drop_fraction={DROP}',
+    code, _, err = run(out, DURATION, '--set', f'shear_sensor.fault.drop_fraction={DROP}',
                        '--set', f'range_sensor.fault.drop_fraction={DROP}', '--set', 'estimator.input_timeout_s=0.3',
                        '--set', 'starshade_env.lockstep.timeout_s=30')
     return code, err, out, Bag(out / 'bag')

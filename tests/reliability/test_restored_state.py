@@ -9,7 +9,7 @@ import signal
 
 import numpy as np
 import pytest
-from reliability_helpers import Bag, ClockProbe, finish, next_domain, start_run, summary, wait_pid
+from reliability_helpers import Bag, ClockProbe, finish, start_run, summary, wait_pid
 
 from starshade_sim.run.inprocess import run_inprocess
 from starshade_sim.run.scenario import load_scenario
@@ -35,11 +35,9 @@ def runs(tmp_path_factory):
     scenario = load_scenario(None).with_overrides([(n, k, v) for (n, k), v in SWITCHES.items()])
     run_inprocess(prepare_run(scenario, SEED, DURATION), out / 'reference')
     sets = [a for (n, k), v in SWITCHES.items() for a in ('--set', f'{n}.{k}={str(v).lower()}')]
-    domain = next_domain()
     kills = {}
-    with ClockProbe(domain) as probe:
-        run = start_run(out / 'dds', domain, DURATION, *sets, '--set', 'starshade_env.lockstep.timeout_s=2',
-                        seed=SEED)
+    run = start_run(out / 'dds', DURATION, *sets, '--set', 'starshade_env.lockstep.timeout_s=2', seed=SEED)
+    with ClockProbe(run.domain) as probe:
         try:
             for node, at in (('deadband_controller', KILL_CONTROLLER_S), ('estimator', KILL_ESTIMATOR_S)):
                 probe.wait_tick(at, proc=run)

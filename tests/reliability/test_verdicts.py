@@ -53,8 +53,8 @@ def test_interrupted_in_process_run_exits_130_with_partial_statistics(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_graph_that_never_reaches_tick_0_fails(tmp_path, domain_id):
-    run = start_run(tmp_path, domain_id, 60, '--set', 'starshade_env.wait_for_nodes=[no_such_node]',
+def test_a_graph_that_never_reaches_tick_0_fails(tmp_path):
+    run = start_run(tmp_path, 60, '--set', 'starshade_env.wait_for_nodes=[no_such_node]',
                     '--set', 'starshade_env.lockstep.start_timeout_s=2')
     code, _, err = finish(run)
     assert code == 1, err
@@ -65,11 +65,11 @@ def test_a_graph_that_never_reaches_tick_0_fails(tmp_path, domain_id):
 
 
 @pytest.mark.slow
-def test_a_stalled_graph_is_stopped_and_fails(tmp_path, domain_id):
+def test_a_stalled_graph_is_stopped_and_fails(tmp_path):
     # A frozen environment (SIGSTOP) publishes no tick and coasts none: only the orchestrator's
     # stall watch (3 lockstep timeouts + 30 s) can end the run.
-    with ClockProbe(domain_id) as probe:
-        run = start_run(tmp_path, domain_id, 600, '--set', 'starshade_env.lockstep.timeout_s=1')
+    run = start_run(tmp_path, 600, '--set', 'starshade_env.lockstep.timeout_s=1')
+    with ClockProbe(run.domain) as probe:
         probe.wait_tick(20, proc=run)
         os.kill(wait_pid(tmp_path, 'starshade_env'), signal.SIGSTOP)
         code, _, err = finish(run)

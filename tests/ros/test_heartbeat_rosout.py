@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from domains import free_domain, wait_graph_started
+from domains import start_on_a_free_domain
 from ros_helpers import ros_node
 
 from starshade_msgs_py.diagnostics import HEARTBEAT_KEY, NodeHealth, is_heartbeat, rejection
@@ -50,7 +50,6 @@ def test_live_graph_heartbeats_and_rosout(tmp_path):
     from rcl_interfaces.msg import Log
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    domain = free_domain()
     # Thresholds far inside the initial dispersion: the controller burns within the first ticks.
     tight = ['--set', 'deadband_controller.inner_threshold_m=0.001', '--set', 'deadband_controller.outer_threshold_m=0.002',
              '--set', 'deadband_controller.targeting_radius_m=0.001']
@@ -58,9 +57,12 @@ def test_live_graph_heartbeats_and_rosout(tmp_path):
     # burns at ~55 s of sim time. It is stopped once every node has beaten twice: its length only
     # has to outlast that (a 120-tick run could end, and its recorder exit, within one heartbeat
     # period of the recorder's start).
-    run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress',
-                            '--duration', '3600', '--domain-id', str(domain), '--out', str(tmp_path / 'run'), *tight],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # /diagnostics is a topic of the contract: its reader joins once the run has checked that
+    # nobody else uses its domain's topics (before any node of the graph exists).
+    run, domain = start_on_a_free_domain(lambda domain: subprocess.Popen(
+        [sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress', '--duration', '3600',
+         '--domain-id', str(domain), '--out', str(tmp_path / 'run'), *tight],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
     with ros_node('heartbeat_test', domain) as (node, executor):
         beats, logs = {}, []
 
@@ -71,9 +73,6 @@ def test_live_graph_heartbeats_and_rosout(tmp_path):
         rosout_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(Log, '/rosout', logs.append, rosout_qos)
-        # /diagnostics is a topic of the contract: a reader of it joins once the run has checked
-        # that nobody else uses its domain's topics (before any node of the graph exists).
-        wait_graph_started(run)
         node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 1000)
         try:
             deadline = time.monotonic() + 90

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from domains import free_domain, wait_graph_started
+from domains import start_on_a_free_domain
 from ros_helpers import ros_node
 from sim_helpers import DEFAULT_EPOCH_NS, read_diagnostics
 
@@ -45,16 +45,16 @@ def test_parameter_client_against_a_dds_run(tmp_path):
     from rclpy.parameter_client import AsyncParameterClient
     from rosgraph_msgs.msg import Clock
 
-    domain = free_domain()
     # Not paced: the set lands at whatever tick the graph has reached; the in-process re-run
-    # below schedules it at that same tick.
-    run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress',
-                            '--duration', str(DURATION), '--seed', '1', '--domain-id', str(domain), '--out', str(tmp_path / 'run')],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # below schedules it at that same tick. A /clock reader joins once the run has checked its
+    # domain (its first node started).
+    run, domain = start_on_a_free_domain(lambda domain: subprocess.Popen(
+        [sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress', '--duration', str(DURATION),
+         '--seed', '1', '--domain-id', str(domain), '--out', str(tmp_path / 'run')],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
     with ros_node('param_test', domain) as (node, executor):
         sim = {'t': -1}
         client = AsyncParameterClient(node, NODE_CONTROLLER)     # services only: not a contract topic
-        wait_graph_started(run)     # a /clock reader joins once the run has checked its domain
         node.create_subscription(Clock, '/clock', lambda m: sim.update(
             t=(m.clock.sec * 10**9 + m.clock.nanosec - DEFAULT_EPOCH_NS) // 10**9), 10)
 

@@ -137,15 +137,26 @@ def test_the_recorder_serves_the_run_live(tmp_path, mode):
     log times (ROS time), decodable with the advertised schema alone. The run is long (real-time
     pacing) and the client interrupts it once it has seen `LIVE_FRAMES` frames, so however slowly
     the machine starts the graph or the client, the client subscribes before the run ends."""
-    from domains import free_domain
+    from domains import start_on_a_free_domain
 
     with socket.socket() as probe:      # a free port for the run's server
         probe.bind(('127.0.0.1', 0))
         port = probe.getsockname()[1]
-    run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), *mode, '--realtime',
-                            '--no-progress', '--duration', '600', '--seed', '3', '--out', str(tmp_path / 'run'),
-                            '--domain-id', str(free_domain()), '--foxglove', str(port)],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    def serving(run: subprocess.Popen, timeout: float) -> None:
+        """The composed run starts no process of its own: its server is the sign that it is up."""
+        deadline = time.monotonic() + timeout
+        while True:
+            with contextlib.suppress(OSError), socket.create_connection(('127.0.0.1', port), timeout=1.0):
+                return
+            if run.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f'the run never served Foxglove (exit code {run.poll()})')
+            time.sleep(0.1)
+
+    run, _ = start_on_a_free_domain(lambda domain: subprocess.Popen(
+        [sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), *mode, '--realtime', '--no-progress',
+         '--duration', '600', '--seed', '3', '--out', str(tmp_path / 'run'), '--domain-id', str(domain),
+         '--foxglove', str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True),
+        timeout=SERVER_START_TIMEOUT_S, started=serving)
     try:
         channels, frames = asyncio.run(_watch_live_run(port, '/truth/relative', run))
         _, err = run.communicate(timeout=RUN_TIMEOUT_S)

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from domains import run_on_a_free_domain
 
 from starshade_env.environment import Environment
 from starshade_gnc.allocator import ThrustAllocator
@@ -82,18 +83,20 @@ def test_a_second_controller_selected_by_the_parameter_flies():
 
 
 @pytest.mark.slow
-def test_the_node_shell_flies_the_selected_controller_over_dds(tmp_path, domain_id):
+def test_the_node_shell_flies_the_selected_controller_over_dds(tmp_path):
     """The controller node builds its core from the parameter too: over DDS the same choice gives
     the same (burn-free) run as in-process, where the default controller burns at ~244 s."""
     helpers = str(ROOT / 'tests' / 'helpers')
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [helpers, os.environ.get('PYTHONPATH')])))
     choice = ['--set', 'deadband_controller.plugin=plugin_fixtures:NeverBurn']
     runs = {}
-    for mode, extra in (('dds', ['--domain-id', str(domain_id)]), ('inp', ['--in-process'])):
+    for mode in ('dds', 'inp'):
         out = tmp_path / mode
-        proc = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress',
-                               '--duration', '300', '--seed', '1', '--out', str(out), *choice, *extra],
-                              capture_output=True, text=True, timeout=300, env=env)
+        args = [sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress', '--duration', '300',
+                '--seed', '1', '--out', str(out), *choice]
+        run = dict(capture_output=True, text=True, timeout=300, env=env)
+        proc = (run_on_a_free_domain(lambda domain, args=args: [*args, '--domain-id', str(domain)], **run) if mode == 'dds'
+                else subprocess.run([*args, '--in-process'], **run))
         assert proc.returncode == 0, proc.stderr[-3000:]
         runs[mode] = json.loads((out / 'summary.json').read_text())
         assert 'plugin: plugin_fixtures:NeverBurn' in (out / 'params.yaml').read_text()
