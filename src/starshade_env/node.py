@@ -11,7 +11,7 @@ from typing import Any
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 
-from starshade_msgs_py import jsonio
+from starshade_msgs_py import cdr, jsonio
 from starshade_msgs_py.diagnostics import DiagMessage
 from starshade_msgs_py.params import component_rng
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
@@ -114,7 +114,7 @@ class EnvironmentNode(GraphNode):
             return
         if self._awaiting_command and now - self.t_published > self.timeout_s:
             # A command that still arrives for this tick is rejected as stale by its tick label
-            # (ros.thruster_msg), so coasting never shifts later commands onto the wrong tick.
+            # (cdr.thruster_cdr), so coasting never shifts later commands onto the wrong tick.
             self.timeouts += 1
             diags = [Diagnostic(self.core.t_ns, Level.ERROR, NODE_ENV, 'lockstep timeout: coasting without a burn',
                                 {'tick': str(self.k), 'timeouts_total': str(self.timeouts)})]
@@ -198,11 +198,11 @@ class EnvironmentNode(GraphNode):
         changes = self.apply_live(t)
         self.timeout_s = self.params['lockstep.timeout_s']
         epoch = self.epoch_ns
-        self.pub('/clock').publish(ros.clock_msg(t, epoch))
-        self.pub('/truth/telescope').publish(ros.telescope_msg(truth.telescope, epoch))
-        self.pub('/truth/relative').publish(ros.relative_msg(truth.relative, epoch))
-        self.pub('/truth/relative_accel').publish(ros.accel_msg(truth.relative_accel, epoch))
-        self.pub('/truth/attitude').publish(ros.attitude_msg(truth.attitude, epoch))
+        self.pub('/clock').publish(cdr.clock_cdr(t, epoch))
+        self.pub('/truth/telescope').publish(cdr.telescope_cdr(truth.telescope, epoch))
+        self.pub('/truth/relative').publish(cdr.relative_cdr(truth.relative, epoch))
+        self.pub('/truth/relative_accel').publish(cdr.accel_cdr(truth.relative_accel, epoch))
+        self.pub('/truth/attitude').publish(cdr.attitude_cdr(truth.attitude, epoch))
         self.publish_diagnostics(changes, t)
         self.t_published = wall_time()
         self._awaiting_command = True

@@ -6,7 +6,7 @@ from collections import deque
 
 import numpy as np
 
-from starshade_msgs_py import jsonio
+from starshade_msgs_py import cdr, jsonio
 from starshade_msgs_py.plugins import load_plugin
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.stamps import TickSequence
@@ -249,7 +249,7 @@ class EstimatorNode(GraphNode):
                 diags += self.core.step(t_ns, bad, None, None).diagnostics
             for bad in bad_ranges:
                 diags += self.core.step(t_ns, None, bad, None).diagnostics
-            odom, accel = ros.estimate_msgs(estimate, self.epoch_ns)
+            odom, accel = cdr.estimate_cdrs(estimate, self.epoch_ns)
             self.pub('/gnc/estimate').publish(odom)
             self.pub('/gnc/accel_estimate').publish(accel)
             self.publish_diagnostics(diags, t_ns)
@@ -279,7 +279,7 @@ class ControllerNode(GraphNode):
             changes = self.apply_live(estimate.stamp_ns)
             step = self.core.step(estimate)     # the reason travels in its 'burn' diagnostic
             self.tick_handled(estimate.stamp_ns)
-            self.pub('/gnc/delta_v_cmd').publish(ros.delta_v_msg(step.command, self.epoch_ns))
+            self.pub('/gnc/delta_v_cmd').publish(cdr.delta_v_cdr(step.command, self.epoch_ns))
             self.publish_diagnostics(changes + step.diagnostics, estimate.stamp_ns)
 
 
@@ -303,7 +303,7 @@ class AllocatorNode(GraphNode):
             changes = self.apply_live(command.stamp_ns)
             step = self.core.step(command, ros.attitude_from_msg(pair[1], self.epoch_ns))
             self.tick_handled(command.stamp_ns)
-            self.pub('/gnc/thruster_cmd').publish(ros.thruster_msg(step.thrusters, self.epoch_ns))
+            self.pub('/gnc/thruster_cmd').publish(cdr.thruster_cdr(step.thrusters, self.epoch_ns))
             self.publish_diagnostics(changes + step.diagnostics, command.stamp_ns)
 
 

@@ -1,13 +1,15 @@
 """The contract's messages straight to CDR bytes, without building ROS message objects.
 
-`starshade_ros.messages` builds rclpy messages that `rclpy.serialization.serialize_message` turns
-into bytes; for the in-process loop's bag that cost ~100 µs per message. The functions here write
-the same bytes directly (`clock_cdr(t_ns)` ≡ `serialize_message(clock_msg(t_ns))`, and so on for
-every builder of `starshade_ros.messages`, stamps taken from the dataclasses exactly as there,
-`epoch_ns` added to each: the ROS time of sim time 0, 0 for stamps in sim time), so
-the in-process bag stays the bag the DDS recorder writes; `tests/ros/test_cdr.py` compares them
-over random inputs. One difference: rmw leaves alignment padding unwritten (whatever its buffer
-held), these functions write zeros.
+Every node publishes these bytes (`Publisher.publish(bytes)`: rmw sends them as they are), and the
+in-process loop's bag holds them. Building an rclpy message object and having rclpy serialise it
+cost ~100 µs per message in the in-process bag, and a large part of a DDS tick. The functions here
+write the bytes rclpy's serializer writes for the equivalent rclpy message (`clock_cdr(t_ns)` ≡
+`serialize_message(Clock(clock=...))`, and so on for every topic; `tests/ros/test_cdr.py` compares
+them over random inputs against the reference builders of `tests/helpers/rclpy_messages.py`),
+stamps taken from the dataclasses, `epoch_ns` added to each (the ROS time of sim time 0, 0 for
+stamps in sim time). So a DDS bag and an in-process bag of one seed hold the same bytes. One
+difference from rclpy: rmw leaves alignment padding unwritten (whatever its buffer held), these
+functions write zeros.
 
 The encoding is the one rmw writes for ROS 2: the 4-byte encapsulation header `00 01 00 00`
 (plain CDR, little-endian), then the fields in declaration order, every primitive aligned to its
@@ -17,8 +19,7 @@ alone. The topics' frame ids are constants, so every message but the diagnostics
 layout: a precompiled `struct.Struct` whose always-zero fields are pad bytes (`x`: +0.0).
 
 It lives in the vocabulary, beside `decode` (message → dataclass; this is dataclass → bytes): it
-needs no ROS, so an in-process run writes its bag without importing rclpy, and a node shell could
-publish these bytes (`Publisher.publish(bytes)`) without importing upward.
+needs no ROS, so an in-process run writes its bag without importing rclpy.
 """
 from __future__ import annotations
 

@@ -21,6 +21,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from starshade_msgs_py import cdr
 from starshade_msgs_py.diagnostics import DiagMessage, NodeHealth, is_rejection, rejection
 from starshade_msgs_py.live import LiveParameters
 from starshade_msgs_py.params import COMMON_PARAMS, ParameterError, ParamSpec, validate
@@ -28,7 +29,6 @@ from starshade_msgs_py.publishers import FOREIGN_PUBLISHER, CheckedInput, Foreig
 from starshade_msgs_py.stamps import ns_to_s
 from starshade_msgs_py.topics import NODE_FAULT_INJECTOR, QOS_DEPTH, SUBSCRIBERS, TOPIC_BY_NAME, publishers_of
 from starshade_msgs_py.types import Diagnostic, Level
-from starshade_ros import messages as ros
 from starshade_ros.senders import GID_SIZE, SenderSubscription
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
@@ -204,7 +204,7 @@ class GraphNode(Node):
         through the node's logger, and publish a heartbeat at once if the node's level changed."""
         if not diags:
             return
-        self.diagnostics_pub.publish(ros.diagnostics_msg(diags, stamp_ns, self.epoch_ns))
+        self.diagnostics_pub.publish(cdr.diagnostics_cdr(diags, stamp_ns, self.epoch_ns))
         for d in diags:
             self._log_event(d)
         if self.health.events(diags):
@@ -234,7 +234,7 @@ class GraphNode(Node):
         if due:
             self.publish_diagnostics([self._foreign_diagnostic(*r) for r in due], self.health.t_ns)
         status = self.health.heartbeat()
-        self.diagnostics_pub.publish(ros.diagnostics_msg([status], status.stamp_ns, self.epoch_ns))
+        self.diagnostics_pub.publish(cdr.diagnostics_cdr([status], status.stamp_ns, self.epoch_ns))
 
     # --------------------------------------------------------------------- start-up handshake
     def links_matched(self) -> bool:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections import deque
 
+from starshade_msgs_py import cdr
 from starshade_msgs_py.params import component_rng
 from starshade_msgs_py.shell import NODE_SHELL_PARAMS
 from starshade_msgs_py.topics import NODE_ATTITUDE, NODE_RANGE, NODE_SHEAR
@@ -56,8 +57,8 @@ class ShearSensorNode(_TruthPairNode):
         self.core = ShearSensor(ShearConfig.from_params(self.params), component_rng(self.params['seed'], NODE_SHEAR))
 
     def measure(self, relative, accel):
-        """The sensor message of this tick from the paired truth."""
-        return ros.shear_msg(self.core.observe(relative, accel), relative.stamp_ns, self.epoch_ns)
+        """The sensor message of this tick (CDR) from the paired truth."""
+        return cdr.shear_cdr(self.core.observe(relative, accel), relative.stamp_ns, self.epoch_ns)
 
 
 class RangeSensorNode(_TruthPairNode):
@@ -69,8 +70,8 @@ class RangeSensorNode(_TruthPairNode):
         self.core = RangeSensor(RangeConfig.from_params(self.params), component_rng(self.params['seed'], NODE_RANGE))
 
     def measure(self, relative, accel):
-        """The sensor message of this tick from the paired truth."""
-        return ros.range_msg(self.core.observe(relative, accel), relative.stamp_ns, self.epoch_ns)
+        """The sensor message of this tick (CDR) from the paired truth."""
+        return cdr.range_cdr(self.core.observe(relative, accel), relative.stamp_ns, self.epoch_ns)
 
 
 class AttitudeSensorNode(GraphNode):
@@ -89,7 +90,7 @@ class AttitudeSensorNode(GraphNode):
         self.publish_diagnostics(self.apply_live(attitude.stamp_ns), attitude.stamp_ns)
         measured = self.core.observe(attitude)
         self.tick_handled(measured.stamp_ns)
-        self.pub('/sensors/attitude').publish(ros.attitude_msg(measured, self.epoch_ns))
+        self.pub('/sensors/attitude').publish(cdr.attitude_cdr(measured, self.epoch_ns))
 
 
 def shear_main(args=None) -> int:

@@ -44,6 +44,15 @@ def read_bag(bag: Path):
     return counts, truth
 
 
+def read_payloads(bag: Path, topics: list[str]) -> dict[str, list[bytes]]:
+    """The serialized bytes of every message of `topics`, per topic in bag order."""
+    out: dict[str, list[bytes]] = {t: [] for t in topics}
+    with AnyReader([Path(bag)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for c, _, raw in reader.messages(connections=[c for c in reader.connections if c.topic in out]):
+            out[c.topic].append(bytes(raw))
+    return out
+
+
 def read_diagnostics(bag: Path):
     """(sim time ns, name, message, values) of every event status on /diagnostics (heartbeats
     left out: they follow the wall clock), sorted."""

@@ -1,6 +1,6 @@
-"""starshade_msgs_py.cdr writes exactly the bytes rclpy's serializer writes for the message
-starshade_ros.messages builds from the same dataclass (the second, independent method: rmw's own
-CDR encoder), for every builder, over random inputs: extreme magnitudes, signed zeros, NaN and
+"""starshade_msgs_py.cdr (what the nodes publish) writes exactly the bytes rclpy's serializer writes
+for the rclpy message tests/helpers/rclpy_messages.py builds from the same dataclass (the second,
+independent method: rmw's own CDR encoder), for every builder, over random inputs: extreme magnitudes, signed zeros, NaN and
 infinities, stamps across the int32 seconds range, diagnostics with strings of every length
 modulo 4, non-ASCII text, no statuses and statuses without values.
 
@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+import rclpy_messages as build
 from rclpy.serialization import serialize_message
 from rosbags.typesys import Stores, get_typestore
 
@@ -29,7 +30,6 @@ from starshade_msgs_py.types import (
     TelescopeState,
     ThrusterCommand,
 )
-from starshade_ros import messages as ros
 
 rng = np.random.default_rng(20261215)
 CASES = 40
@@ -75,14 +75,14 @@ def test_truth_and_attitude_bytes_equal_rclpy(case):
     relative = RelativeState(t, _values(3), _values(3))
     accel = RelativeAcceleration(t, _values(3))
     attitude = Attitude(t, _values(4), _values(3), _values((3, 3)), _values((3, 3)))
-    _same(cdr.clock_cdr(t, EPOCH), ros.clock_msg(t, EPOCH))
-    _same(cdr.telescope_cdr(telescope, EPOCH), ros.telescope_msg(telescope, EPOCH))
-    _same(cdr.relative_cdr(relative, EPOCH), ros.relative_msg(relative, EPOCH))
-    _same(cdr.accel_cdr(accel, EPOCH), ros.accel_msg(accel, EPOCH))
-    _same(cdr.attitude_cdr(attitude, EPOCH), ros.attitude_msg(attitude, EPOCH))
+    _same(cdr.clock_cdr(t, EPOCH), build.clock_msg(t, EPOCH))
+    _same(cdr.telescope_cdr(telescope, EPOCH), build.telescope_msg(telescope, EPOCH))
+    _same(cdr.relative_cdr(relative, EPOCH), build.relative_msg(relative, EPOCH))
+    _same(cdr.accel_cdr(accel, EPOCH), build.accel_msg(accel, EPOCH))
+    _same(cdr.attitude_cdr(attitude, EPOCH), build.attitude_msg(attitude, EPOCH))
     if case == 0:       # the attitude sensor's default covariances
         plain = Attitude(t, _values(4), _values(3))
-        _same(cdr.attitude_cdr(plain, EPOCH), ros.attitude_msg(plain, EPOCH))
+        _same(cdr.attitude_cdr(plain, EPOCH), build.attitude_msg(plain, EPOCH))
 
 
 @pytest.mark.parametrize('case', range(CASES))
@@ -90,16 +90,16 @@ def test_measurement_and_gnc_bytes_equal_rclpy(case):
     t, tick = _stamp(), _stamp()
     shear = ShearMeasurement(t, _values(2), _values((2, 2)))
     range_ = RangeMeasurement(t, float(_values(())), float(_values(())))
-    for measurement, to_cdr, to_msg in ((shear, cdr.shear_cdr, ros.shear_msg), (range_, cdr.range_cdr, ros.range_msg)):
+    for measurement, to_cdr, to_msg in ((shear, cdr.shear_cdr, build.shear_msg), (range_, cdr.range_cdr, build.range_msg)):
         _same(to_cdr(measurement, tick, EPOCH), to_msg(measurement, tick, EPOCH))
         _same(to_cdr(None, tick, EPOCH), to_msg(None, tick, EPOCH))
     estimate = StateEstimate(t, _values(3), _values(3), _values(3), _values((9, 9)))
-    for raw, msg in zip(cdr.estimate_cdrs(estimate, EPOCH), ros.estimate_msgs(estimate, EPOCH), strict=True):
+    for raw, msg in zip(cdr.estimate_cdrs(estimate, EPOCH), build.estimate_msgs(estimate, EPOCH), strict=True):
         _same(raw, msg)
     delta_v = DeltaVCommand(t, _values(3) if case % 2 else np.zeros(3))
-    _same(cdr.delta_v_cdr(delta_v, EPOCH), ros.delta_v_msg(delta_v, EPOCH))
+    _same(cdr.delta_v_cdr(delta_v, EPOCH), build.delta_v_msg(delta_v, EPOCH))
     thrusters = ThrusterCommand(t, _values(16) if case % 2 else np.zeros(16))
-    _same(cdr.thruster_cdr(thrusters, EPOCH), ros.thruster_msg(thrusters, EPOCH))
+    _same(cdr.thruster_cdr(thrusters, EPOCH), build.thruster_msg(thrusters, EPOCH))
 
 
 @pytest.mark.parametrize('case', range(CASES))
@@ -109,7 +109,7 @@ def test_diagnostics_bytes_equal_rclpy(case):
                         {_text(): rng.choice([_text(), float(_values(())), int(rng.integers(-9, 99))])
                          for _ in range(int(rng.integers(0, 4)))})
              for _ in range(case % 4)]      # case 0, 4, ...: an array without statuses
-    _same(cdr.diagnostics_cdr(diags, t, EPOCH), ros.diagnostics_msg(diags, t, EPOCH))
+    _same(cdr.diagnostics_cdr(diags, t, EPOCH), build.diagnostics_msg(diags, t, EPOCH))
 
 
 def test_tick_labels_of_other_lengths_keep_the_layout():
@@ -117,7 +117,7 @@ def test_tick_labels_of_other_lengths_keep_the_layout():
     it realign (checked against rclpy, not assumed)."""
     for t in (0, 10**20 + 3, 10**25):
         thrusters = ThrusterCommand(t, _values(16))
-        _same(cdr.thruster_cdr(thrusters, EPOCH), ros.thruster_msg(thrusters, EPOCH))
+        _same(cdr.thruster_cdr(thrusters, EPOCH), build.thruster_msg(thrusters, EPOCH))
 
 
 def test_epoch_shifts_every_stamp_and_nothing_else():

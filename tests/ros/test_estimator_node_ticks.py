@@ -7,6 +7,7 @@ and tick 21 had none. Those messages now wait for their tick; one stamped beyond
 from collections import deque
 
 import numpy as np
+import rclpy_messages as build
 
 from starshade_gnc.config import ESTIMATOR_PARAMS, EstimatorConfig
 from starshade_gnc.estimator import Estimator
@@ -29,17 +30,17 @@ def _shell() -> EstimatorNode:
 
 
 def _range(tick_ns: int, offset_ns: int = 0):
-    return ros.range_msg(RangeMeasurement(tick_ns + offset_ns, 3.5e7, 25.0), tick_ns, EPOCH)
+    return build.range_msg(RangeMeasurement(tick_ns + offset_ns, 3.5e7, 25.0), tick_ns, EPOCH)
 
 
 def _shear(tick_ns: int):
-    return ros.shear_msg(ShearMeasurement(tick_ns, np.array([0.1, -0.2]), np.eye(2) * 1e-4), tick_ns, EPOCH)
+    return build.shear_msg(ShearMeasurement(tick_ns, np.array([0.1, -0.2]), np.eye(2) * 1e-4), tick_ns, EPOCH)
 
 
 def test_a_next_tick_sample_waits_for_its_tick():
     node = _shell()
     node.range.extend([_range(TICK), _range(TICK + NS_PER_S)])
-    node.shear.extend([_shear(TICK), ros.shear_msg(None, TICK + NS_PER_S, EPOCH)])
+    node.shear.extend([_shear(TICK), build.shear_msg(None, TICK + NS_PER_S, EPOCH)])
     assert [ros.stamp_ns(m, EPOCH) for m in node._take_tick(node.range, TICK)] == [TICK]
     assert [ros.stamp_ns(m, EPOCH) for m in node._take_tick(node.shear, TICK)] == [TICK]
     # the next tick's sample and no-sample marker are still there, and they stand for that tick only

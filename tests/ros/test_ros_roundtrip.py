@@ -5,6 +5,7 @@ from datetime import UTC, datetime
 
 import numpy as np
 import pytest
+import rclpy_messages as build
 from rclpy.serialization import deserialize_message, serialize_message
 
 from starshade_msgs_py.topics import ALL_TOPICS, FRAME_FORMATION
@@ -39,25 +40,25 @@ def _spd(n):
 
 def test_time_roundtrip_is_exact_for_any_ns():
     for t in (0, 1, 999_999_999, 1_000_000_000, 21_600_123_456_789, 2**40 + 17):
-        assert ros.from_time(_cdr(ros.clock_msg(t, EPOCH)).clock, EPOCH) == t
-        assert ros.from_time(_cdr(ros.clock_msg(t, 0)).clock, 0) == t
+        assert ros.from_time(_cdr(build.clock_msg(t, EPOCH)).clock, EPOCH) == t
+        assert ros.from_time(_cdr(build.clock_msg(t, 0)).clock, 0) == t
 
 
 def test_stamps_on_the_wire_are_the_epoch_plus_sim_time():
-    clock = _cdr(ros.clock_msg(12 * 10**9, EPOCH)).clock
+    clock = _cdr(build.clock_msg(12 * 10**9, EPOCH)).clock
     # 12 s after 23:58:50.816082647 on 2026-12-31 (UTC): 23:59:02.816082647
     day = datetime(2026, 12, 31, tzinfo=UTC).timestamp()
     assert clock.sec == int(day) + 23 * 3600 + 59 * 60 + 2 and clock.nanosec == 816_082_647
-    odom = _cdr(ros.relative_msg(RelativeState(12 * 10**9, np.zeros(3), np.zeros(3)), EPOCH))
+    odom = _cdr(build.relative_msg(RelativeState(12 * 10**9, np.zeros(3), np.zeros(3)), EPOCH))
     assert (odom.header.stamp.sec, odom.header.stamp.nanosec) == (clock.sec, clock.nanosec)
 
 
 @pytest.mark.parametrize('make,to_msg,from_msg', [
     (lambda: TelescopeState(123, rng.standard_normal(3) * 1e11, rng.standard_normal(3) * 3e4),
-     ros.telescope_msg, ros.telescope_from_msg),
+     build.telescope_msg, ros.telescope_from_msg),
     (lambda: RelativeState(456, np.array([0.123456789012345, -0.7, 38.8e6 + 1e-3]), rng.standard_normal(3) * 1e-2),
-     ros.relative_msg, ros.relative_from_msg),
-    (lambda: RelativeAcceleration(789, rng.standard_normal(3) * 1e-5), ros.accel_msg, ros.accel_from_msg),
+     build.relative_msg, ros.relative_from_msg),
+    (lambda: RelativeAcceleration(789, rng.standard_normal(3) * 1e-5), build.accel_msg, ros.accel_from_msg),
 ])
 def test_truth_roundtrip(make, to_msg, from_msg):
     x = make()
@@ -70,7 +71,7 @@ def test_truth_roundtrip(make, to_msg, from_msg):
 def test_attitude_roundtrip():
     q = rng.standard_normal(4)
     a = Attitude(5_000_000_000, q / np.linalg.norm(q), rng.standard_normal(3) * 0.03, _spd(3) * 1e-9, _spd(3) * 1e-10)
-    b = ros.attitude_from_msg(_cdr(ros.attitude_msg(a, EPOCH)), EPOCH)
+    b = ros.attitude_from_msg(_cdr(build.attitude_msg(a, EPOCH)), EPOCH)
     for name in ('quaternion', 'body_rate', 'quaternion_cov', 'rate_cov'):
         np.testing.assert_array_equal(getattr(b, name), getattr(a, name))
     assert b.stamp_ns == a.stamp_ns
@@ -78,14 +79,14 @@ def test_attitude_roundtrip():
 
 def test_measurements_roundtrip_and_no_sample_marker():
     s = ShearMeasurement(3_999_876_543, np.array([0.31, -0.42]), _spd(2) * 0.01)
-    s2 = ros.shear_from_msg(_cdr(ros.shear_msg(s, 5_000_000_000, EPOCH)), EPOCH)
+    s2 = ros.shear_from_msg(_cdr(build.shear_msg(s, 5_000_000_000, EPOCH)), EPOCH)
     assert s2.stamp_ns == s.stamp_ns
     np.testing.assert_array_equal(s2.shear, s.shear)
     np.testing.assert_array_equal(s2.covariance, s.covariance)
     r = RangeMeasurement(3_999_000_001, 38.8e6 + 123.25, (500 / 3) ** 2)
-    r2 = ros.range_from_msg(_cdr(ros.range_msg(r, 5_000_000_000, EPOCH)), EPOCH)
+    r2 = ros.range_from_msg(_cdr(build.range_msg(r, 5_000_000_000, EPOCH)), EPOCH)
     assert (r2.stamp_ns, r2.range_m, r2.variance) == (r.stamp_ns, r.range_m, r.variance)
-    for to_msg, from_msg in ((ros.shear_msg, ros.shear_from_msg), (ros.range_msg, ros.range_from_msg)):
+    for to_msg, from_msg in ((build.shear_msg, ros.shear_from_msg), (build.range_msg, ros.range_from_msg)):
         marker = _cdr(to_msg(None, 7_000_000_000, EPOCH))
         assert ros.is_no_sample(marker) and from_msg(marker, EPOCH) is None
         assert ros.from_time(marker.header.stamp, EPOCH) == 7_000_000_000
@@ -94,7 +95,7 @@ def test_measurements_roundtrip_and_no_sample_marker():
 
 def test_estimate_roundtrip_keeps_exactly_the_published_blocks():
     e = StateEstimate(10**9, rng.standard_normal(3), rng.standard_normal(3), rng.standard_normal(3) * 1e-5, _spd(9))
-    back = ros.estimate_from_msgs(*(_cdr(m) for m in ros.estimate_msgs(e, EPOCH)), EPOCH)
+    back = ros.estimate_from_msgs(*(_cdr(m) for m in build.estimate_msgs(e, EPOCH)), EPOCH)
     assert back.stamp_ns == e.stamp_ns
     view = ros.published_estimate(e)
     for name in ('position', 'velocity', 'acceleration', 'covariance'):
@@ -105,19 +106,19 @@ def test_estimate_roundtrip_keeps_exactly_the_published_blocks():
 
 def test_commands_roundtrip():
     c = DeltaVCommand(42 * 10**9, np.array([1e-3, -2e-3, 5e-4]))
-    c2 = ros.delta_v_from_msg(_cdr(ros.delta_v_msg(c, EPOCH)), EPOCH)
+    c2 = ros.delta_v_from_msg(_cdr(build.delta_v_msg(c, EPOCH)), EPOCH)
     assert c2.stamp_ns == c.stamp_ns
     np.testing.assert_array_equal(c2.delta_v, c.delta_v)
     t = ThrusterCommand(42 * 10**9, np.r_[np.zeros(8), np.full(8, 0.0125)])
-    msg = _cdr(ros.thruster_msg(t, EPOCH))
+    msg = _cdr(build.thruster_msg(t, EPOCH))
     assert msg.layout.dim[1].label == 'thruster' and msg.layout.dim[1].size == 16
     assert msg.layout.dim[0].label == f'tick_ns={EPOCH + 42 * 10**9:020d}'     # ROS time, as every stamp
     t2 = ros.thruster_from_msg(msg, 0, EPOCH)
     assert t2.stamp_ns == t.stamp_ns        # the command's own tick, not the receiver's
     np.testing.assert_array_equal(t2.on_times, t.on_times)
     # fixed-width tick label: every command has the same layout size
-    assert len(serialize_message(ros.thruster_msg(ThrusterCommand(0, t.on_times), 0))) == len(serialize_message(msg))
-    foreign = _cdr(ros.thruster_msg(t, EPOCH))
+    assert len(serialize_message(build.thruster_msg(ThrusterCommand(0, t.on_times), 0))) == len(serialize_message(msg))
+    foreign = _cdr(build.thruster_msg(t, EPOCH))
     foreign.layout.dim = foreign.layout.dim[1:]
     assert ros.thruster_from_msg(foreign, 7, EPOCH).stamp_ns == 7
 
@@ -125,7 +126,7 @@ def test_commands_roundtrip():
 def test_diagnostics_roundtrip():
     d = [Diagnostic(9, Level.WARN, 'estimator', 'rejected /sensors/shear: non-finite', {'reason': 'nan', 'n': '3'}),
          Diagnostic(9, Level.OK, 'deadband_controller', 'burn', {'reason': 'inner'})]
-    back = ros.diagnostics_from_msg(_cdr(ros.diagnostics_msg(d, 9, EPOCH)), EPOCH)
+    back = ros.diagnostics_from_msg(_cdr(build.diagnostics_msg(d, 9, EPOCH)), EPOCH)
     assert back == d
 
 

@@ -9,12 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from domains import DOMAIN_ATTEMPTS, free_domain
-from sim_helpers import bag_epoch_ns, read_bag, read_diagnostics, read_stamps
+from domains import DOMAIN_ATTEMPTS, free_domain, run_on_a_free_domain
+from sim_helpers import bag_epoch_ns, read_bag, read_diagnostics, read_payloads, read_stamps
 
 from starshade_msgs_py.topics import ALL_TOPICS
 from starshade_sim.run.inprocess import run_inprocess
-from starshade_sim.run.orchestrator import EXIT_DOMAIN_BUSY
 from starshade_sim.run.scenario import load_scenario
 from starshade_sim.run.setup import prepare_run
 
@@ -41,14 +40,9 @@ def _run(args, timeout=300):
 
 
 def _run_on_a_free_domain(args):
-    """A graph run on a domain free when probed; again on another one when someone came onto it
-    after the probe (exit 3, nothing started): another graph on the machine may restart its runs
-    every few seconds on any domain."""
-    for _ in range(DOMAIN_ATTEMPTS):
-        result = _run([*args, '--domain-id', str(free_domain())])
-        if result.returncode != EXIT_DOMAIN_BUSY:
-            break
-    return result
+    return run_on_a_free_domain(lambda domain: [sys.executable, str(ROOT / 'scripts' / 'run_formation.py'),
+                                                '--no-progress', *args, '--domain-id', str(domain)],
+                                capture_output=True, text=True, timeout=300)
 
 
 # Live parameter sets mid-run (lockstep holds tick 150 until the controller acknowledged them).
@@ -63,7 +57,8 @@ GRAPH_ONLY_KEYS = {'startup_s', 'domain_id', 'peak_rss_total_mb', 'cpu_s_by_node
 
 def _assert_same_run(graph: Path, inp: Path, ticks: int) -> tuple[dict, dict]:
     """A graph run and an in-process run of one seed: same bag (per-topic counts, event
-    diagnostics, truth trajectory bit for bit) and the same statistics; returns both summaries."""
+    diagnostics, truth trajectory bit for bit, every per-tick message byte for byte) and the same
+    statistics; returns both summaries."""
     counts_g, truth_g = read_bag(graph / 'bag')
     counts_i, truth_i = read_bag(inp / 'bag')
     assert {t: counts_g[t] for t in PER_TICK} == {t: counts_i[t] for t in PER_TICK}
@@ -72,6 +67,10 @@ def _assert_same_run(graph: Path, inp: Path, ticks: int) -> tuple[dict, dict]:
     assert [d for d in read_diagnostics(graph / 'bag') if d[2] not in shell] == read_diagnostics(inp / 'bag')
     assert truth_g.shape == truth_i.shape == (ticks, 4)
     np.testing.assert_array_equal(truth_g, truth_i)
+    # the nodes publish the bytes of starshade_msgs_py.cdr, which the in-process loop records
+    payloads_g, payloads_i = read_payloads(graph / 'bag', PER_TICK), read_payloads(inp / 'bag', PER_TICK)
+    for topic in PER_TICK:
+        assert payloads_g[topic] == payloads_i[topic], topic
     sg = json.loads((graph / 'summary.json').read_text())
     si = json.loads((inp / 'summary.json').read_text())
     for key in ('max_lateral_m', 'burns', 'correction_burns', 'delta_v_total_mps', 'propellant_used_kg',
