@@ -3,10 +3,11 @@ restarted by the orchestrator (the estimator from its last published estimate); 
 death ends the run with a clear error, and the bag is still closed and readable."""
 import os
 import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
-from reliability_helpers import Bag, ClockProbe, finish, next_domain, run_pids, start_run, summary, wait_pid
+from reliability_helpers import Bag, ClockProbe, finish, run_pids, start_run, summary, wait_pid
 
 pytestmark = pytest.mark.slow
 
@@ -23,10 +24,9 @@ CONTROLLER_RUN_S = 100    # killed at 30: room for a slow restart (2 s per coast
 def crash_run(tmp_path_factory):
     """One run; each node killed in turn once the loop has resumed from the previous kill."""
     out = tmp_path_factory.mktemp('crashes')
-    domain = next_domain()
-    kills = {}
-    with ClockProbe(domain) as probe:
-        run = start_run(out, domain, DURATION, '--set', f'starshade_env.lockstep.timeout_s={LOCKSTEP_TIMEOUT_S}')
+    kills, transports = {}, {}
+    run = start_run(out, DURATION, '--set', f'starshade_env.lockstep.timeout_s={LOCKSTEP_TIMEOUT_S}')
+    with ClockProbe(run.domain) as probe:
         try:
             at = FIRST_KILL_S
             for node in KILLED:
@@ -35,6 +35,7 @@ def crash_run(tmp_path_factory):
                 except AssertionError as e:     # the loop did not resume after the previous kill
                     raise AssertionError(f'{e}; killed so far (sim s): {kills}') from None
                 pid = wait_pid(out, node)
+                transports[node] = _transport(pid)
                 os.kill(pid, signal.SIGKILL)
                 kills[node] = probe.tick_s
                 wait_pid(out, node, not_pid=pid)             # the orchestrator started a new one
@@ -43,11 +44,19 @@ def crash_run(tmp_path_factory):
             run.send_signal(signal.SIGINT)
             raise
         code, stdout, err = finish(run)
-    return code, stdout, err, out, kills, Bag(out / 'bag')
+    return code, stdout, err, out, kills, Bag(out / 'bag'), transports
+
+
+def _transport(pid: int) -> tuple[str | None, list[str]]:
+    """A node process's FASTDDS_BUILTIN_TRANSPORTS and the Fast DDS shared-memory files it maps."""
+    proc = Path(f'/proc/{pid}')
+    environ = dict(kv.split('=', 1) for kv in (proc / 'environ').read_text().split('\0') if '=' in kv)
+    maps = {ln.split()[-1] for ln in (proc / 'maps').read_text().splitlines() if '/dev/shm/fastrtps' in ln}
+    return environ.get('FASTDDS_BUILTIN_TRANSPORTS'), sorted(maps)
 
 
 def test_every_killed_node_is_restarted_and_the_run_ends_normally(crash_run):
-    code, stdout, err, out, kills, bag = crash_run
+    code, stdout, err, out, kills, bag, _ = crash_run
     assert code == 0, err[-3000:]
     s = summary(out)
     assert s['completed'] and not s['interrupted'] and s['ticks'] == DURATION and s['requirement_met']
@@ -65,8 +74,15 @@ def test_every_killed_node_is_restarted_and_the_run_ends_normally(crash_run):
     assert not run_pids(out)
 
 
+def test_the_killed_nodes_used_no_shared_memory_transport(crash_run):
+    """Fast DDS's shared-memory transport is off in a process-per-node run (graph.node_transport):
+    a killed node leaves no shared-memory port behind for the others to block on."""
+    *_, transports = crash_run
+    assert transports == {node: ('UDPv4', []) for node in KILLED}
+
+
 def test_the_gaps_are_in_the_bag_and_the_summary(crash_run):
-    code, stdout, err, out, kills, bag = crash_run
+    code, stdout, err, out, kills, bag, _ = crash_run
     timeouts = [d[0] // 10**9 for d in bag.messages('starshade_env', 'lockstep timeout')]
     s = summary(out)
     assert len([f for f in s['faults'] if 'lockstep timeout' in f]) == len(timeouts)
@@ -91,14 +107,14 @@ def test_the_gaps_are_in_the_bag_and_the_summary(crash_run):
 
 
 def test_the_bag_has_every_sample_the_estimator_used_after_a_sensor_restart(crash_run):
-    code, stdout, err, out, kills, bag = crash_run
+    code, stdout, err, out, kills, bag, _ = crash_run
     for topic in ('/sensors/shear', '/sensors/range'):
         not_received = len(bag.messages('estimator', f'no {topic} message this tick'))
         assert bag.counts[topic] >= DURATION - not_received, (topic, bag.counts[topic], not_received)
 
 
 def test_estimator_resumes_from_its_last_estimate(crash_run):
-    code, stdout, err, out, kills, bag = crash_run
+    code, stdout, err, out, kills, bag, _ = crash_run
     t_kill = kills['estimator']
     before = [(t, e) for t, e in bag.estimates if t / 1e9 <= t_kill]
     after = [(t, e) for t, e in bag.estimates if t / 1e9 > t_kill + 0.5]
@@ -142,9 +158,8 @@ def test_controller_death_costs_only_a_few_ticks(background):
 
 
 def _controller_death_body(out):
-    domain = next_domain()
-    with ClockProbe(domain) as probe:
-        run = start_run(out, domain, CONTROLLER_RUN_S, '--set', 'starshade_env.lockstep.timeout_s=2')
+    run = start_run(out, CONTROLLER_RUN_S, '--set', 'starshade_env.lockstep.timeout_s=2')
+    with ClockProbe(run.domain) as probe:
         try:
             probe.wait_tick(30, proc=run)
             pid = wait_pid(out, 'deadband_controller')
@@ -161,9 +176,8 @@ BACKGROUND_RUNS = {'controller_death': _controller_death_body}
 
 
 def test_environment_death_stops_the_run_with_a_readable_bag(tmp_path):
-    domain = next_domain()
-    with ClockProbe(domain) as probe:
-        run = start_run(tmp_path, domain, 600)
+    run = start_run(tmp_path, 600)
+    with ClockProbe(run.domain) as probe:
         probe.wait_tick(50, proc=run)
         os.kill(wait_pid(tmp_path, 'starshade_env'), signal.SIGKILL)
         code, stdout, err = finish(run)

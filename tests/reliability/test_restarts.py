@@ -11,7 +11,7 @@ from starshade_gnc.estimator import Estimator
 from starshade_msgs_py.decode import published_estimate
 from starshade_msgs_py.params import validate
 from starshade_msgs_py.types import NS_PER_S, DeltaVCommand
-from starshade_sim.run.graph import GraphRun, restore_params
+from starshade_sim.run.graph import GraphRun, node_transport, restore_params
 
 DV = np.array([2e-3, -1e-3, 0.0])      # a typical deadband burn (m/s)
 EPOCH_NS = 1_798_761_530_816_000_000    # the default scenario's epoch in ROS time (not a whole second)
@@ -78,3 +78,10 @@ def test_only_the_environments_next_tick_is_sim_time():
     restarted = TickSequence(after_ns=200 * NS_PER_S)
     assert restarted.problem(150 * NS_PER_S) == 'not after the restored tick'
     assert restarted.problem(207 * NS_PER_S) is None and restarted.problem(208 * NS_PER_S) is None
+
+
+def test_restartable_nodes_use_no_shared_memory_unless_the_user_chose_a_transport():
+    assert node_transport({'ROS_DOMAIN_ID': '5'}) == {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
+    for key, value in (('FASTDDS_BUILTIN_TRANSPORTS', 'SHM'), ('FASTRTPS_DEFAULT_PROFILES_FILE', '/etc/dds.xml'),
+                       ('FASTDDS_DEFAULT_PROFILES_FILE', '/etc/dds.xml')):
+        assert node_transport({key: value}) == {}, key

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 from collections import deque
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -96,6 +97,25 @@ class DomainBusy(Exception):
     """The ROS domain already holds nodes of another run."""
 
 
+# Fast DDS's own settings, which a user may give instead: then the run keeps them.
+_USER_TRANSPORT_SETTINGS = ('FASTDDS_BUILTIN_TRANSPORTS', 'FASTRTPS_DEFAULT_PROFILES_FILE',
+                            'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def node_transport(environ: Mapping[str, str]) -> dict[str, str]:
+    """The Fast DDS transport of a process-per-node run's processes: UDP over the loopback only,
+    without Fast DDS's shared-memory transport, unless `environ` chooses a transport itself.
+
+    A node killed with SIGKILL leaves its shared-memory ports as they were at that instant; Fast
+    DDS 2.14's transport can then block the processes that share them (eProsima/Fast-DDS issue
+    5469: killing one subscriber stops the others, even after it is restarted). Restarting killed
+    nodes is what this mode is for. Over UDP a tick costs the same here (docs/reliability.md).
+    """
+    if any(k in environ for k in _USER_TRANSPORT_SETTINGS):
+        return {}
+    return {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
+
+
 def node_command(node: str, params_file: Path) -> list[str]:
     """The command line that starts `node` with `params_file`."""
     module, func, _ = NODE_CODE[node]
@@ -138,7 +158,7 @@ class GraphRun:
         write_params_file(self.params_file, self.params)
         self.logs = out / 'logs'
         self.logs.mkdir(exist_ok=True)
-        self.child_env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+        self.child_env = dict(os.environ, ROS_DOMAIN_ID=str(domain), **node_transport(os.environ))
         self.procs: dict[str, subprocess.Popen] = {}
         self.restarts: dict[str, list[dict]] = {n: [] for n in NODE_CODE}
         self.peak_rss_mb = 0.0
@@ -175,6 +195,7 @@ class GraphRun:
         from starshade_ros.node import checked_subscription  # noqa: PLC0415
 
         os.environ['ROS_DOMAIN_ID'] = str(self.domain)
+        os.environ.update(node_transport(os.environ))
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)   # our own SIGINT/SIGTERM handling
         # A name of its own: the domain check tells this monitor's endpoints from everyone else's.
         node = rclpy.create_node(f'run_formation_monitor_{os.getpid()}')
