@@ -50,12 +50,13 @@ class FoxgloveBridge:
     def __init__(self, port: int = DEFAULT_PORT, host: str = '127.0.0.1',
                  topics: Iterable[tuple[str, str]] | None = None):
         self._context = foxglove.Context()
-        self._server = foxglove.start_server(name='starshade formation', host=host, port=port, context=self._context)
+        # Every channel before the server: a client never connects to a server with half its topics.
         self._channels = {
             topic: foxglove.Channel(topic, message_encoding='cdr', context=self._context,
                                     schema=foxglove.Schema(name=type_name, encoding='ros2msg',
                                                            data=ros2msg_schema(type_name).encode()))
             for topic, type_name in (topics if topics is not None else ((t.name, t.type) for t in ALL_TOPICS))}
+        self._server = foxglove.start_server(name='starshade formation', host=host, port=port, context=self._context)
 
     @property
     def port(self) -> int:
