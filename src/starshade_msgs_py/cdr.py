@@ -182,32 +182,34 @@ def _ros_stamp(t_ns: int, epoch_ns: int) -> tuple[int, int]:
 
 
 def clock_cdr(t_ns: int, epoch_ns: int = 0) -> bytes:
-    """`rosgraph_msgs/Clock` of `t_ns` (≡ `serialize_message(clock_msg(t_ns))`)."""
+    """`rosgraph_msgs/Clock` of sim time `t_ns` (ROS time)."""
     return _CLOCK.pack(ENCAPSULATION, *_ros_stamp(t_ns, epoch_ns))
 
 
 def telescope_cdr(s: TelescopeState, epoch_ns: int = 0) -> bytes:
-    """`nav_msgs/Odometry` of the telescope state (≡ `telescope_msg`)."""
+    """`nav_msgs/Odometry` of the telescope state in frame icrf, child frame telescope."""
     p, v = s.position, s.velocity
     return _TRUTH_ODOMETRY_ICRF.pack(ENCAPSULATION, *_ros_stamp(s.stamp_ns, epoch_ns), _ICRF, _TELESCOPE,
                                      p[0], p[1], p[2], 1.0, v[0], v[1], v[2])
 
 
 def relative_cdr(s: RelativeState, epoch_ns: int = 0) -> bytes:
-    """`nav_msgs/Odometry` of the relative state (≡ `relative_msg`)."""
+    """`nav_msgs/Odometry` of the relative state in the formation frame, child frame starshade."""
     p, v = s.position, s.velocity
     return _TRUTH_ODOMETRY_F.pack(ENCAPSULATION, *_ros_stamp(s.stamp_ns, epoch_ns), _F, _STARSHADE,
                                   p[0], p[1], p[2], 1.0, v[0], v[1], v[2])
 
 
 def accel_cdr(a: RelativeAcceleration, epoch_ns: int = 0) -> bytes:
-    """`geometry_msgs/AccelStamped` of the relative acceleration (≡ `accel_msg`)."""
+    """`geometry_msgs/AccelStamped` of the relative acceleration in the formation frame."""
     x = a.acceleration
     return _ACCEL_STAMPED.pack(ENCAPSULATION, *_ros_stamp(a.stamp_ns, epoch_ns), _F, x[0], x[1], x[2])
 
 
 def attitude_cdr(a: Attitude, epoch_ns: int = 0) -> bytes:
-    """`sensor_msgs/Imu` of an attitude (≡ `attitude_msg`)."""
+    """`sensor_msgs/Imu` of an attitude in frame F: the orientation rotates body vectors into F, the
+    angular velocity is in the body frame (as an IMU on the body measures it), no linear
+    acceleration (its covariance[0] = −1)."""
     q, w = a.quaternion, a.body_rate
     return _IMU.pack(ENCAPSULATION, *_ros_stamp(a.stamp_ns, epoch_ns), _F, q[0], q[1], q[2], q[3],
                      *np.asarray(a.quaternion_cov).ravel().tolist(), w[0], w[1], w[2],
@@ -215,8 +217,8 @@ def attitude_cdr(a: Attitude, epoch_ns: int = 0) -> bytes:
 
 
 def shear_cdr(s: ShearMeasurement | None, tick_ns: int, epoch_ns: int = 0) -> bytes:
-    """`geometry_msgs/PoseWithCovarianceStamped` of a shear sample, or the no-sample marker
-    stamped `tick_ns` (≡ `shear_msg`)."""
+    """`geometry_msgs/PoseWithCovarianceStamped` of a shear sample (position.x/y, its 2×2
+    covariance in the 6×6's linear block), or the no-sample marker stamped `tick_ns`."""
     if s is None:
         return _no_sample_cdr(tick_ns, epoch_ns)
     c = s.covariance
@@ -225,8 +227,8 @@ def shear_cdr(s: ShearMeasurement | None, tick_ns: int, epoch_ns: int = 0) -> by
 
 
 def range_cdr(r: RangeMeasurement | None, tick_ns: int, epoch_ns: int = 0) -> bytes:
-    """`geometry_msgs/PoseWithCovarianceStamped` of a range sample, or the no-sample marker
-    stamped `tick_ns` (≡ `range_msg`)."""
+    """`geometry_msgs/PoseWithCovarianceStamped` of a range sample (position.z, its variance at
+    covariance[14]), or the no-sample marker stamped `tick_ns`."""
     if r is None:
         return _no_sample_cdr(tick_ns, epoch_ns)
     return _RANGE.pack(ENCAPSULATION, *_ros_stamp(r.stamp_ns, epoch_ns), _F, 0.0, 0.0, r.range_m, 1.0, r.variance)
@@ -237,8 +239,8 @@ def _no_sample_cdr(tick_ns: int, epoch_ns: int) -> bytes:
 
 
 def estimate_cdrs(e: StateEstimate, epoch_ns: int = 0) -> tuple[bytes, bytes]:
-    """`nav_msgs/Odometry` and `geometry_msgs/AccelWithCovarianceStamped` of an estimate
-    (≡ `estimate_msgs`)."""
+    """`nav_msgs/Odometry` (position, velocity) and `geometry_msgs/AccelWithCovarianceStamped`
+    of an estimate, with the 3×3 diagonal blocks of its covariance."""
     sec, nanosec = _ros_stamp(e.stamp_ns, epoch_ns)
     c = np.asarray(e.covariance).tolist()      # one conversion; the rows' blocks are list slices
     p, v, a = e.position, e.velocity, e.acceleration
@@ -251,14 +253,14 @@ def estimate_cdrs(e: StateEstimate, epoch_ns: int = 0) -> tuple[bytes, bytes]:
 
 
 def delta_v_cdr(c: DeltaVCommand, epoch_ns: int = 0) -> bytes:
-    """`geometry_msgs/Vector3Stamped` of a Δv command (≡ `delta_v_msg`)."""
+    """`geometry_msgs/Vector3Stamped` of a Δv command in the formation frame."""
     d = c.delta_v
     return _VECTOR3_STAMPED.pack(ENCAPSULATION, *_ros_stamp(c.stamp_ns, epoch_ns), _F, d[0], d[1], d[2])
 
 
 def thruster_cdr(c: ThrusterCommand, epoch_ns: int = 0) -> bytes:
-    """`std_msgs/Float64MultiArray` of a thruster command, its tick in dim[0]'s label
-    (≡ `thruster_msg`)."""
+    """`std_msgs/Float64MultiArray` of a thruster command: its 16 on-times as 1 × 16, dim[0]
+    labelled with the tick the command belongs to, dim[1] 'thruster'."""
     label = thruster_tick_label(to_ros_ns(c.stamp_ns, epoch_ns)).encode()
     on_times = np.asarray(c.on_times).tolist()
     layout = _thruster_layout(len(label), len(on_times))
@@ -267,7 +269,7 @@ def thruster_cdr(c: ThrusterCommand, epoch_ns: int = 0) -> bytes:
 
 
 def diagnostics_cdr(diags: list[Diagnostic], stamp_ns: int, epoch_ns: int = 0) -> bytes:
-    """`diagnostic_msgs/DiagnosticArray` of diagnostics stamped `stamp_ns` (≡ `diagnostics_msg`).
+    """`diagnostic_msgs/DiagnosticArray` of diagnostics stamped `stamp_ns`.
     Variable layout: written field by field, aligning each uint32 to 4."""
     out = bytearray(ENCAPSULATION)
     out += _STAMP.pack(*_ros_stamp(stamp_ns, epoch_ns))
