@@ -13,7 +13,7 @@ import random
 import subprocess
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 
 # Domains 1–232 (0 is everyone's default); those that older test suites on this machine use
@@ -105,12 +105,12 @@ def start_on_a_free_domain(start: Callable[[int], subprocess.Popen], timeout: fl
     raise AssertionError('unreachable')
 
 
-def run_on_a_free_domain(args: Callable[[int], Sequence[str]], **run_kwargs) -> subprocess.CompletedProcess:
-    """`subprocess.run(args(domain), **run_kwargs)` of an orchestrator on a free domain, again on
-    another one while it is refused (exit 3, nothing started)."""
+def run_on_a_free_domain(run: Callable[[int], subprocess.CompletedProcess]) -> subprocess.CompletedProcess:
+    """`run(domain)` (an orchestrator run to its end) on a free domain, again on another one while
+    it is refused (exit 3, nothing started)."""
     from starshade_sim.run.orchestrator import EXIT_DOMAIN_BUSY
     for _ in range(DOMAIN_ATTEMPTS):
-        result = subprocess.run(list(args(free_domain())), **run_kwargs)
+        result = run(free_domain())
         if result.returncode != EXIT_DOMAIN_BUSY:
             break
     return result

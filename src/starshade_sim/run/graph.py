@@ -158,7 +158,9 @@ class GraphRun:
         write_params_file(self.params_file, self.params)
         self.logs = out / 'logs'
         self.logs.mkdir(exist_ok=True)
-        self.child_env = dict(os.environ, ROS_DOMAIN_ID=str(domain), **node_transport(os.environ))
+        # What every process of the graph, the monitor included, adds to the environment.
+        self.graph_env = {'ROS_DOMAIN_ID': str(domain), **node_transport(os.environ)}
+        self.child_env = dict(os.environ, **self.graph_env)
         self.procs: dict[str, subprocess.Popen] = {}
         self.restarts: dict[str, list[dict]] = {n: [] for n in NODE_CODE}
         self.peak_rss_mb = 0.0
@@ -194,8 +196,7 @@ class GraphRun:
 
         from starshade_ros.node import checked_subscription  # noqa: PLC0415
 
-        os.environ['ROS_DOMAIN_ID'] = str(self.domain)
-        os.environ.update(node_transport(os.environ))
+        os.environ.update(self.graph_env)
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)   # our own SIGINT/SIGTERM handling
         # A name of its own: the domain check tells this monitor's endpoints from everyone else's.
         node = rclpy.create_node(f'run_formation_monitor_{os.getpid()}')

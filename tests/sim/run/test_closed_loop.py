@@ -40,9 +40,7 @@ def _run(args, timeout=300):
 
 
 def _run_on_a_free_domain(args):
-    return run_on_a_free_domain(lambda domain: [sys.executable, str(ROOT / 'scripts' / 'run_formation.py'),
-                                                '--no-progress', *args, '--domain-id', str(domain)],
-                                capture_output=True, text=True, timeout=300)
+    return run_on_a_free_domain(lambda domain: _run([*args, '--domain-id', str(domain)]))
 
 
 # Live parameter sets mid-run (lockstep holds tick 150 until the controller acknowledged them).

@@ -90,13 +90,15 @@ def test_the_node_shell_flies_the_selected_controller_over_dds(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [helpers, os.environ.get('PYTHONPATH')])))
     choice = ['--set', 'deadband_controller.plugin=plugin_fixtures:NeverBurn']
     runs = {}
+    how = dict(capture_output=True, text=True, timeout=300, env=env)
     for mode in ('dds', 'inp'):
         out = tmp_path / mode
         args = [sys.executable, str(ROOT / 'scripts' / 'run_formation.py'), '--no-progress', '--duration', '300',
                 '--seed', '1', '--out', str(out), *choice]
-        run = dict(capture_output=True, text=True, timeout=300, env=env)
-        proc = (run_on_a_free_domain(lambda domain, args=args: [*args, '--domain-id', str(domain)], **run) if mode == 'dds'
-                else subprocess.run([*args, '--in-process'], **run))
+        if mode == 'dds':
+            proc = run_on_a_free_domain(lambda domain, args=args: subprocess.run([*args, '--domain-id', str(domain)], **how))
+        else:
+            proc = subprocess.run([*args, '--in-process'], **how)
         assert proc.returncode == 0, proc.stderr[-3000:]
         runs[mode] = json.loads((out / 'summary.json').read_text())
         assert 'plugin: plugin_fixtures:NeverBurn' in (out / 'params.yaml').read_text()
